@@ -1,0 +1,1 @@
+//! Pontoon physics of `MODEL.md`.
