@@ -1,1 +1,5 @@
-//! Bench.
+//! The bench: the reference controller, the in-process closed loop, the judge and the report.
+
+pub mod controller;
+pub mod judge;
+pub mod sim;

@@ -1,1 +1,18 @@
-//! Pontoon physics of `MODEL.md`.
+//! The pontoon of `MODEL.md`: equations of motion, breakout from the seabed, Boyle's law, bag
+//! capacity and relief, valves, gas supply, surface breach, and the sensors they imply.
+//!
+//! - [`config`]: scenario files (TOML), defaults and validation.
+//! - [`model`]: the equations as pure functions and one RK4 step.
+//! - [`plant`]: the plant as a state machine with explicit discrete events.
+//! - [`sensors`]: seeded, quantised, delayed sensor readings.
+//!
+//! Nothing here reads a clock or does I/O; the same scenario and seed give bit-identical runs.
+
+pub mod config;
+pub mod model;
+pub mod plant;
+pub mod sensors;
+
+pub use config::{ConfigError, ScenarioFile};
+pub use model::Model;
+pub use plant::{Event, EventKind, Plant, PlantInputs, StepOutput, Truth};

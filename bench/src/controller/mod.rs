@@ -1,0 +1,115 @@
+//! The firmware of a virtual controller board: pure state machines fed sensor readings and
+//! asked for a valve command at the control rate. They never see the plant's state.
+//!
+//! - [`sliding_mode`]: the paper's sliding-mode depth controller (MODEL.md section 5).
+//! - [`open_loop`]: a piecewise-constant flow schedule, for what-if studies.
+
+pub mod design;
+pub mod estimator;
+pub mod open_loop;
+pub mod sliding_mode;
+
+use protocols::sensor::Reading;
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+use serde::{Deserialize, Serialize};
+
+/// The controller's phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Filling at the scenario's initial flow until breakout is detected.
+    Inflate,
+    /// Following a depth reference that moves toward the target.
+    Ascend,
+    /// Holding the target depth.
+    Hold,
+    /// Playing an open-loop schedule.
+    Schedule,
+}
+
+/// How breakout was detected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Detector {
+    /// Upward heave acceleration beyond the threshold for consecutive IMU samples.
+    HeaveAcceleration,
+    /// Depth risen above the resting depth.
+    DepthRise,
+}
+
+/// Something the controller decided, for the log and the report.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum ControllerEvent {
+    /// Breakout seen in the sensor readings.
+    BreakoutDetected {
+        /// Which detector fired.
+        by: Detector,
+        /// Estimated depth then, m.
+        depth: f64,
+    },
+    /// The depth reference reached the target: holding.
+    HoldStarted {
+        /// Target depth, m.
+        depth: f64,
+    },
+    /// The design was recomputed for a new depth.
+    Redesign {
+        /// Depth of the new operating point, m.
+        depth: f64,
+    },
+    /// A design failed; the previous one stays in use.
+    DesignFailed {
+        /// Depth of the failed operating point, m.
+        depth: f64,
+    },
+}
+
+/// The controller's estimate of the state, from its sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Depth, m.
+    pub depth: f64,
+    /// Heave speed, m/s, positive down.
+    pub heave_velocity: f64,
+    /// Pitch, rad.
+    pub pitch: f64,
+    /// Pitch rate, rad/s.
+    pub pitch_rate: f64,
+    /// Bag gas volume, m3.
+    pub gas_volume: f64,
+    /// Neutral gas volume at the estimated depth, m3.
+    pub neutral_volume: f64,
+}
+
+/// What the controller did at one control tick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControlOutput {
+    /// Tick time.
+    pub time: SimTime,
+    /// The valve command sent.
+    pub command: ValveCommand,
+    /// Phase at the tick.
+    pub phase: Phase,
+    /// The law's net flow before clamping, Nm3/s.
+    pub law_flow: f64,
+    /// State estimate.
+    pub estimate: Estimate,
+    /// Depth reference, m.
+    pub depth_ref: f64,
+    /// Heave speed reference, m/s, positive down.
+    pub velocity_ref: f64,
+    /// Sliding variable `s^T x` (zero outside the closed-loop phases).
+    pub sigma: f64,
+}
+
+/// A controller board's firmware.
+pub trait Controller {
+    /// A sensor reading arrived.
+    fn on_reading(&mut self, reading: &Reading);
+    /// A control tick at `now`: the command to send.
+    fn tick(&mut self, now: SimTime) -> ControlOutput;
+    /// Events since the last call.
+    fn drain_events(&mut self, out: &mut Vec<(SimTime, ControllerEvent)>);
+}

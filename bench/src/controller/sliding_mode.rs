@@ -1,0 +1,258 @@
+//! The paper's sliding-mode depth controller (MODEL.md section 5) as a pure state machine.
+//!
+//! Readings go in through [`Controller::on_reading`]; at each control tick the law of eqs. 27/28,
+//! `f = -k x - (s^T B)^-1 eta tanh(s^T x / phi_b)`, is evaluated on the state estimated from those
+//! readings and clamped to the valves' range. The design (gain `k`, sliding vector `s`) is made
+//! for the current depth and recomputed whenever the estimated depth has moved by
+//! `redesign_depth_step` or the reference speed changes.
+
+use plant_sim::Model;
+use plant_sim::config::ControllerConfig;
+use protocols::sensor::{Measurement, Reading};
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+
+use super::design::{Design, design};
+use super::estimator::{DepthEstimator, EstimatorNoise};
+use super::{ControlOutput, Controller, ControllerEvent, Detector, Estimate, Phase};
+
+/// Everything the board is configured with: its tuning and its model of the vessel.
+#[derive(Debug, Clone)]
+pub struct SlidingModeConfig {
+    /// Tuning and breakout detection (the scenario's `[controller]`).
+    pub tuning: ControllerConfig,
+    /// The vessel and sea as the controller's designers know them.
+    pub model: Model,
+    /// Fill flow of the inflation phase, Nm3/s.
+    pub initial_flow: f64,
+    /// Target depth, m.
+    pub target_depth: f64,
+    /// Noise figures of the depth and acceleration readings, for the estimator.
+    pub noise: EstimatorNoise,
+}
+
+/// The controller.
+#[derive(Debug, Clone)]
+pub struct SlidingMode {
+    cfg: SlidingModeConfig,
+    rho_g: f64,
+    est: DepthEstimator,
+    pitch: f64,
+    pitch_rate: f64,
+    gas_volume: Option<f64>,
+    phase: Phase,
+    rest_sum: f64,
+    rest_count: u32,
+    accel_run: u32,
+    depth_ref: f64,
+    velocity_ref: f64,
+    last_tick: Option<SimTime>,
+    design: Option<Design>,
+    events: Vec<(SimTime, ControllerEvent)>,
+    now: SimTime,
+}
+
+impl SlidingMode {
+    /// A controller in the inflation phase.
+    pub fn new(cfg: SlidingModeConfig) -> Self {
+        SlidingMode {
+            rho_g: cfg.model.rho * cfg.model.g,
+            est: DepthEstimator::new(cfg.noise),
+            pitch: 0.0,
+            pitch_rate: 0.0,
+            gas_volume: None,
+            phase: Phase::Inflate,
+            rest_sum: 0.0,
+            rest_count: 0,
+            accel_run: 0,
+            depth_ref: 0.0,
+            velocity_ref: 0.0,
+            last_tick: None,
+            design: None,
+            events: Vec::new(),
+            now: SimTime::ZERO,
+            cfg,
+        }
+    }
+
+    /// The phase now.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The design in use, if one has been made.
+    pub fn design(&self) -> Option<&Design> {
+        self.design.as_ref()
+    }
+
+    fn breakout(&mut self, by: Detector) {
+        if self.phase != Phase::Inflate {
+            return;
+        }
+        self.phase = Phase::Ascend;
+        self.depth_ref = self.est.depth;
+        self.velocity_ref = -self.cfg.tuning.v_ascent;
+        self.events.push((
+            self.now,
+            ControllerEvent::BreakoutDetected {
+                by,
+                depth: self.est.depth,
+            },
+        ));
+        self.redesign();
+    }
+
+    fn redesign(&mut self) {
+        let t = &self.cfg.tuning;
+        let z = self.est.depth;
+        match design(&self.cfg.model, z, self.velocity_ref, t.p_heave, t.p_depth) {
+            Ok(d) => {
+                self.design = Some(d);
+                self.events
+                    .push((self.now, ControllerEvent::Redesign { depth: z }));
+            }
+            Err(_) => self
+                .events
+                .push((self.now, ControllerEvent::DesignFailed { depth: z })),
+        }
+    }
+
+    fn estimate(&self) -> Estimate {
+        let z = self.est.depth;
+        Estimate {
+            depth: z,
+            heave_velocity: self.est.speed,
+            pitch: self.pitch,
+            pitch_rate: self.pitch_rate,
+            gas_volume: self.gas_volume.unwrap_or(0.0),
+            neutral_volume: self.cfg.model.neutral_volume(z),
+        }
+    }
+}
+
+impl Controller for SlidingMode {
+    fn on_reading(&mut self, r: &Reading) {
+        let t = r.sampled_at.as_secs_f64();
+        match r.value {
+            Measurement::HullPressure { pressure } => {
+                let z = (pressure - self.cfg.model.p_atm) / self.rho_g;
+                self.est.depth_reading(z);
+                if self.phase == Phase::Inflate {
+                    self.rest_sum += z;
+                    self.rest_count += 1;
+                    let rest = self.rest_sum / self.rest_count as f64;
+                    if self.rest_count >= 5 && rest - self.est.depth > self.cfg.tuning.breakout_rise
+                    {
+                        self.breakout(Detector::DepthRise);
+                    }
+                }
+            }
+            Measurement::Attitude {
+                pitch,
+                pitch_rate,
+                heave_accel,
+                ..
+            } => {
+                self.pitch = pitch;
+                self.pitch_rate = pitch_rate;
+                self.est.accel(t, heave_accel);
+                if self.phase == Phase::Inflate {
+                    if heave_accel < -self.cfg.tuning.breakout_accel_threshold {
+                        self.accel_run += 1;
+                    } else {
+                        self.accel_run = 0;
+                    }
+                    if self.accel_run >= self.cfg.tuning.breakout_accel_samples {
+                        self.breakout(Detector::HeaveAcceleration);
+                    }
+                }
+            }
+            Measurement::BagStatus { fill_fraction, .. } => {
+                self.gas_volume = Some(fill_fraction * self.cfg.model.v_cap);
+            }
+            Measurement::GasLine { .. } | Measurement::WaterTemperature { .. } => {}
+        }
+    }
+
+    fn tick(&mut self, now: SimTime) -> ControlOutput {
+        self.now = now;
+        let dt = self.last_tick.map_or(0.0, |t| {
+            (now.as_nanos().saturating_sub(t.as_nanos())) as f64 * 1e-9
+        });
+        self.last_tick = Some(now);
+        let (v_ascent, redesign_step) = (
+            self.cfg.tuning.v_ascent,
+            self.cfg.tuning.redesign_depth_step,
+        );
+
+        if self.phase == Phase::Ascend {
+            let target = self.cfg.target_depth;
+            let step = v_ascent * dt;
+            if (self.depth_ref - target).abs() <= step {
+                self.depth_ref = target;
+                self.velocity_ref = 0.0;
+                self.phase = Phase::Hold;
+                self.events
+                    .push((now, ControllerEvent::HoldStarted { depth: target }));
+                self.redesign();
+            } else {
+                self.depth_ref -= step * (self.depth_ref - target).signum();
+            }
+        }
+        if matches!(self.phase, Phase::Ascend | Phase::Hold)
+            && self
+                .design
+                .as_ref()
+                .is_none_or(|d| (d.model.depth - self.est.depth).abs() >= redesign_step)
+        {
+            self.redesign();
+        }
+
+        let estimate = self.estimate();
+        let m = &self.cfg.model;
+        let t = &self.cfg.tuning;
+        let (command, law_flow, sigma) = match (self.phase, &self.design, self.gas_volume) {
+            (Phase::Ascend | Phase::Hold, Some(d), Some(v)) => {
+                let x = nalgebra::Vector5::new(
+                    estimate.heave_velocity - self.velocity_ref,
+                    self.pitch_rate,
+                    estimate.depth - self.depth_ref,
+                    self.pitch - d.model.trim_pitch,
+                    v - estimate.neutral_volume,
+                );
+                let sigma = d.s.dot(&x);
+                let f = -(d.k * x)[0] - t.eta / d.s_b * (sigma / t.phi_b).tanh();
+                let clamped = if f.is_nan() {
+                    0.0
+                } else {
+                    f.clamp(-m.dump_max, m.fill_max)
+                };
+                (ValveCommand::from_net_flow(clamped), f, sigma)
+            }
+            (Phase::Inflate, _, _) => {
+                let f = self.cfg.initial_flow.clamp(0.0, m.fill_max);
+                (ValveCommand { fill: f, dump: 0.0 }, f, 0.0)
+            }
+            // No design or no bag reading yet: hold the gas.
+            _ => (ValveCommand::CLOSED, 0.0, 0.0),
+        };
+        ControlOutput {
+            time: now,
+            command,
+            phase: self.phase,
+            law_flow,
+            estimate,
+            depth_ref: if self.phase == Phase::Inflate {
+                estimate.depth
+            } else {
+                self.depth_ref
+            },
+            velocity_ref: self.velocity_ref,
+            sigma,
+        }
+    }
+
+    fn drain_events(&mut self, out: &mut Vec<(SimTime, ControllerEvent)>) {
+        out.append(&mut self.events);
+    }
+}

@@ -1,0 +1,137 @@
+//! The closed loop in one process: plant, sensors and controller stepped together, every step
+//! observed by the judge and, optionally, recorded.
+
+use plant_sim::config::ControllerKind;
+use plant_sim::{Event, Plant, PlantInputs, ScenarioFile, Truth};
+use protocols::sensor::Reading;
+use protocols::time::SimTime;
+
+use crate::controller::estimator::EstimatorNoise;
+use crate::controller::open_loop::OpenLoop;
+use crate::controller::sliding_mode::{SlidingMode, SlidingModeConfig};
+use crate::controller::{ControlOutput, Controller, ControllerEvent};
+use crate::judge::{Judge, Summary};
+
+/// Where a run's records go. Every method has an empty default, so a sink takes only what it
+/// needs; the benchmark's sink takes nothing.
+pub trait Sink {
+    /// The true state, at the recording rate.
+    fn truth(&mut self, _truth: &Truth) {}
+    /// A sensor reading as the controller received it.
+    fn reading(&mut self, _reading: &Reading) {}
+    /// A control tick.
+    fn control(&mut self, _output: &ControlOutput) {}
+    /// A plant event.
+    fn plant_event(&mut self, _event: &Event) {}
+    /// A controller event.
+    fn controller_event(&mut self, _time: SimTime, _event: &ControllerEvent) {}
+}
+
+/// A sink that keeps nothing.
+pub struct Discard;
+impl Sink for Discard {}
+
+/// How a run is recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    /// Rate of the ground-truth records, Hz (the judge sees every plant step regardless).
+    pub truth_rate: f64,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { truth_rate: 20.0 }
+    }
+}
+
+/// The controller a scenario asks for, configured from the scenario alone.
+pub fn make_controller(file: &ScenarioFile) -> Box<dyn Controller + Send> {
+    let model = plant_sim::Model::new(file);
+    match file.controller.kind {
+        ControllerKind::SlidingMode => {
+            let rho_g = model.rho * model.g;
+            let noise = EstimatorNoise {
+                depth: (file.sensors.hull_pressure.pressure.noise / rho_g).max(1e-4),
+                accel: file.sensors.attitude.heave_accel.noise.max(1e-3),
+            };
+            Box::new(SlidingMode::new(SlidingModeConfig {
+                tuning: file.controller.clone(),
+                initial_flow: file.scenario.initial_flow,
+                target_depth: file.scenario.target_depth,
+                noise,
+                model,
+            }))
+        }
+        ControllerKind::OpenLoop => Box::new(OpenLoop::new(
+            &file.controller.schedule,
+            model.p_atm,
+            model.rho * model.g,
+        )),
+    }
+}
+
+/// Runs a scenario to its end. `progress` is called with the simulated time about once per
+/// simulated second.
+pub fn run<S: Sink + ?Sized>(
+    file: &ScenarioFile,
+    opts: &RunOptions,
+    sink: &mut S,
+    mut progress: impl FnMut(f64),
+) -> Summary {
+    let mut plant = Plant::new(file);
+    let mut ctrl = make_controller(file);
+    let mut judge = Judge::new(file);
+    let step_ns = plant.step_nanos();
+    let end = SimTime::from_secs_f64(file.scenario.duration);
+    let ctrl_ns = ((1e9 / file.controller.rate).round() as u64).max(step_ns);
+    let truth_ns = ((1e9 / opts.truth_rate).round() as u64).max(step_ns);
+    let mut next_ctrl = SimTime::ZERO;
+    let mut next_truth = SimTime::ZERO;
+    let mut next_progress = 0u64;
+    let mut inputs = PlantInputs::default();
+    let mut cev = Vec::new();
+
+    // The state at t = 0, and the first command before the first step.
+    sink.truth(&plant.truth());
+    next_truth = next_truth.plus_nanos(truth_ns);
+    let first = ctrl.tick(SimTime::ZERO);
+    inputs.valve = first.command;
+    judge.control(&first);
+    sink.control(&first);
+    next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
+
+    while plant.time() < end {
+        let out = plant.step(&inputs);
+        let now = out.time;
+        judge.step(now, out.state);
+        for r in out.readings {
+            ctrl.on_reading(r);
+            sink.reading(r);
+        }
+        for e in out.events {
+            judge.plant_event(e);
+            sink.plant_event(e);
+        }
+        if now >= next_ctrl {
+            let co = ctrl.tick(now);
+            inputs.valve = co.command;
+            judge.control(&co);
+            sink.control(&co);
+            ctrl.drain_events(&mut cev);
+            for (t, e) in cev.drain(..) {
+                judge.controller_event(t, &e);
+                sink.controller_event(t, &e);
+            }
+            next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
+        }
+        if now >= next_truth {
+            sink.truth(&plant.truth());
+            next_truth = next_truth.plus_nanos(truth_ns);
+        }
+        if now.as_nanos() / 1_000_000_000 >= next_progress {
+            next_progress += 1;
+            progress(now.as_secs_f64());
+        }
+    }
+    judge.finish(&plant.truth())
+}

@@ -1,0 +1,820 @@
+//! Scenario files: the typed configuration of a run, with every default of MODEL.md section 4.
+//!
+//! A scenario is one TOML file with the sections `[scenario]`, `[vessel]` (with `[vessel.bags]`
+//! and `[vessel.gas]`), `[environment]`, `[sensors.*]` and `[controller]`. Every key is optional;
+//! an absent key takes the MODEL.md default. Unknown keys, wrong types and impossible values are
+//! refused with a [`ConfigError`] naming the file, the key and the reason.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A whole scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioFile {
+    /// The run itself: seabed, inflation, target, duration, breakout.
+    pub scenario: Scenario,
+    /// The sunken vessel and its lift bags.
+    pub vessel: Vessel,
+    /// Sea and gas.
+    pub environment: Environment,
+    /// The sensors the controller sees.
+    pub sensors: Sensors,
+    /// The controller that closes the loop.
+    pub controller: ControllerConfig,
+    /// Figures a published source reports for this scenario, printed beside ours (never used
+    /// by the simulation).
+    pub reference: Option<Reference>,
+}
+
+/// The `[reference]` section: what the paper (or another tool) reports for this scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    /// Where the figures come from.
+    pub source: String,
+    /// Maximum ascent speed, m/s.
+    pub max_ascent_speed: Option<f64>,
+    /// Maximum pitch, deg.
+    pub max_pitch_deg: Option<f64>,
+    /// Breakout time, s.
+    pub breakout_time: Option<f64>,
+    /// Time of arrival at the target depth, s.
+    pub arrival_time: Option<f64>,
+    /// Gas flow after breakout, m3/s.
+    pub post_breakout_flow: Option<f64>,
+}
+
+/// How the vessel leaves the seabed (MODEL.md section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BreakoutMode {
+    /// Released when the gas lift reaches `(1 + k_p) G`.
+    #[default]
+    Force,
+    /// Released at `breakout_time` if the lift exceeds `G` then, else as soon as it does.
+    Time,
+}
+
+/// The `[scenario]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// A name for reports and log files.
+    pub name: String,
+    /// Depth of the seabed where the vessel rests, m.
+    pub seabed_depth: f64,
+    /// Pitch of the vessel as it rests on the seabed, deg.
+    pub initial_pitch_deg: f64,
+    /// Fill flow during the inflation phase, Nm3/s.
+    pub initial_flow: f64,
+    /// Commanded hold depth, m.
+    pub target_depth: f64,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Breakout model.
+    pub breakout_mode: BreakoutMode,
+    /// Breakout time for mode `time`, s.
+    pub breakout_time: f64,
+    /// Breakout suction factor: force mode releases at `(1 + k_p) G`.
+    pub k_p: f64,
+    /// Seed of every random stream of the run (sensor noise).
+    pub seed: u64,
+    /// Plant integration step, s.
+    pub plant_step: f64,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            name: "scenario".into(),
+            seabed_depth: 30.0,
+            initial_pitch_deg: 0.0,
+            initial_flow: 0.15,
+            target_depth: 5.0,
+            duration: 1500.0,
+            breakout_mode: BreakoutMode::Force,
+            breakout_time: 100.0,
+            k_p: 0.3,
+            seed: 1,
+            plant_step: 0.001,
+        }
+    }
+}
+
+/// The `[vessel]` section: rigid body, hydrodynamics and the gear it carries.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vessel {
+    /// Mass, kg.
+    pub mass: f64,
+    /// Length, m.
+    pub length: f64,
+    /// Beam, m.
+    pub beam: f64,
+    /// Pitch moment of inertia about the CG, kg m2.
+    pub inertia_yy: f64,
+    /// Structure displacement, m3.
+    pub displacement: f64,
+    /// Non-dimensional added-mass coefficient Z'_wdot.
+    pub z_wdot: f64,
+    /// Non-dimensional added-mass coefficient Z'_qdot.
+    pub z_qdot: f64,
+    /// Non-dimensional added-mass coefficient M'_wdot.
+    pub m_wdot: f64,
+    /// Non-dimensional added-mass coefficient M'_qdot.
+    pub m_qdot: f64,
+    /// Heave drag coefficient.
+    pub drag_coefficient: f64,
+    /// Heave drag area, m2; absent means length x beam.
+    pub drag_area: Option<f64>,
+    /// Linear heave damping Z_w, N s/m.
+    pub heave_damping: f64,
+    /// Linear pitch damping M_q, N m s.
+    pub pitch_damping: f64,
+    /// Change of structure buoyancy with depth, mu, N/m.
+    pub buoyancy_depth_gradient: f64,
+    /// Centre of gravity x_G in body axes, m.
+    pub x_g: f64,
+    /// Centre of gravity z_G in body axes, m.
+    pub z_g: f64,
+    /// Centre of buoyancy x_B in body axes, m.
+    pub x_b: f64,
+    /// Centre of buoyancy z_B in body axes, m.
+    pub z_b: f64,
+    /// The lift bags.
+    pub bags: Bags,
+    /// Valves and gas supply.
+    pub gas: Gas,
+}
+
+impl Default for Vessel {
+    fn default() -> Self {
+        Vessel {
+            mass: 9320.0,
+            length: 6.0,
+            beam: 3.0,
+            inertia_yy: 1481.31,
+            displacement: 6.194,
+            z_wdot: -15.7e-3,
+            z_qdot: -0.41e-3,
+            m_wdot: -0.53e-3,
+            m_qdot: -0.79e-3,
+            drag_coefficient: 1.2,
+            drag_area: None,
+            heave_damping: 0.0,
+            pitch_damping: -3000.0,
+            buoyancy_depth_gradient: 0.0,
+            x_g: 0.0,
+            z_g: 0.0,
+            x_b: 0.0,
+            z_b: -0.1,
+            bags: Bags::default(),
+            gas: Gas::default(),
+        }
+    }
+}
+
+impl Vessel {
+    /// The heave drag area, m2.
+    pub fn drag_area(&self) -> f64 {
+        self.drag_area.unwrap_or(self.length * self.beam)
+    }
+}
+
+/// The `[vessel.bags]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Bags {
+    /// Total capacity of the bags, m3.
+    pub capacity: f64,
+    /// Lift attachment point x_L in body axes, m.
+    pub x_lift: f64,
+    /// Lift attachment point z_L in body axes, m.
+    pub z_lift: f64,
+}
+
+impl Default for Bags {
+    fn default() -> Self {
+        Bags {
+            capacity: 8.0 * 1.8,
+            x_lift: 0.1,
+            z_lift: -1.5,
+        }
+    }
+}
+
+/// The `[vessel.gas]` section: valves and supply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Gas {
+    /// Largest fill flow, Nm3/s.
+    pub fill_max: f64,
+    /// Largest dump flow, Nm3/s.
+    pub dump_max: f64,
+    /// Valve time constant, s.
+    pub valve_time_constant: f64,
+    /// Gas in the supply at the start, Nm3.
+    pub supply: f64,
+}
+
+impl Default for Gas {
+    fn default() -> Self {
+        Gas {
+            fill_max: 0.3,
+            dump_max: 3.0,
+            valve_time_constant: 0.2,
+            supply: 60.0,
+        }
+    }
+}
+
+/// The `[environment]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Environment {
+    /// Sea water density, kg/m3.
+    pub water_density: f64,
+    /// Gas density at atmospheric pressure, kg/m3.
+    pub gas_density: f64,
+    /// Gravity, m/s2.
+    pub gravity: f64,
+    /// Atmospheric pressure, Pa.
+    pub atmospheric_pressure: f64,
+    /// Water temperature, deg C (read by the temperature probe).
+    pub water_temperature: f64,
+    /// Depth at which the vessel breaches the surface, m.
+    pub breach_depth: f64,
+    /// Time constant of the bags' purge after a breach, s.
+    pub purge_time_constant: f64,
+}
+
+impl Default for Environment {
+    fn default() -> Self {
+        Environment {
+            water_density: 1025.0,
+            gas_density: 1.017,
+            gravity: 9.81,
+            atmospheric_pressure: 101_325.0,
+            water_temperature: 10.0,
+            breach_depth: 0.0,
+            purge_time_constant: 2.0,
+        }
+    }
+}
+
+/// One sensor's sampling and error model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorModel {
+    /// Sample rate, Hz.
+    pub rate: f64,
+    /// Latency from sampling to delivery, s.
+    #[serde(default)]
+    pub latency: f64,
+    /// Whether the sensor reports at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// A measured channel's error model: Gaussian noise, constant bias and quantisation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Channel {
+    /// Standard deviation of the noise, in the channel's unit.
+    #[serde(default)]
+    pub noise: f64,
+    /// Constant bias, in the channel's unit.
+    #[serde(default)]
+    pub bias: f64,
+    /// Resolution (quantisation step); 0 for none.
+    #[serde(default)]
+    pub resolution: f64,
+}
+
+impl Channel {
+    const fn new(noise: f64, resolution: f64) -> Self {
+        Channel {
+            noise,
+            bias: 0.0,
+            resolution,
+        }
+    }
+}
+
+macro_rules! sensor_section {
+    ($(#[$doc:meta])* $name:ident { $($(#[$fdoc:meta])* $field:ident : $default:expr),* $(,)? } rate $rate:expr, latency $lat:expr) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct $name {
+            /// Sample rate, Hz.
+            pub rate: f64,
+            /// Latency from sampling to delivery, s.
+            pub latency: f64,
+            /// Whether the sensor reports at all.
+            pub enabled: bool,
+            $($(#[$fdoc])* pub $field: Channel,)*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                $name { rate: $rate, latency: $lat, enabled: true, $($field: $default,)* }
+            }
+        }
+    };
+}
+
+sensor_section!(
+    /// `[sensors.hull_pressure]`: absolute pressure at the CG (Pa).
+    HullPressureSensor {
+        /// Pressure channel, Pa.
+        pressure: Channel::new(50.0, 1.0),
+    } rate 20.0, latency 0.005
+);
+
+sensor_section!(
+    /// `[sensors.attitude]`: inclinometer / IMU. Angles in degrees, rates in deg/s, heave
+    /// acceleration in m/s2.
+    AttitudeSensor {
+        /// Pitch channel, deg.
+        pitch: Channel::new(0.05, 0.01),
+        /// Roll channel, deg.
+        roll: Channel::new(0.05, 0.01),
+        /// Pitch rate channel, deg/s.
+        pitch_rate: Channel::new(0.1, 0.01),
+        /// Heave acceleration channel, m/s2.
+        heave_accel: Channel::new(0.02, 0.001),
+    } rate 50.0, latency 0.002
+);
+
+sensor_section!(
+    /// `[sensors.bag_status]`: bag gas pressure (Pa) and fill fraction (0 to 1).
+    BagStatusSensor {
+        /// Bag pressure channel, Pa.
+        pressure: Channel::new(100.0, 1.0),
+        /// Fill fraction channel.
+        fill_fraction: Channel::new(0.001, 0.0001),
+    } rate 10.0, latency 0.01
+);
+
+sensor_section!(
+    /// `[sensors.gas_line]`: flow meters (Nm3/s) and supply gauge (Nm3). Flow noise is relative
+    /// (a fraction of the reading).
+    GasLineSensor {
+        /// Relative noise of each flow meter, fraction of reading.
+        flow: Channel::new(0.01, 0.0),
+        /// Supply gauge channel, Nm3.
+        supply: Channel::new(0.05, 0.01),
+    } rate 10.0, latency 0.01
+);
+
+sensor_section!(
+    /// `[sensors.water_temperature]`: deg C.
+    WaterTemperatureSensor {
+        /// Temperature channel, deg C.
+        temperature: Channel::new(0.05, 0.01),
+    } rate 1.0, latency 0.1
+);
+
+/// The `[sensors]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensors {
+    /// Hull pressure transducer.
+    pub hull_pressure: HullPressureSensor,
+    /// Inclinometer / IMU.
+    pub attitude: AttitudeSensor,
+    /// Bag pressure.
+    pub bag_status: BagStatusSensor,
+    /// Gas line.
+    pub gas_line: GasLineSensor,
+    /// Water temperature.
+    pub water_temperature: WaterTemperatureSensor,
+}
+
+/// Which controller closes the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// The paper's sliding-mode depth controller (MODEL.md section 5).
+    #[default]
+    SlidingMode,
+    /// A flow schedule played open loop.
+    OpenLoop,
+}
+
+/// The `[controller]` section. The sliding-mode keys are MODEL.md section 5; `schedule` is the
+/// open-loop flow schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Which controller runs.
+    pub kind: ControllerKind,
+    /// Control rate, Hz.
+    pub rate: f64,
+    /// Heave pole, 1/s.
+    pub p_heave: f64,
+    /// Depth pole, 1/s.
+    pub p_depth: f64,
+    /// Switching gain eta.
+    pub eta: f64,
+    /// Boundary layer width phi_b.
+    pub phi_b: f64,
+    /// Ascent speed of the depth reference, m/s.
+    pub v_ascent: f64,
+    /// The design is recomputed when the depth has changed by this much since the last one, m.
+    pub redesign_depth_step: f64,
+    /// Breakout detection: upward heave acceleration threshold, m/s2.
+    pub breakout_accel_threshold: f64,
+    /// Breakout detection: consecutive IMU samples beyond the threshold.
+    pub breakout_accel_samples: u32,
+    /// Breakout detection: rise above the resting depth, m.
+    pub breakout_rise: f64,
+    /// Open-loop schedule: piecewise-constant set-points from each entry's time on.
+    pub schedule: Vec<ScheduleStep>,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            kind: ControllerKind::SlidingMode,
+            rate: 50.0,
+            p_heave: -0.1,
+            p_depth: -0.2,
+            eta: 0.5,
+            phi_b: 0.2,
+            v_ascent: 0.05,
+            redesign_depth_step: 0.25,
+            breakout_accel_threshold: 0.08,
+            breakout_accel_samples: 2,
+            breakout_rise: 0.15,
+            schedule: Vec::new(),
+        }
+    }
+}
+
+/// One step of an open-loop schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleStep {
+    /// From this time on, s.
+    pub t: f64,
+    /// Fill set-point, Nm3/s.
+    #[serde(default)]
+    pub fill: f64,
+    /// Dump set-point, Nm3/s.
+    #[serde(default)]
+    pub dump: f64,
+}
+
+/// A refused scenario file.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, or a key is unknown or of the wrong type.
+    #[error("{file}: {key}: {reason}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// The dotted key path, or `(document)` for syntax errors.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// A value is of the right type but physically impossible.
+    #[error("{file}: {key}: {reason}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// The dotted key path.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl ConfigError {
+    /// The key the error is about.
+    pub fn key(&self) -> &str {
+        match self {
+            ConfigError::Io { .. } => "",
+            ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => key,
+        }
+    }
+}
+
+impl ScenarioFile {
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<ScenarioFile, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates scenario text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &Path) -> Result<ScenarioFile, ConfigError> {
+        let de = toml::de::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
+            file: origin.to_owned(),
+            key: "(document)".into(),
+            reason: with_line(text, e.span(), e.message()),
+        })?;
+        let file: ScenarioFile = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let inner = e.into_inner();
+            ConfigError::Parse {
+                file: origin.to_owned(),
+                key: if key == "." { "(document)".into() } else { key },
+                reason: with_line(text, inner.span(), inner.message()),
+            }
+        })?;
+        file.validate()
+            .map_err(|(key, reason)| ConfigError::Invalid {
+                file: origin.to_owned(),
+                key,
+                reason,
+            })?;
+        Ok(file)
+    }
+
+    /// Checks that every value is physically possible; on failure gives the key and the reason.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let mut c = Checks::default();
+        let s = &self.scenario;
+        c.positive("scenario.seabed_depth", s.seabed_depth);
+        c.finite("scenario.initial_pitch_deg", s.initial_pitch_deg);
+        c.range(
+            "scenario.initial_pitch_deg",
+            s.initial_pitch_deg,
+            -45.0,
+            45.0,
+        );
+        c.non_negative("scenario.initial_flow", s.initial_flow);
+        c.non_negative("scenario.target_depth", s.target_depth);
+        c.positive("scenario.duration", s.duration);
+        c.non_negative("scenario.breakout_time", s.breakout_time);
+        c.non_negative("scenario.k_p", s.k_p);
+        c.range("scenario.plant_step", s.plant_step, 1e-5, 0.1);
+        if s.target_depth >= s.seabed_depth {
+            c.fail(
+                "scenario.target_depth",
+                format!(
+                    "{} m is not above the seabed at {} m",
+                    s.target_depth, s.seabed_depth
+                ),
+            );
+        }
+
+        let v = &self.vessel;
+        c.positive("vessel.mass", v.mass);
+        c.positive("vessel.length", v.length);
+        c.positive("vessel.beam", v.beam);
+        c.positive("vessel.inertia_yy", v.inertia_yy);
+        c.positive("vessel.displacement", v.displacement);
+        c.finite("vessel.z_wdot", v.z_wdot);
+        c.finite("vessel.z_qdot", v.z_qdot);
+        c.finite("vessel.m_wdot", v.m_wdot);
+        c.finite("vessel.m_qdot", v.m_qdot);
+        c.non_negative("vessel.drag_coefficient", v.drag_coefficient);
+        if let Some(a) = v.drag_area {
+            c.positive("vessel.drag_area", a);
+        }
+        c.non_positive("vessel.heave_damping", v.heave_damping);
+        c.non_positive("vessel.pitch_damping", v.pitch_damping);
+        c.finite("vessel.buoyancy_depth_gradient", v.buoyancy_depth_gradient);
+        for (k, x) in [
+            ("vessel.x_g", v.x_g),
+            ("vessel.z_g", v.z_g),
+            ("vessel.x_b", v.x_b),
+            ("vessel.z_b", v.z_b),
+        ] {
+            c.finite(k, x);
+        }
+        c.positive("vessel.bags.capacity", v.bags.capacity);
+        c.finite("vessel.bags.x_lift", v.bags.x_lift);
+        c.finite("vessel.bags.z_lift", v.bags.z_lift);
+        c.non_negative("vessel.gas.fill_max", v.gas.fill_max);
+        c.non_negative("vessel.gas.dump_max", v.gas.dump_max);
+        c.positive("vessel.gas.valve_time_constant", v.gas.valve_time_constant);
+        c.non_negative("vessel.gas.supply", v.gas.supply);
+
+        let e = &self.environment;
+        c.positive("environment.water_density", e.water_density);
+        c.non_negative("environment.gas_density", e.gas_density);
+        c.positive("environment.gravity", e.gravity);
+        c.positive("environment.atmospheric_pressure", e.atmospheric_pressure);
+        c.range(
+            "environment.water_temperature",
+            e.water_temperature,
+            -5.0,
+            40.0,
+        );
+        c.finite("environment.breach_depth", e.breach_depth);
+        c.positive("environment.purge_time_constant", e.purge_time_constant);
+        if e.gas_density >= e.water_density {
+            c.fail(
+                "environment.gas_density",
+                "gas must be lighter than water".into(),
+            );
+        }
+        if e.breach_depth >= s.target_depth {
+            c.fail(
+                "environment.breach_depth",
+                format!(
+                    "{} m is not above the target depth {} m",
+                    e.breach_depth, s.target_depth
+                ),
+            );
+        }
+
+        let sn = &self.sensors;
+        for (k, rate, lat) in [
+            (
+                "sensors.hull_pressure",
+                sn.hull_pressure.rate,
+                sn.hull_pressure.latency,
+            ),
+            ("sensors.attitude", sn.attitude.rate, sn.attitude.latency),
+            (
+                "sensors.bag_status",
+                sn.bag_status.rate,
+                sn.bag_status.latency,
+            ),
+            ("sensors.gas_line", sn.gas_line.rate, sn.gas_line.latency),
+            (
+                "sensors.water_temperature",
+                sn.water_temperature.rate,
+                sn.water_temperature.latency,
+            ),
+        ] {
+            c.range(&format!("{k}.rate"), rate, 0.01, 10_000.0);
+            c.range(&format!("{k}.latency"), lat, 0.0, 10.0);
+        }
+        let channels = [
+            ("sensors.hull_pressure.pressure", sn.hull_pressure.pressure),
+            ("sensors.attitude.pitch", sn.attitude.pitch),
+            ("sensors.attitude.roll", sn.attitude.roll),
+            ("sensors.attitude.pitch_rate", sn.attitude.pitch_rate),
+            ("sensors.attitude.heave_accel", sn.attitude.heave_accel),
+            ("sensors.bag_status.pressure", sn.bag_status.pressure),
+            (
+                "sensors.bag_status.fill_fraction",
+                sn.bag_status.fill_fraction,
+            ),
+            ("sensors.gas_line.flow", sn.gas_line.flow),
+            ("sensors.gas_line.supply", sn.gas_line.supply),
+            (
+                "sensors.water_temperature.temperature",
+                sn.water_temperature.temperature,
+            ),
+        ];
+        for (k, ch) in channels {
+            c.non_negative(&format!("{k}.noise"), ch.noise);
+            c.finite(&format!("{k}.bias"), ch.bias);
+            c.non_negative(&format!("{k}.resolution"), ch.resolution);
+        }
+
+        let ct = &self.controller;
+        c.range("controller.rate", ct.rate, 0.1, 10_000.0);
+        c.negative("controller.p_heave", ct.p_heave);
+        c.negative("controller.p_depth", ct.p_depth);
+        if ct.p_heave == ct.p_depth {
+            c.fail(
+                "controller.p_depth",
+                "must differ from p_heave (Ackermann needs distinct real poles)".into(),
+            );
+        }
+        c.non_negative("controller.eta", ct.eta);
+        c.positive("controller.phi_b", ct.phi_b);
+        c.positive("controller.v_ascent", ct.v_ascent);
+        c.positive("controller.redesign_depth_step", ct.redesign_depth_step);
+        c.positive(
+            "controller.breakout_accel_threshold",
+            ct.breakout_accel_threshold,
+        );
+        if ct.breakout_accel_samples == 0 {
+            c.fail(
+                "controller.breakout_accel_samples",
+                "must be at least 1".into(),
+            );
+        }
+        c.positive("controller.breakout_rise", ct.breakout_rise);
+        let mut last = f64::NEG_INFINITY;
+        for (i, st) in ct.schedule.iter().enumerate() {
+            let k = format!("controller.schedule[{i}]");
+            c.non_negative(&format!("{k}.t"), st.t);
+            c.non_negative(&format!("{k}.fill"), st.fill);
+            c.non_negative(&format!("{k}.dump"), st.dump);
+            if st.t <= last {
+                c.fail(&format!("{k}.t"), "schedule times must increase".into());
+            }
+            last = st.t;
+        }
+        if ct.kind == ControllerKind::OpenLoop && ct.schedule.is_empty() {
+            c.fail(
+                "controller.schedule",
+                "an open-loop controller needs at least one step".into(),
+            );
+        }
+
+        if c.first.is_none() {
+            self.check_bag_capacity(&mut c);
+        }
+        c.first.map_or(Ok(()), Err)
+    }
+
+    /// The bags must be able to hold the vessel neutral at the seabed, or it can never rise.
+    fn check_bag_capacity(&self, c: &mut Checks) {
+        let m = crate::model::Model::new(self);
+        let neutral = m.neutral_volume(self.scenario.seabed_depth);
+        if !(neutral > 0.0) {
+            c.fail(
+                "vessel.displacement",
+                format!(
+                    "the structure floats by itself (submerged weight {:.0} N); nothing to raise",
+                    m.submerged_weight(self.scenario.seabed_depth)
+                ),
+            );
+        } else if self.vessel.bags.capacity <= neutral {
+            c.fail(
+                "vessel.bags.capacity",
+                format!(
+                    "{} m3 is below the neutral gas volume {:.3} m3 at the seabed",
+                    self.vessel.bags.capacity, neutral
+                ),
+            );
+        }
+    }
+}
+
+/// The message on one line, prefixed by the line it points at when the parser gave a span.
+fn with_line(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> String {
+    let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
+    match span {
+        Some(r) if r.start <= text.len() => {
+            let line = text[..r.start].bytes().filter(|&b| b == b'\n').count() + 1;
+            format!("line {line}: {message}")
+        }
+        _ => message,
+    }
+}
+
+#[derive(Default)]
+struct Checks {
+    first: Option<(String, String)>,
+}
+
+impl Checks {
+    fn fail(&mut self, key: &str, reason: String) {
+        if self.first.is_none() {
+            self.first = Some((key.to_owned(), reason));
+        }
+    }
+    fn finite(&mut self, key: &str, x: f64) {
+        if !x.is_finite() {
+            self.fail(key, format!("must be a finite number (got {x})"));
+        }
+    }
+    fn positive(&mut self, key: &str, x: f64) {
+        if !(x.is_finite() && x > 0.0) {
+            self.fail(key, format!("must be positive (got {x})"));
+        }
+    }
+    fn negative(&mut self, key: &str, x: f64) {
+        if !(x.is_finite() && x < 0.0) {
+            self.fail(key, format!("must be negative (got {x})"));
+        }
+    }
+    fn non_negative(&mut self, key: &str, x: f64) {
+        if !(x.is_finite() && x >= 0.0) {
+            self.fail(key, format!("must not be negative (got {x})"));
+        }
+    }
+    fn non_positive(&mut self, key: &str, x: f64) {
+        if !(x.is_finite() && x <= 0.0) {
+            self.fail(
+                key,
+                format!("must not be positive (got {x}); damping opposes motion"),
+            );
+        }
+    }
+    fn range(&mut self, key: &str, x: f64, lo: f64, hi: f64) {
+        if !(x.is_finite() && x >= lo && x <= hi) {
+            self.fail(key, format!("must be between {lo} and {hi} (got {x})"));
+        }
+    }
+}

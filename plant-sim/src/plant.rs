@@ -1,0 +1,457 @@
+//! The plant as a deterministic state machine: [`Plant::step`] advances the physics by one fixed
+//! step, handles the discrete events explicitly and returns what the sensors delivered.
+//!
+//! The plant has no clock of its own and does no I/O: whoever drives it (the in-process loop of
+//! `bench sim`, a real-time loop, a lockstep loop over CAN) decides when each step happens. Its
+//! time is the number of steps taken times the step length, in whole nanoseconds.
+
+use protocols::sensor::Reading;
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{BreakoutMode, ScenarioFile};
+use crate::model::{Forces, Model, NX, StateVector, StepInputs, ix};
+use crate::sensors::{Measurand, SensorSuite};
+
+/// What the plant is given for one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantInputs {
+    /// The controller's latest valve command (held until the next one).
+    pub valve: ValveCommand,
+    /// External heave force, N, positive down (a fault or a test's push).
+    pub external_heave: f64,
+    /// External pitch moment, N m, positive bow up.
+    pub external_pitch: f64,
+}
+
+/// A discrete event of the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EventKind {
+    /// The vessel left the seabed; `lift_ratio` is B_a / G at that instant.
+    Breakout {
+        /// Gas lift over submerged weight at release.
+        lift_ratio: f64,
+        /// Whether suction still held it (the first release) or it rested freely.
+        suction: bool,
+    },
+    /// The vessel came down on the seabed again and settled.
+    Landed {
+        /// Heave speed at touchdown, m/s.
+        speed: f64,
+    },
+    /// The relief valves began to spill.
+    ReliefOpened,
+    /// The relief valves closed.
+    ReliefClosed,
+    /// The gas supply is spent; the fill line gives nothing more.
+    SupplyExhausted,
+    /// The vessel reached the surface: the bags purge and it sinks back. The run has failed.
+    Breached,
+}
+
+/// An event with the time it happened.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// When.
+    pub time: SimTime,
+    /// What.
+    #[serde(flatten)]
+    pub kind: EventKind,
+}
+
+/// The whole true state, derived quantities included: what the bench logs as ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// Time of the state.
+    pub time: SimTime,
+    /// Depth of the CG, m.
+    pub depth: f64,
+    /// Heave velocity, m/s, positive down.
+    pub heave_velocity: f64,
+    /// Ascent speed (minus the heave velocity), m/s.
+    pub ascent_speed: f64,
+    /// Heave acceleration, m/s2, positive down.
+    pub heave_accel: f64,
+    /// Pitch, rad.
+    pub pitch: f64,
+    /// Pitch rate, rad/s.
+    pub pitch_rate: f64,
+    /// Gas in the bags, free-gas Nm3.
+    pub gas_free: f64,
+    /// Gas volume at depth, m3.
+    pub gas_volume: f64,
+    /// Neutral gas volume at this depth, m3.
+    pub neutral_volume: f64,
+    /// Bag gas pressure, Pa.
+    pub bag_pressure: f64,
+    /// Gas lift, N.
+    pub lift: f64,
+    /// Submerged weight, N.
+    pub submerged_weight: f64,
+    /// Actual fill flow, Nm3/s.
+    pub fill_flow: f64,
+    /// Actual dump flow, Nm3/s.
+    pub dump_flow: f64,
+    /// Supply left, Nm3.
+    pub supply_left: f64,
+    /// Gas drawn from the supply so far, Nm3.
+    pub gas_filled: f64,
+    /// Gas spilled by the relief valves so far, Nm3.
+    pub gas_spilled: f64,
+    /// Held on the seabed.
+    pub on_seabed: bool,
+    /// Relief valves spilling.
+    pub relief_open: bool,
+    /// Has breached the surface.
+    pub breached: bool,
+}
+
+/// What one step produced.
+#[derive(Debug)]
+pub struct StepOutput<'a> {
+    /// Time at the end of the step.
+    pub time: SimTime,
+    /// The state vector at the end of the step (see [`crate::model::ix`]).
+    pub state: &'a StateVector,
+    /// Readings whose latency elapsed during this step, in sensor order.
+    pub readings: &'a [Reading],
+    /// Events during this step, in time order.
+    pub events: &'a [Event],
+}
+
+/// The pontoon, its bags, valves and sensors.
+pub struct Plant {
+    model: Model,
+    mode: BreakoutMode,
+    k_p: f64,
+    breakout_time: SimTime,
+    seabed: f64,
+    theta0: f64,
+    breach_depth: f64,
+    water_temperature: f64,
+    step_ns: u64,
+    h: f64,
+    steps: u64,
+    x: StateVector,
+    held: bool,
+    suction: bool,
+    breached: bool,
+    relief_open: bool,
+    supply_empty: bool,
+    supply0: f64,
+    spilled: f64,
+    inputs: PlantInputs,
+    sensors: SensorSuite,
+    readings: Vec<Reading>,
+    events: Vec<Event>,
+}
+
+impl Plant {
+    /// A plant at rest on the seabed with empty bags, as the scenario describes.
+    pub fn new(file: &ScenarioFile) -> Plant {
+        let s = &file.scenario;
+        let step_ns = ((s.plant_step * 1e9).round() as u64).max(1);
+        let mut x = [0.0; NX];
+        x[ix::Z] = s.seabed_depth;
+        x[ix::THETA] = s.initial_pitch_deg.to_radians();
+        x[ix::SUPPLY] = file.vessel.gas.supply;
+        Plant {
+            model: Model::new(file),
+            mode: s.breakout_mode,
+            k_p: s.k_p,
+            breakout_time: SimTime::from_secs_f64(s.breakout_time),
+            seabed: s.seabed_depth,
+            theta0: s.initial_pitch_deg.to_radians(),
+            breach_depth: file.environment.breach_depth,
+            water_temperature: file.environment.water_temperature,
+            step_ns,
+            h: step_ns as f64 * 1e-9,
+            steps: 0,
+            x,
+            held: true,
+            suction: true,
+            breached: false,
+            relief_open: false,
+            supply_empty: file.vessel.gas.supply <= 0.0,
+            supply0: file.vessel.gas.supply,
+            spilled: 0.0,
+            inputs: PlantInputs::default(),
+            sensors: SensorSuite::new(&file.sensors, s.seed),
+            readings: Vec::with_capacity(8),
+            events: Vec::with_capacity(4),
+        }
+    }
+
+    /// The model constants.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Time now.
+    pub fn time(&self) -> SimTime {
+        SimTime::from_nanos(self.steps * self.step_ns)
+    }
+
+    /// The integration step, ns.
+    pub fn step_nanos(&self) -> u64 {
+        self.step_ns
+    }
+
+    /// The state vector now.
+    pub fn state(&self) -> &StateVector {
+        &self.x
+    }
+
+    /// Whether the vessel rests on the seabed.
+    pub fn on_seabed(&self) -> bool {
+        self.held
+    }
+
+    /// Whether the vessel has breached the surface.
+    pub fn breached(&self) -> bool {
+        self.breached
+    }
+
+    /// Replaces the state (for tests and what-if starts from a given condition). The vessel is
+    /// then free of the seabed unless `held`.
+    pub fn set_state(&mut self, x: StateVector, held: bool) {
+        self.x = x;
+        self.held = held;
+        self.suction = held && self.suction;
+    }
+
+    fn step_inputs(&self, held: bool) -> StepInputs {
+        let clamp = |v: f64, max: f64| if v.is_nan() { 0.0 } else { v.clamp(0.0, max) };
+        StepInputs {
+            fill_cmd: clamp(self.inputs.valve.fill, self.model.fill_max),
+            dump_cmd: clamp(self.inputs.valve.dump, self.model.dump_max),
+            held,
+            purging: self.breached,
+            ext_heave: self.inputs.external_heave,
+            ext_pitch: self.inputs.external_pitch,
+        }
+    }
+
+    /// Whether a held vessel is released at time `t` in state `x`.
+    fn releases(&self, t: SimTime, x: &StateVector) -> bool {
+        let f = self.model.forces(x);
+        if !self.suction {
+            return f.lift > f.submerged_weight;
+        }
+        match self.mode {
+            BreakoutMode::Force => f.lift >= (1.0 + self.k_p) * f.submerged_weight,
+            BreakoutMode::Time => t >= self.breakout_time && f.lift > f.submerged_weight,
+        }
+    }
+
+    /// Advances the plant by one step with `inputs` held over it.
+    pub fn step(&mut self, inputs: &PlantInputs) -> StepOutput<'_> {
+        self.inputs = *inputs;
+        self.readings.clear();
+        self.events.clear();
+        let t0 = self.time();
+        let t1 = t0.plus_nanos(self.step_ns);
+        let h = self.h;
+
+        if self.held {
+            let u = self.step_inputs(true);
+            let end = self.model.rk4(&self.x, &u, h);
+            if self.releases(t1, &end) {
+                // Find the release instant inside the step by bisection on the step fraction,
+                // then integrate the rest of the step free.
+                let (mut lo, mut hi) = (0u64, self.step_ns);
+                if self.releases(t0, &self.x) {
+                    hi = 0;
+                }
+                while hi - lo > 1 {
+                    let mid = lo + (hi - lo) / 2;
+                    let xm = self.model.rk4(&self.x, &u, mid as f64 * 1e-9);
+                    if self.releases(t0.plus_nanos(mid), &xm) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                let at = hi as f64 * 1e-9;
+                let xr = if hi == 0 {
+                    self.x
+                } else {
+                    self.model.rk4(&self.x, &u, at)
+                };
+                let f = self.model.forces(&xr);
+                self.events.push(Event {
+                    time: t0.plus_nanos(hi),
+                    kind: EventKind::Breakout {
+                        lift_ratio: f.lift / f.submerged_weight,
+                        suction: self.suction,
+                    },
+                });
+                self.held = false;
+                self.suction = false;
+                let rest = h - at;
+                self.x = if rest > 0.0 {
+                    self.model.rk4(&xr, &self.step_inputs(false), rest)
+                } else {
+                    xr
+                };
+            } else {
+                self.x = end;
+            }
+        } else {
+            let u = self.step_inputs(false);
+            self.x = self.model.rk4(&self.x, &u, h);
+            if self.x[ix::Z] >= self.seabed && self.x[ix::W] > 0.0 {
+                let speed = self.x[ix::W];
+                self.x[ix::Z] = self.seabed;
+                self.x[ix::W] = 0.0;
+                self.x[ix::Q] = 0.0;
+                self.x[ix::THETA] = self.theta0;
+                self.held = true;
+                self.events.push(Event {
+                    time: t1,
+                    kind: EventKind::Landed { speed },
+                });
+            }
+            if !self.breached && self.x[ix::Z] <= self.breach_depth {
+                self.breached = true;
+                self.events.push(Event {
+                    time: t1,
+                    kind: EventKind::Breached,
+                });
+            }
+        }
+        self.steps += 1;
+        self.after_step(t1);
+
+        if self.sensors.due(t1) {
+            let m = self.measurand();
+            self.sensors.sample(t1, &m);
+        }
+        self.sensors.deliver(t1, &mut self.readings);
+        StepOutput {
+            time: t1,
+            state: &self.x,
+            readings: &self.readings,
+            events: &self.events,
+        }
+    }
+
+    /// Limits that hold between steps: no negative gas or flow, the relief valves' spill.
+    fn after_step(&mut self, t: SimTime) {
+        let u = self.step_inputs(self.held);
+        let x = &mut self.x;
+        // Purged bags empty exponentially; below a nanolitre they are empty.
+        if x[ix::N] < 1e-12 {
+            x[ix::N] = 0.0;
+        }
+        // A valve's lag decays toward its set-point for ever; once within 1e-12 Nm3/s it is
+        // there (and the flow never decays into subnormal floats, which are 100 times slower).
+        for (i, cmd) in [(ix::FILL, u.fill_cmd), (ix::DUMP, u.dump_cmd)] {
+            if (x[i] - cmd).abs() < 1e-12 {
+                x[i] = cmd;
+            }
+            x[i] = x[i].max(0.0);
+        }
+        if x[ix::SUPPLY] <= 0.0 {
+            x[ix::SUPPLY] = 0.0;
+            if !self.supply_empty {
+                self.supply_empty = true;
+                self.events.push(Event {
+                    time: t,
+                    kind: EventKind::SupplyExhausted,
+                });
+            }
+        }
+        let cap = self.model.capacity_free_gas(x[ix::Z]);
+        let open = x[ix::N] > cap;
+        if open {
+            self.spilled += x[ix::N] - cap;
+            x[ix::N] = cap;
+        }
+        if open != self.relief_open {
+            self.relief_open = open;
+            let kind = if open {
+                EventKind::ReliefOpened
+            } else {
+                EventKind::ReliefClosed
+            };
+            self.events.push(Event { time: t, kind });
+        }
+    }
+
+    /// Heave acceleration now, m/s2 (zero while held).
+    fn heave_accel(&self) -> f64 {
+        if self.held {
+            0.0
+        } else {
+            self.model.derivative(&self.x, &self.step_inputs(false))[ix::W]
+        }
+    }
+
+    fn measurand(&self) -> Measurand {
+        let f = self.model.forces(&self.x);
+        Measurand {
+            hull_pressure: self.model.p_atm
+                + self.model.rho * self.model.g * self.x[ix::Z].max(0.0),
+            pitch: self.x[ix::THETA],
+            pitch_rate: self.x[ix::Q],
+            heave_accel: self.heave_accel(),
+            bag_pressure: f.bag_pressure,
+            fill_fraction: f.gas_volume / self.model.v_cap,
+            relief_open: self.relief_open,
+            fill_flow: if self.supply_empty {
+                0.0
+            } else {
+                self.x[ix::FILL]
+            },
+            dump_flow: if self.x[ix::N] > 0.0 {
+                self.x[ix::DUMP]
+            } else {
+                0.0
+            },
+            supply_left: self.x[ix::SUPPLY],
+            water_temperature: self.water_temperature,
+        }
+    }
+
+    /// Forces at the current state.
+    pub fn forces(&self) -> Forces {
+        self.model.forces(&self.x)
+    }
+
+    /// The whole true state now, with derived quantities.
+    pub fn truth(&self) -> Truth {
+        let x = &self.x;
+        let f = self.model.forces(x);
+        Truth {
+            time: self.time(),
+            depth: x[ix::Z],
+            heave_velocity: x[ix::W],
+            ascent_speed: -x[ix::W],
+            heave_accel: self.heave_accel(),
+            pitch: x[ix::THETA],
+            pitch_rate: x[ix::Q],
+            gas_free: x[ix::N],
+            gas_volume: f.gas_volume,
+            neutral_volume: self.model.neutral_volume(x[ix::Z]),
+            bag_pressure: f.bag_pressure,
+            lift: f.lift,
+            submerged_weight: f.submerged_weight,
+            fill_flow: x[ix::FILL],
+            dump_flow: x[ix::DUMP],
+            supply_left: x[ix::SUPPLY],
+            gas_filled: self.supply0 - x[ix::SUPPLY],
+            gas_spilled: self.spilled,
+            on_seabed: self.held,
+            relief_open: self.relief_open,
+            breached: self.breached,
+        }
+    }
+
+    /// The earliest time after which a sensor samples or delivers.
+    pub fn next_sensor_event(&self) -> Option<SimTime> {
+        self.sensors.next_event()
+    }
+}
