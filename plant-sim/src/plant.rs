@@ -8,6 +8,7 @@
 use protocols::sensor::Reading;
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BreakoutMode, ScenarioFile};
@@ -26,7 +27,7 @@ pub struct PlantInputs {
 }
 
 /// A discrete event of the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum EventKind {
     /// The vessel left the seabed; `lift_ratio` is B_a / G at that instant.
@@ -52,7 +53,7 @@ pub enum EventKind {
 }
 
 /// An event with the time it happened.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 pub struct Event {
     /// When.
     pub time: SimTime,
@@ -62,7 +63,7 @@ pub struct Event {
 }
 
 /// The whole true state, derived quantities included: what the bench logs as ground truth.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 pub struct Truth {
     /// Time of the state.
     pub time: SimTime,

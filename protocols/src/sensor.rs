@@ -3,12 +3,13 @@
 //! Each reading carries the time it was *sampled*; the transport (in process, CAN or serial)
 //! decides when it arrives. Values are in SI units; angles in radians.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::time::SimTime;
 
 /// One timestamped sensor reading.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 pub struct Reading {
     /// When the sensor sampled the value.
     pub sampled_at: SimTime,
@@ -17,7 +18,7 @@ pub struct Reading {
 }
 
 /// What a sensor measured.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 #[serde(tag = "sensor", rename_all = "snake_case")]
 pub enum Measurement {
     /// Hull pressure transducer: absolute water pressure at the centre of gravity.
@@ -62,7 +63,7 @@ pub enum Measurement {
 }
 
 /// The sensors of the vessel, as an index for per-sensor configuration and statistics.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, JsonSchema, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorId {
     /// Hull pressure transducer.

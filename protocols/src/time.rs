@@ -3,11 +3,12 @@
 //! Integer time keeps sensor schedules exact (a 20 Hz sensor samples every 50 000 000 ns, never
 //! drifting by round-off) and makes runs bit-for-bit repeatable.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Time since the start of a run, in nanoseconds.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize,
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, JsonSchema, Serialize, Deserialize,
 )]
 #[serde(transparent)]
 pub struct SimTime(pub u64);

@@ -1,12 +1,13 @@
 //! The actuator message: the controller's valve set-points.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Fill and dump flow set-points, in normal cubic metres of free gas per second (Nm3/s).
 ///
 /// Both are non-negative; the plant clamps each to its valve's range, so a command is never
 /// rejected, only limited.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, JsonSchema, Serialize, Deserialize)]
 pub struct ValveCommand {
     /// Fill valve set-point (gas supply into the bags), Nm3/s.
     pub fill: f64,

@@ -12,10 +12,11 @@ pub mod sliding_mode;
 use protocols::sensor::Reading;
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The controller's phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Filling at the scenario's initial flow until breakout is detected.
@@ -29,7 +30,7 @@ pub enum Phase {
 }
 
 /// How breakout was detected.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Detector {
     /// Upward heave acceleration beyond the threshold for consecutive IMU samples.
@@ -39,7 +40,7 @@ pub enum Detector {
 }
 
 /// Something the controller decided, for the log and the report.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum ControllerEvent {
     /// Breakout seen in the sensor readings.
@@ -67,7 +68,7 @@ pub enum ControllerEvent {
 }
 
 /// The controller's estimate of the state, from its sensors.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, JsonSchema, Serialize, Deserialize)]
 pub struct Estimate {
     /// Depth, m.
     pub depth: f64,
@@ -84,7 +85,7 @@ pub struct Estimate {
 }
 
 /// What the controller did at one control tick.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
 pub struct ControlOutput {
     /// Tick time.
     pub time: SimTime,
