@@ -24,6 +24,9 @@
 //!   first, last, smallest and largest sample of each pixel column, so peaks
 //!   survive and an SVG stays small whatever the number of samples.
 
+use std::collections::HashSet;
+use std::fmt::Write as _;
+
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
@@ -599,6 +602,238 @@ fn quietest_corner(
     best.map_or(SeriesLabelPosition::UpperRight, |(position, _)| position)
 }
 
+/// Escape text for use in HTML element content and in quoted attributes.
+pub fn escape_html(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            other => out.push(other),
+        }
+    }
+    out
+}
+
+/// A value usable as an HTML `id`: letters, digits, `-` and `_` kept, every
+/// other character replaced by `-`.
+fn html_id(s: &str) -> String {
+    s.trim()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect()
+}
+
+/// Give every anchor a distinct id, falling back to `fallback` when the
+/// requested one is empty.
+fn unique_id(used: &mut HashSet<String>, wanted: &str, fallback: String) -> String {
+    let base = match html_id(wanted) {
+        id if id.is_empty() => fallback,
+        id => id,
+    };
+    let mut id = base.clone();
+    let mut n = 2;
+    while !used.insert(id.clone()) {
+        id = format!("{base}-{n}");
+        n += 1;
+    }
+    id
+}
+
+/// The markup to inline for a figure's SVG text.
+///
+/// SVG text (as made by [`render_svg`]) is inlined as it is, minus any XML
+/// declaration or doctype, which have no place inside an HTML page. Any
+/// other text (for instance an error message passed instead of a figure)
+/// is shown escaped, and empty text says the figure was not rendered.
+fn figure_body(svg: &str) -> String {
+    let mut body = svg.trim_start();
+    loop {
+        let prolog = body.starts_with("<?xml") || body.starts_with("<!DOCTYPE");
+        match (prolog, body.find('>')) {
+            (true, Some(end)) => body = body[end + 1..].trim_start(),
+            _ => break,
+        }
+    }
+    let body = body.trim_end();
+    if body.starts_with("<svg") {
+        body.to_owned()
+    } else if body.is_empty() {
+        "<p class=\"missing\">(figure not rendered)</p>".to_owned()
+    } else {
+        format!("<pre class=\"missing\">{}</pre>", escape_html(body))
+    }
+}
+
+fn looks_numeric(cell: &str) -> bool {
+    let cell = cell.trim();
+    !cell.is_empty() && cell.parse::<f64>().is_ok()
+}
+
+const CSS: &str = "
+body { margin: 0; background: #f4f5f7; color: #1d2329;
+  font: 16px/1.5 system-ui, -apple-system, 'Segoe UI', Roboto, 'Helvetica Neue', Arial, sans-serif; }
+main { max-width: 1040px; margin: 0 auto; padding: 24px 28px 64px; background: #fff;
+  box-shadow: 0 0 0 1px #e1e4e8; min-height: 100vh; box-sizing: border-box; }
+h1 { font-size: 1.8em; margin: 0.4em 0 0.6em; border-bottom: 2px solid #1d2329; padding-bottom: 0.2em; }
+h2 { font-size: 1.3em; margin: 1.8em 0 0.6em; border-bottom: 1px solid #d0d4d9; padding-bottom: 0.15em; }
+p { margin: 0.5em 0; }
+nav ul { margin: 0.3em 0; padding-left: 1.4em; }
+a { color: #0b5cab; text-decoration: none; }
+a:hover { text-decoration: underline; }
+figure { margin: 1.4em 0; padding: 0; }
+figure svg { display: block; max-width: 100%; height: auto; margin: 0 auto; border: 1px solid #e1e4e8; }
+figcaption { margin-top: 0.4em; font-size: 0.95em; color: #444; text-align: center; }
+.missing { padding: 1em; background: #fff4f4; border: 1px solid #e6b8b8; color: #7a1f1f;
+  white-space: pre-wrap; font-size: 0.9em; }
+.table-block { margin: 1.4em 0; overflow-x: auto; }
+table { border-collapse: collapse; font-size: 0.92em; min-width: 50%; }
+caption { caption-side: top; text-align: left; font-weight: 600; padding: 0 0 0.4em; }
+th, td { padding: 0.35em 0.8em; border-bottom: 1px solid #dde1e5; text-align: left; vertical-align: top; }
+thead th { border-bottom: 2px solid #1d2329; background: #f7f8fa; }
+tbody tr:nth-child(even) { background: #fafbfc; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+ul.notes { margin: 0.5em 0 0; padding-left: 1.2em; font-size: 0.88em; color: #50575e; }
+";
+
+/// Render one self-contained HTML page: title, introduction paragraphs,
+/// figures (their SVG text inlined, captioned with the figure title) and
+/// tables. Every caller string is HTML-escaped except the SVG text, which
+/// is inlined as markup (see the module notes); the page loads nothing
+/// from outside.
+pub fn render_html(
+    title: &str,
+    intro: &[String],
+    figures: &[(Figure, String)],
+    tables: &[Table],
+) -> String {
+    let mut used_ids = HashSet::new();
+    let figure_ids: Vec<String> = figures
+        .iter()
+        .enumerate()
+        .map(|(i, (fig, _))| unique_id(&mut used_ids, &fig.id, format!("figure-{}", i + 1)))
+        .collect();
+    let table_ids: Vec<String> = (1..=tables.len())
+        .map(|i| unique_id(&mut used_ids, "", format!("table-{i}")))
+        .collect();
+
+    let mut page = String::new();
+    // Writing into a String cannot fail, so the fmt::Results are ignored.
+    let _ = write!(
+        page,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n\
+         <title>{}</title>\n<style>{CSS}</style>\n</head>\n<body>\n<main>\n<h1>{}</h1>\n",
+        escape_html(title),
+        escape_html(title),
+    );
+    for paragraph in intro {
+        let _ = writeln!(page, "<p>{}</p>", escape_html(paragraph));
+    }
+
+    if figures.len() + tables.len() > 1 {
+        page.push_str("<nav>\n<h2>Contents</h2>\n<ul>\n");
+        for ((fig, _), id) in figures.iter().zip(&figure_ids) {
+            let _ = writeln!(
+                page,
+                "<li><a href=\"#{id}\">{}</a></li>",
+                escape_html(&fig.title)
+            );
+        }
+        for (table, id) in tables.iter().zip(&table_ids) {
+            let _ = writeln!(
+                page,
+                "<li><a href=\"#{id}\">{}</a></li>",
+                escape_html(&table.caption)
+            );
+        }
+        page.push_str("</ul>\n</nav>\n");
+    }
+
+    if !figures.is_empty() {
+        page.push_str("<section class=\"figures\">\n<h2>Figures</h2>\n");
+        for ((fig, svg), id) in figures.iter().zip(&figure_ids) {
+            let _ = write!(
+                page,
+                "<figure id=\"{id}\">\n{}\n<figcaption>{}</figcaption>\n</figure>\n",
+                figure_body(svg),
+                escape_html(&fig.title),
+            );
+        }
+        page.push_str("</section>\n");
+    }
+
+    if !tables.is_empty() {
+        page.push_str("<section class=\"tables\">\n<h2>Tables</h2>\n");
+        for (table, id) in tables.iter().zip(&table_ids) {
+            write_table(&mut page, table, id);
+        }
+        page.push_str("</section>\n");
+    }
+
+    page.push_str("</main>\n</body>\n</html>\n");
+    page
+}
+
+/// Append one table. Short rows (and a short header) are padded with
+/// empty cells so the table stays rectangular; numeric cells are
+/// right-aligned.
+fn write_table(page: &mut String, table: &Table, id: &str) {
+    let columns = table
+        .rows
+        .iter()
+        .map(Vec::len)
+        .chain([table.headers.len()])
+        .max()
+        .unwrap_or(0);
+
+    let _ = write!(
+        page,
+        "<div class=\"table-block\" id=\"{id}\">\n<table>\n<caption>{}</caption>\n",
+        escape_html(&table.caption)
+    );
+    if !table.headers.is_empty() {
+        page.push_str("<thead>\n<tr>");
+        for i in 0..columns {
+            let header = table.headers.get(i).map_or("", String::as_str);
+            let _ = write!(page, "<th scope=\"col\">{}</th>", escape_html(header));
+        }
+        page.push_str("</tr>\n</thead>\n");
+    }
+    page.push_str("<tbody>\n");
+    for row in &table.rows {
+        page.push_str("<tr>");
+        for i in 0..columns {
+            let cell = row.get(i).map_or("", String::as_str);
+            let class = if looks_numeric(cell) {
+                " class=\"num\""
+            } else {
+                ""
+            };
+            let _ = write!(page, "<td{class}>{}</td>", escape_html(cell));
+        }
+        page.push_str("</tr>\n");
+    }
+    page.push_str("</tbody>\n</table>\n");
+    if !table.notes.is_empty() {
+        page.push_str("<ul class=\"notes\">\n");
+        for note in &table.notes {
+            let _ = writeln!(page, "<li>{}</li>", escape_html(note));
+        }
+        page.push_str("</ul>\n");
+    }
+    page.push_str("</div>\n");
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -849,5 +1084,158 @@ mod tests {
         let svg = render_svg(&fig).unwrap();
         assert!(svg.contains("two lines "));
         assert!(!svg.contains('\u{0}'));
+    }
+
+    #[test]
+    fn html_escapes_every_caller_string() {
+        let mut fig = two_run_figure();
+        fig.id = "<script>id".into();
+        fig.title = "<script>fig</script>".into();
+        let table = Table {
+            caption: "<script>x</script>".into(),
+            headers: vec!["<b>h</b>".into()],
+            rows: vec![vec!["<img src=x onerror=alert(1)>".into()]],
+            notes: vec!["note <script>".into()],
+        };
+        let html = render_html(
+            "<script>title</script>",
+            &["intro <script> & \"more\"".to_owned()],
+            &[(fig, "not svg <script>".to_owned())],
+            &[table],
+        );
+        assert!(!html.contains("<script"));
+        assert!(!html.contains("<img"));
+        assert!(!html.contains("<b>"));
+        assert!(html.contains("<title>&lt;script&gt;title&lt;/script&gt;</title>"));
+        assert!(html.contains("intro &lt;script&gt; &amp; &quot;more&quot;"));
+        assert!(html.contains("&lt;img src=x onerror=alert(1)&gt;"));
+        assert!(html.contains("<figure id=\"-script-id\">"));
+        assert_eq!(
+            escape_html("<a href='x'>&</a>"),
+            "&lt;a href=&#39;x&#39;&gt;&amp;&lt;/a&gt;"
+        );
+    }
+
+    #[test]
+    fn html_page_structure() {
+        let fig = two_run_figure();
+        let svg = format!("<?xml version=\"1.0\"?>\n{}", render_svg(&fig).unwrap());
+        let mut second = fig.clone();
+        second.title = "Figure 10: failed".into();
+        let table = Table {
+            caption: "Table 1: summary".into(),
+            headers: vec!["run".into(), "max speed (m/s)".into()],
+            rows: vec![vec!["A".into(), "0.58".into()], vec!["B".into()]],
+            notes: vec!["Limit is 0.6 m/s.".into()],
+        };
+        let html = render_html(
+            "Salvage report",
+            &["First paragraph.".to_owned()],
+            &[(fig, svg), (second, "render failed: <boom>".to_owned())],
+            &[table],
+        );
+        assert!(html.starts_with("<!DOCTYPE html>"));
+        assert!(!html.contains("<?xml"));
+        assert!(html.contains("<figure id=\"fig-test\">\n<svg"));
+        assert!(
+            html.contains("<figure id=\"fig-test-2\">"),
+            "duplicate ids made unique"
+        );
+        assert!(html.contains("<figcaption>Figure 9: speed against time</figcaption>"));
+        assert!(html.contains("<pre class=\"missing\">render failed: &lt;boom&gt;</pre>"));
+        assert!(html.contains("<caption>Table 1: summary</caption>"));
+        assert!(html.contains("<th scope=\"col\">max speed (m/s)</th>"));
+        assert!(html.contains("<td class=\"num\">0.58</td>"));
+        assert!(
+            html.contains("<tr><td>B</td><td></td></tr>"),
+            "short row padded"
+        );
+        assert!(html.contains("<li>Limit is 0.6 m/s.</li>"));
+        assert!(html.contains("<a href=\"#table-1\">Table 1: summary</a>"));
+        assert!(
+            !html.contains("src=") && !html.contains("href=\"http"),
+            "no external loads"
+        );
+        assert!(!html.contains("<link") && !html.contains("<script") && !html.contains("@import"));
+    }
+
+    /// Writes an example figure and page for looking at by eye:
+    /// `REPORT_EXAMPLE_DIR=/tmp cargo test -p bench write_example -- --ignored`
+    #[test]
+    #[ignore = "writes files; run by hand to inspect the rendering"]
+    fn write_example() {
+        let dir = std::env::var_os("REPORT_EXAMPLE_DIR")
+            .map_or_else(std::env::temp_dir, std::path::PathBuf::from);
+        let n = 60_000;
+        let t = ramp(n, 0.001);
+        let mut series: Vec<Series> = (0..3)
+            .map(|k| {
+                let gain = 0.5 + 0.25 * k as f64;
+                let y = t
+                    .iter()
+                    .map(|x| {
+                        gain * (1.0 - (-x / 8.0).exp()) * 0.8
+                            + 0.03 * (x * (1.5 + k as f64)).sin()
+                            + if k == 2 { 0.04 * (x * 60.0).sin() } else { 0.0 }
+                    })
+                    .collect();
+                Series::new(format!("run {} (gain {gain:.2})", k + 1), t.clone(), y)
+            })
+            .collect();
+        series[1].y[42_000] = 0.95; // a one-sample spike that must stay visible
+        let speed = Figure {
+            id: "fig3-speed".into(),
+            title: "Figure 3: descent speed against time".into(),
+            x_label: "time (s)".into(),
+            y_label: "descent speed (m/s)".into(),
+            invert_y: false,
+            series,
+            limits: vec![
+                Limit::new(0.6, "0.6 m/s limit"),
+                Limit::new(0.3, "0.3 m/s landing"),
+            ],
+        };
+        let depth = Figure {
+            id: "fig4-depth".into(),
+            title: "Figure 4: depth against time".into(),
+            x_label: "time (s)".into(),
+            y_label: "depth (m)".into(),
+            invert_y: true,
+            series: vec![
+                Series::new(
+                    "run 1",
+                    t.clone(),
+                    t.iter().map(|x| 2.0 + 0.5 * x).collect(),
+                ),
+                Series::new(
+                    "run 2",
+                    t.clone(),
+                    t.iter().map(|x| 2.0 + 0.4 * x * x / 6.0).collect(),
+                ),
+            ],
+            limits: vec![Limit::new(30.0, "seabed 30 m")],
+        };
+        let mut figures = Vec::new();
+        for fig in [speed, depth] {
+            let svg = render_svg(&fig).unwrap();
+            std::fs::write(dir.join(format!("{}.svg", fig.id)), &svg).unwrap();
+            figures.push((fig, svg));
+        }
+        let table = Table {
+            caption: "Table 1: peak descent speed".into(),
+            headers: vec!["run".into(), "peak (m/s)".into(), "verdict".into()],
+            rows: vec![
+                vec!["1".into(), "0.45".into(), "pass".into()],
+                vec!["2".into(), "0.95".into(), "fail".into()],
+            ],
+            notes: vec!["Peak taken over the full run.".into()],
+        };
+        let html = render_html(
+            "Example report",
+            &["Example only.".to_owned()],
+            &figures,
+            &[table],
+        );
+        std::fs::write(dir.join("report-example.html"), html).unwrap();
     }
 }
