@@ -2,4 +2,5 @@
 
 pub mod controller;
 pub mod judge;
+pub mod report;
 pub mod sim;
