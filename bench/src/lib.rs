@@ -2,5 +2,6 @@
 
 pub mod controller;
 pub mod judge;
+pub mod record;
 pub mod report;
 pub mod sim;

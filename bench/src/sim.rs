@@ -18,7 +18,7 @@ pub trait Sink {
     /// The true state, at the recording rate.
     fn truth(&mut self, _truth: &Truth) {}
     /// A sensor reading as the controller received it.
-    fn reading(&mut self, _reading: &Reading) {}
+    fn reading(&mut self, _delivered: SimTime, _reading: &Reading) {}
     /// A control tick.
     fn control(&mut self, _output: &ControlOutput) {}
     /// A plant event.
@@ -106,7 +106,7 @@ pub fn run<S: Sink + ?Sized>(
         judge.step(now, out.state);
         for r in out.readings {
             ctrl.on_reading(r);
-            sink.reading(r);
+            sink.reading(now, r);
         }
         for e in out.events {
             judge.plant_event(e);

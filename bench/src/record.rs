@@ -1,0 +1,212 @@
+//! Recording a run to MCAP: ground truth, every sensor reading, every controller output and the
+//! events, on JSON channels with generated schemas, plus the scenario and the verdict as
+//! metadata. [`topics`] names every channel; the report reads the same names back.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use gateway::mcap_log::{Channel, JsonLog, LogError};
+use plant_sim::{Event, EventKind, ScenarioFile, Truth};
+use protocols::sensor::{Reading, SensorId};
+use protocols::time::SimTime;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{ControlOutput, ControllerEvent};
+use crate::judge::Summary;
+use crate::sim::Sink;
+
+/// The log's topics.
+pub mod topics {
+    /// Ground truth of the plant.
+    pub const TRUTH: &str = "/plant/truth";
+    /// Plant events (breakout, relief, landing, breach).
+    pub const PLANT_EVENTS: &str = "/plant/events";
+    /// Controller outputs, one per control tick.
+    pub const CONTROL: &str = "/controller/output";
+    /// Controller events (breakout detected, hold, redesigns).
+    pub const CONTROLLER_EVENTS: &str = "/controller/events";
+    /// Every event as a human-readable line, in Foxglove's log schema.
+    pub const LOG: &str = "/log";
+    /// Prefix of the sensor topics: `/sensors/<sensor name>`.
+    pub const SENSORS: &str = "/sensors/";
+    /// Metadata record with the scenario.
+    pub const META_SCENARIO: &str = "scenario";
+    /// Metadata record with the verdict.
+    pub const META_SUMMARY: &str = "summary";
+}
+
+/// Foxglove's `foxglove.Log` message, so events show in its Log panel.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct FoxgloveLog {
+    /// When.
+    pub timestamp: FoxgloveTime,
+    /// 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
+    pub level: u8,
+    /// The text.
+    pub message: String,
+    /// Who said it.
+    pub name: String,
+    /// Source file (empty here).
+    pub file: String,
+    /// Source line (0 here).
+    pub line: u32,
+}
+
+/// Foxglove's time: seconds and nanoseconds.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, JsonSchema)]
+pub struct FoxgloveTime {
+    /// Seconds.
+    pub sec: u64,
+    /// Nanoseconds.
+    pub nsec: u32,
+}
+
+impl From<SimTime> for FoxgloveTime {
+    fn from(t: SimTime) -> Self {
+        FoxgloveTime { sec: t.as_nanos() / 1_000_000_000, nsec: (t.as_nanos() % 1_000_000_000) as u32 }
+    }
+}
+
+/// A controller event with its time, as logged.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, JsonSchema)]
+pub struct TimedControllerEvent {
+    /// When.
+    pub time: SimTime,
+    /// What.
+    #[serde(flatten)]
+    pub event: ControllerEvent,
+}
+
+/// A [`Sink`] that writes an MCAP file as the run goes. Errors are kept and reported by
+/// [`McapSink::finish`]; after the first one nothing more is written.
+pub struct McapSink {
+    log: Option<JsonLog>,
+    truth: Channel,
+    plant_events: Channel,
+    control: Channel,
+    controller_events: Channel,
+    text: Channel,
+    sensors: [Channel; 5],
+    error: Option<LogError>,
+    last_flush: u64,
+}
+
+impl McapSink {
+    /// Creates the file and writes the scenario as metadata.
+    pub fn create(path: &Path, file: &ScenarioFile) -> Result<McapSink, LogError> {
+        let mut log = JsonLog::create(path)?;
+        let truth = log.channel::<Truth>(topics::TRUTH, "salvage.Truth")?;
+        let plant_events = log.channel::<Event>(topics::PLANT_EVENTS, "salvage.PlantEvent")?;
+        let control = log.channel::<ControlOutput>(topics::CONTROL, "salvage.ControlOutput")?;
+        let controller_events =
+            log.channel::<TimedControllerEvent>(topics::CONTROLLER_EVENTS, "salvage.ControllerEvent")?;
+        let text = log.channel::<FoxgloveLog>(topics::LOG, "foxglove.Log")?;
+        let mut sensors = [text; 5];
+        for (slot, id) in sensors.iter_mut().zip(SensorId::ALL) {
+            *slot = log.channel::<Reading>(&format!("{}{}", topics::SENSORS, id.name()), "salvage.Reading")?;
+        }
+        let scenario_toml = toml::to_string(file).unwrap_or_else(|e| format!("# not serialisable: {e}"));
+        log.metadata(
+            topics::META_SCENARIO,
+            BTreeMap::from([
+                ("name".into(), file.scenario.name.clone()),
+                ("seed".into(), file.scenario.seed.to_string()),
+                ("toml".into(), scenario_toml),
+            ]),
+        )?;
+        Ok(McapSink {
+            log: Some(log),
+            truth,
+            plant_events,
+            control,
+            controller_events,
+            text,
+            sensors,
+            error: None,
+            last_flush: 0,
+        })
+    }
+
+    fn put<T: Serialize>(&mut self, ch: Channel, log_time: SimTime, publish: SimTime, msg: &T) {
+        if self.error.is_some() {
+            return;
+        }
+        let Some(log) = self.log.as_mut() else { return };
+        if let Err(e) = log.write(ch, log_time.as_nanos(), publish.as_nanos(), msg) {
+            self.error = Some(e);
+        }
+    }
+
+    fn text(&mut self, t: SimTime, level: u8, name: &str, message: String) {
+        let msg = FoxgloveLog { timestamp: t.into(), level, message, name: name.into(), file: String::new(), line: 0 };
+        self.put(self.text, t, t, &msg);
+    }
+
+    /// Writes the verdict and closes the file.
+    pub fn finish(mut self, summary: &Summary) -> Result<(), LogError> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        let Some(mut log) = self.log.take() else { return Ok(()) };
+        let json = serde_json::to_string(summary).unwrap_or_default();
+        log.metadata(
+            topics::META_SUMMARY,
+            BTreeMap::from([("json".into(), json), ("pass".into(), summary.pass.to_string())]),
+        )?;
+        log.finish()
+    }
+}
+
+impl Sink for McapSink {
+    fn truth(&mut self, truth: &Truth) {
+        self.put(self.truth, truth.time, truth.time, truth);
+        // A simulated run is written in one go; a flush every simulated minute bounds what a
+        // crash could cost without making chunks tiny.
+        let t = truth.time.as_nanos();
+        if t >= self.last_flush + 60_000_000_000 {
+            self.last_flush = t;
+            if let Some(Err(e)) = self.log.as_mut().map(|l| l.flush()) {
+                self.error.get_or_insert(e);
+            }
+        }
+    }
+
+    fn reading(&mut self, delivered: SimTime, reading: &Reading) {
+        let idx = SensorId::ALL.iter().position(|&s| s == reading.value.sensor()).unwrap_or(0);
+        self.put(self.sensors[idx], delivered, reading.sampled_at, reading);
+    }
+
+    fn control(&mut self, output: &ControlOutput) {
+        self.put(self.control, output.time, output.time, output);
+    }
+
+    fn plant_event(&mut self, event: &Event) {
+        self.put(self.plant_events, event.time, event.time, event);
+        let (level, msg) = match event.kind {
+            EventKind::Breakout { lift_ratio, suction } => (
+                2,
+                format!("breakout: lift {lift_ratio:.3} G{}", if suction { "" } else { " (resting, no suction)" }),
+            ),
+            EventKind::Landed { speed } => (3, format!("landed on the seabed at {speed:.3} m/s")),
+            EventKind::ReliefOpened => (2, "relief valves open".into()),
+            EventKind::ReliefClosed => (2, "relief valves closed".into()),
+            EventKind::SupplyExhausted => (4, "gas supply exhausted".into()),
+            EventKind::Breached => (5, "breached the surface: bags purging".into()),
+        };
+        self.text(event.time, level, "plant", msg);
+    }
+
+    fn controller_event(&mut self, time: SimTime, event: &ControllerEvent) {
+        self.put(self.controller_events, time, time, &TimedControllerEvent { time, event: *event });
+        let (level, msg) = match *event {
+            ControllerEvent::BreakoutDetected { by, depth } => {
+                (2, format!("breakout detected by {by:?} at {depth:.2} m"))
+            }
+            ControllerEvent::HoldStarted { depth } => (2, format!("holding {depth:.2} m")),
+            ControllerEvent::Redesign { depth } => (1, format!("design recomputed at {depth:.2} m")),
+            ControllerEvent::DesignFailed { depth } => (3, format!("design failed at {depth:.2} m; keeping the last")),
+        };
+        self.text(time, level, "controller", msg);
+    }
+}
