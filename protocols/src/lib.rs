@@ -7,4 +7,5 @@
 
 mod ascii;
 pub mod can;
+pub mod candump;
 pub mod slcan;
