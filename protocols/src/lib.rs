@@ -8,4 +8,5 @@
 mod ascii;
 pub mod can;
 pub mod candump;
+pub mod nmea;
 pub mod slcan;
