@@ -43,7 +43,7 @@ pub(crate) fn hex_u32(s: &[u8]) -> Option<u32> {
 /// length, a non-hex byte, or more bytes than `out` holds.
 #[inline]
 pub(crate) fn hex_bytes(s: &[u8], out: &mut [u8]) -> Option<usize> {
-    if s.len() % 2 != 0 || s.len() / 2 > out.len() {
+    if !s.len().is_multiple_of(2) || s.len() / 2 > out.len() {
         return None;
     }
     for (o, pair) in out.iter_mut().zip(s.chunks_exact(2)) {
