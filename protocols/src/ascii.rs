@@ -125,10 +125,10 @@ pub(crate) fn push_hex_u32(out: &mut impl Out, v: u32, digits: u32) {
     }
 }
 
-/// Parses a run of ASCII decimal digits (1..=19 of them) into a `u64`.
+/// Parses a run of ASCII decimal digits into a `u64`; `None` if empty, not digits or too large.
 #[inline]
 pub(crate) fn dec_u64(s: &[u8]) -> Option<u64> {
-    if s.is_empty() || s.len() > 19 {
+    if s.is_empty() {
         return None;
     }
     let mut v = 0u64;
@@ -136,7 +136,7 @@ pub(crate) fn dec_u64(s: &[u8]) -> Option<u64> {
         if !b.is_ascii_digit() {
             return None;
         }
-        v = v * 10 + u64::from(b - b'0');
+        v = v.checked_mul(10)?.checked_add(u64::from(b - b'0'))?;
     }
     Some(v)
 }
@@ -243,6 +243,9 @@ mod tests {
         assert_eq!(v, b"0F1AB");
         assert_eq!(dec_u64(b"0012"), Some(12));
         assert_eq!(dec_u64(b"1a"), None);
+        assert_eq!(dec_u64(b"18446744073709551615"), Some(u64::MAX));
+        assert_eq!(dec_u64(b"18446744073709551616"), None);
+        assert_eq!(dec_u64(b"000000000000000000000001"), Some(1));
         let mut small = [0u8; 3];
         let mut so = SliceOut::new(&mut small);
         push_hex_byte(&mut so, 0xAB);

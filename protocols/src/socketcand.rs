@@ -422,7 +422,13 @@ impl<M: Message> Decoder<M> {
                     return None;
                 }
                 Some(i) if body[i] == b'<' => {
-                    self.stats.malformed += 1;
+                    // A token cut short by a new `<`; one that had already grown past the
+                    // limit counts as overlong, as it would had it arrived in pieces.
+                    if i > MAX_TOKEN {
+                        self.stats.overlong += 1;
+                    } else {
+                        self.stats.malformed += 1;
+                    }
                     self.start += 1 + i;
                 }
                 Some(i) => {
