@@ -257,7 +257,9 @@ pub enum Command {
     StatusFlags,
     /// `Z0` / `Z1`: turn receive timestamps off / on.
     Timestamps(bool),
-    /// `t`/`T`/`r`/`R`: transmit a frame (never carries a timestamp).
+    /// `t`/`T`/`r`/`R`: transmit a frame (never carries a timestamp). slcan has no error
+    /// frames: an error frame given here is written as an extended data frame with its class
+    /// as the id.
     Transmit(CanFrame),
     /// A bare CR (python-can sends one to flush the adapter's input).
     Empty,
@@ -357,7 +359,8 @@ pub enum Response {
     Ok,
     /// BEL: the last command failed.
     Error,
-    /// A received frame, with its millisecond timestamp when timestamps are on.
+    /// A received frame, with its millisecond timestamp when timestamps are on. As for
+    /// [`Command::Transmit`], an error frame is written as an extended data frame.
     Frame {
         /// The frame (data or remote).
         frame: CanFrame,

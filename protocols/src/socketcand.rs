@@ -73,7 +73,7 @@ pub enum ServerMessage {
     Hi,
     /// `< ok >`: the last command succeeded.
     Ok,
-    /// `< error TEXT >`: the last command failed.
+    /// `< error TEXT >`: the last command failed. Parsing joins the words with single spaces.
     Error(String),
     /// `< echo >`: reply to the client's echo.
     Echo,
