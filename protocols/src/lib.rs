@@ -1,12 +1,21 @@
 //! Wire formats and message types shared by the plant simulator, the controller, the bench and
 //! the gateway.
 //!
-//! Today this crate holds the semantic messages that cross the plant/controller boundary
-//! ([`sensor`] readings and [`valve`] commands) and the simulation clock ([`time`]). The byte-level
-//! encodings of those messages (the CAN catalogue, slcan, NMEA 0183, MAVLink) are added beside
-//! them; each encodes exactly these types, so the in-process loop and the loop over real
-//! transports carry the same values.
+//! The semantic messages that cross the plant/controller boundary are [`sensor`] readings and
+//! [`valve`] commands, timed by the simulation clock [`time`]. Beside them are the byte-level
+//! codecs of the links that carry them: [`can`] frames, [`slcan`], [`socketcand`], [`candump`]
+//! log lines and [`nmea`] 0183 (the CAN catalogue and MAVLink come next).
+//!
+//! The codecs are sans-IO: they turn bytes into values and values into bytes, and never touch a
+//! socket, a file or a clock. Each `parse` is total (no panic on any input) and each streaming
+//! decoder returns `None` for "incomplete", which is not an error.
 
+mod ascii;
+pub mod can;
+pub mod candump;
+pub mod nmea;
 pub mod sensor;
+pub mod slcan;
+pub mod socketcand;
 pub mod time;
 pub mod valve;
