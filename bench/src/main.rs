@@ -1,1 +1,230 @@
-fn main() {}
+//! `bench`: runs scenarios of the salvage bench and reports on them.
+//!
+//! Exit codes: 0 when every run passes MODEL.md section 7, 1 when one fails, 2 for bad input
+//! (an unreadable or invalid scenario file, an unreadable log) or a failure to write the output.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use bench::judge::Summary;
+use bench::record::McapSink;
+use bench::report::{self, RunTrace};
+use bench::sim::{self, RunOptions, Sink};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use plant_sim::{ScenarioFile, Truth};
+
+/// The paper's case 1 at its three depths: the built-in default of `bench sim`.
+const DEFAULT_SCENARIOS: [(&str, &str); 3] = [
+    (
+        "case1-30.toml",
+        include_str!("../../scenarios/case1-30.toml"),
+    ),
+    (
+        "case1-40.toml",
+        include_str!("../../scenarios/case1-40.toml"),
+    ),
+    (
+        "case1-50.toml",
+        include_str!("../../scenarios/case1-50.toml"),
+    ),
+];
+
+#[derive(Parser)]
+#[command(
+    name = "bench",
+    version,
+    about = "Salvage lift-bag HIL bench: scenarios, judge and reports"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run scenarios in process (plant, sensors and the reference controller), judge them, log
+    /// them to MCAP and write the report. With no scenario, the paper's case 1 at 30, 40 and 50 m.
+    Sim {
+        /// Scenario files (TOML).
+        scenarios: Vec<PathBuf>,
+        /// Output folder for the MCAP logs and the report [default: logs/sim-<UTC time>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override every scenario's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Ground-truth recording rate, Hz.
+        #[arg(long, default_value_t = 20.0)]
+        truth_rate: f64,
+    },
+    /// The paper's figures 4 to 8 and the summary tables from run logs, as SVG files and one
+    /// HTML page.
+    Report {
+        /// MCAP logs written by `bench sim`.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Output folder [default: the first log's folder].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// A failure that is the user's input, not the run's verdict.
+struct BadInput(anyhow::Error);
+
+impl<E: Into<anyhow::Error>> From<E> for BadInput {
+    fn from(e: E) -> Self {
+        BadInput(e.into())
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim {
+            scenarios,
+            out,
+            seed,
+            truth_rate,
+        } => sim_cmd(&scenarios, out, seed, truth_rate),
+        Command::Report { logs, out } => report_cmd(&logs, out),
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(BadInput(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Keeps the truth for the report and writes everything to MCAP.
+struct RunSink {
+    mcap: McapSink,
+    truth: Vec<Truth>,
+}
+
+impl Sink for RunSink {
+    fn truth(&mut self, t: &Truth) {
+        self.truth.push(*t);
+        self.mcap.truth(t);
+    }
+    fn reading(&mut self, at: protocols::time::SimTime, r: &protocols::sensor::Reading) {
+        self.mcap.reading(at, r);
+    }
+    fn control(&mut self, c: &bench::controller::ControlOutput) {
+        self.mcap.control(c);
+    }
+    fn plant_event(&mut self, e: &plant_sim::Event) {
+        self.mcap.plant_event(e);
+    }
+    fn controller_event(
+        &mut self,
+        t: protocols::time::SimTime,
+        e: &bench::controller::ControllerEvent,
+    ) {
+        self.mcap.controller_event(t, e);
+    }
+}
+
+fn load_scenarios(paths: &[PathBuf]) -> Result<Vec<ScenarioFile>, BadInput> {
+    if paths.is_empty() {
+        return DEFAULT_SCENARIOS
+            .iter()
+            .map(|(name, text)| ScenarioFile::parse(text, Path::new(name)).map_err(BadInput::from))
+            .collect();
+    }
+    paths
+        .iter()
+        .map(|p| ScenarioFile::load(p).map_err(BadInput::from))
+        .collect()
+}
+
+fn default_out(kind: &str) -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
+    PathBuf::from("logs").join(format!("{kind}-{}", stamp.replace(':', "-")))
+}
+
+fn sim_cmd(
+    paths: &[PathBuf],
+    out: Option<PathBuf>,
+    seed: Option<u64>,
+    truth_rate: f64,
+) -> Result<bool, BadInput> {
+    if !(truth_rate.is_finite() && truth_rate > 0.0 && truth_rate <= 1000.0) {
+        return Err(anyhow::anyhow!(
+            "--truth-rate must be between 0 and 1000 Hz (got {truth_rate})"
+        )
+        .into());
+    }
+    let mut files = load_scenarios(paths)?;
+    if let Some(seed) = seed {
+        for f in &mut files {
+            f.scenario.seed = seed;
+        }
+    }
+    let dir = out.unwrap_or_else(|| default_out("sim"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let opts = RunOptions { truth_rate };
+
+    let mut summaries: Vec<Summary> = Vec::new();
+    let mut traces = Vec::new();
+    for file in &files {
+        let name = &file.scenario.name;
+        let log_path = dir.join(format!("{name}.mcap"));
+        let mcap = McapSink::create(&log_path, file)?;
+        let mut sink = RunSink {
+            mcap,
+            truth: Vec::new(),
+        };
+        let bar = ProgressBar::new(file.scenario.duration.ceil() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{msg:>10} [{bar:40}] {pos}/{len} s simulated ({elapsed})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_message(name.clone());
+        let summary = sim::run(file, &opts, &mut sink, |t| bar.set_position(t as u64));
+        bar.finish_and_clear();
+        let RunSink { mcap, truth } = sink;
+        mcap.finish(&summary)
+            .with_context(|| format!("writing {}", log_path.display()))?;
+        eprintln!(
+            "{name}: {} -> {}",
+            if summary.pass { "PASS" } else { "FAIL" },
+            log_path.display()
+        );
+        traces.push(RunTrace::from_truth(name, &truth, Some(summary.clone())));
+        summaries.push(summary);
+    }
+    println!("{}", report::summary_text(&summaries));
+    let page = report::write_report(&dir, &traces)?;
+    println!("report: {}", page.display());
+    Ok(summaries.iter().all(|s| s.pass))
+}
+
+fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> {
+    let traces = logs
+        .iter()
+        .map(|p| RunTrace::from_log(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let dir = out
+        .or_else(|| {
+            logs.first()
+                .and_then(|p| p.parent())
+                .map(|p| p.join("report"))
+        })
+        .unwrap_or_else(|| PathBuf::from("report"));
+    let summaries: Vec<Summary> = traces.iter().filter_map(|t| t.summary.clone()).collect();
+    if !summaries.is_empty() {
+        println!("{}", report::summary_text(&summaries));
+    }
+    let page = report::write_report(&dir, &traces)?;
+    println!("report: {}", page.display());
+    Ok(true)
+}

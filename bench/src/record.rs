@@ -64,7 +64,10 @@ pub struct FoxgloveTime {
 
 impl From<SimTime> for FoxgloveTime {
     fn from(t: SimTime) -> Self {
-        FoxgloveTime { sec: t.as_nanos() / 1_000_000_000, nsec: (t.as_nanos() % 1_000_000_000) as u32 }
+        FoxgloveTime {
+            sec: t.as_nanos() / 1_000_000_000,
+            nsec: (t.as_nanos() % 1_000_000_000) as u32,
+        }
     }
 }
 
@@ -99,14 +102,20 @@ impl McapSink {
         let truth = log.channel::<Truth>(topics::TRUTH, "salvage.Truth")?;
         let plant_events = log.channel::<Event>(topics::PLANT_EVENTS, "salvage.PlantEvent")?;
         let control = log.channel::<ControlOutput>(topics::CONTROL, "salvage.ControlOutput")?;
-        let controller_events =
-            log.channel::<TimedControllerEvent>(topics::CONTROLLER_EVENTS, "salvage.ControllerEvent")?;
+        let controller_events = log.channel::<TimedControllerEvent>(
+            topics::CONTROLLER_EVENTS,
+            "salvage.ControllerEvent",
+        )?;
         let text = log.channel::<FoxgloveLog>(topics::LOG, "foxglove.Log")?;
         let mut sensors = [text; 5];
         for (slot, id) in sensors.iter_mut().zip(SensorId::ALL) {
-            *slot = log.channel::<Reading>(&format!("{}{}", topics::SENSORS, id.name()), "salvage.Reading")?;
+            *slot = log.channel::<Reading>(
+                &format!("{}{}", topics::SENSORS, id.name()),
+                "salvage.Reading",
+            )?;
         }
-        let scenario_toml = toml::to_string(file).unwrap_or_else(|e| format!("# not serialisable: {e}"));
+        let scenario_toml =
+            toml::to_string(file).unwrap_or_else(|e| format!("# not serialisable: {e}"));
         log.metadata(
             topics::META_SCENARIO,
             BTreeMap::from([
@@ -139,7 +148,14 @@ impl McapSink {
     }
 
     fn text(&mut self, t: SimTime, level: u8, name: &str, message: String) {
-        let msg = FoxgloveLog { timestamp: t.into(), level, message, name: name.into(), file: String::new(), line: 0 };
+        let msg = FoxgloveLog {
+            timestamp: t.into(),
+            level,
+            message,
+            name: name.into(),
+            file: String::new(),
+            line: 0,
+        };
         self.put(self.text, t, t, &msg);
     }
 
@@ -148,11 +164,16 @@ impl McapSink {
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        let Some(mut log) = self.log.take() else { return Ok(()) };
+        let Some(mut log) = self.log.take() else {
+            return Ok(());
+        };
         let json = serde_json::to_string(summary).unwrap_or_default();
         log.metadata(
             topics::META_SUMMARY,
-            BTreeMap::from([("json".into(), json), ("pass".into(), summary.pass.to_string())]),
+            BTreeMap::from([
+                ("json".into(), json),
+                ("pass".into(), summary.pass.to_string()),
+            ]),
         )?;
         log.finish()
     }
@@ -173,7 +194,10 @@ impl Sink for McapSink {
     }
 
     fn reading(&mut self, delivered: SimTime, reading: &Reading) {
-        let idx = SensorId::ALL.iter().position(|&s| s == reading.value.sensor()).unwrap_or(0);
+        let idx = SensorId::ALL
+            .iter()
+            .position(|&s| s == reading.value.sensor())
+            .unwrap_or(0);
         self.put(self.sensors[idx], delivered, reading.sampled_at, reading);
     }
 
@@ -184,9 +208,19 @@ impl Sink for McapSink {
     fn plant_event(&mut self, event: &Event) {
         self.put(self.plant_events, event.time, event.time, event);
         let (level, msg) = match event.kind {
-            EventKind::Breakout { lift_ratio, suction } => (
+            EventKind::Breakout {
+                lift_ratio,
+                suction,
+            } => (
                 2,
-                format!("breakout: lift {lift_ratio:.3} G{}", if suction { "" } else { " (resting, no suction)" }),
+                format!(
+                    "breakout: lift {lift_ratio:.3} G{}",
+                    if suction {
+                        ""
+                    } else {
+                        " (resting, no suction)"
+                    }
+                ),
             ),
             EventKind::Landed { speed } => (3, format!("landed on the seabed at {speed:.3} m/s")),
             EventKind::ReliefOpened => (2, "relief valves open".into()),
@@ -198,14 +232,27 @@ impl Sink for McapSink {
     }
 
     fn controller_event(&mut self, time: SimTime, event: &ControllerEvent) {
-        self.put(self.controller_events, time, time, &TimedControllerEvent { time, event: *event });
+        self.put(
+            self.controller_events,
+            time,
+            time,
+            &TimedControllerEvent {
+                time,
+                event: *event,
+            },
+        );
         let (level, msg) = match *event {
             ControllerEvent::BreakoutDetected { by, depth } => {
                 (2, format!("breakout detected by {by:?} at {depth:.2} m"))
             }
             ControllerEvent::HoldStarted { depth } => (2, format!("holding {depth:.2} m")),
-            ControllerEvent::Redesign { depth } => (1, format!("design recomputed at {depth:.2} m")),
-            ControllerEvent::DesignFailed { depth } => (3, format!("design failed at {depth:.2} m; keeping the last")),
+            ControllerEvent::Redesign { depth } => {
+                (1, format!("design recomputed at {depth:.2} m"))
+            }
+            ControllerEvent::DesignFailed { depth } => (
+                3,
+                format!("design failed at {depth:.2} m; keeping the last"),
+            ),
         };
         self.text(time, level, "controller", msg);
     }

@@ -6,7 +6,6 @@ use plant_sim::{Event, Plant, PlantInputs, ScenarioFile, Truth};
 use protocols::sensor::Reading;
 use protocols::time::SimTime;
 
-use crate::controller::estimator::EstimatorNoise;
 use crate::controller::open_loop::OpenLoop;
 use crate::controller::sliding_mode::{SlidingMode, SlidingModeConfig};
 use crate::controller::{ControlOutput, Controller, ControllerEvent};
@@ -49,18 +48,7 @@ pub fn make_controller(file: &ScenarioFile) -> Box<dyn Controller + Send> {
     let model = plant_sim::Model::new(file);
     match file.controller.kind {
         ControllerKind::SlidingMode => {
-            let rho_g = model.rho * model.g;
-            let noise = EstimatorNoise {
-                depth: (file.sensors.hull_pressure.pressure.noise / rho_g).max(1e-4),
-                accel: file.sensors.attitude.heave_accel.noise.max(1e-3),
-            };
-            Box::new(SlidingMode::new(SlidingModeConfig {
-                tuning: file.controller.clone(),
-                initial_flow: file.scenario.initial_flow,
-                target_depth: file.scenario.target_depth,
-                noise,
-                model,
-            }))
+            Box::new(SlidingMode::new(SlidingModeConfig::from_scenario(file)))
         }
         ControllerKind::OpenLoop => Box::new(OpenLoop::new(
             &file.controller.schedule,

@@ -65,7 +65,10 @@ pub const CHUNK_SIZE: u64 = 64 * 1024;
 impl JsonLog<BufWriter<File>> {
     /// Creates (or truncates) an MCAP file at `path`.
     pub fn create(path: &Path) -> Result<Self, LogError> {
-        let file = File::create(path).map_err(|source| LogError::Io { path: path.to_owned(), source })?;
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::new(BufWriter::new(file), path)
     }
 }
@@ -78,17 +81,32 @@ impl<W: Write + Seek> JsonLog<W> {
             .library(concat!("salvage-hil/", env!("CARGO_PKG_VERSION")))
             .chunk_size(Some(CHUNK_SIZE))
             .create(w)
-            .map_err(|source| LogError::Mcap { path: path.to_owned(), source })?;
-        Ok(JsonLog { path: path.to_owned(), writer, seq: BTreeMap::new(), buf: Vec::with_capacity(1024) })
+            .map_err(|source| LogError::Mcap {
+                path: path.to_owned(),
+                source,
+            })?;
+        Ok(JsonLog {
+            path: path.to_owned(),
+            writer,
+            seq: BTreeMap::new(),
+            buf: Vec::with_capacity(1024),
+        })
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> LogError {
-        LogError::Mcap { path: self.path.clone(), source }
+        LogError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
     }
 
     /// Adds a channel on `topic` for messages of type `T`, its schema named `schema_name`
     /// and generated from `T`.
-    pub fn channel<T: JsonSchema>(&mut self, topic: &str, schema_name: &str) -> Result<Channel, LogError> {
+    pub fn channel<T: JsonSchema>(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+    ) -> Result<Channel, LogError> {
         let schema = schemars::schema_for!(T);
         let data = serde_json::to_vec(&schema).map_err(|source| LogError::Json {
             path: self.path.clone(),
@@ -99,30 +117,65 @@ impl<W: Write + Seek> JsonLog<W> {
     }
 
     /// Adds a channel on `topic` whose JSON Schema is given as text.
-    pub fn channel_with_schema(&mut self, topic: &str, schema_name: &str, schema: &[u8]) -> Result<Channel, LogError> {
-        let sid = self.writer.add_schema(schema_name, "jsonschema", schema).map_err(|e| self.mcap_err(e))?;
-        let id = self.writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| self.mcap_err(e))?;
+    pub fn channel_with_schema(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: &[u8],
+    ) -> Result<Channel, LogError> {
+        let sid = self
+            .writer
+            .add_schema(schema_name, "jsonschema", schema)
+            .map_err(|e| self.mcap_err(e))?;
+        let id = self
+            .writer
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(|e| self.mcap_err(e))?;
         Ok(Channel { id })
     }
 
     /// Writes `msg` on `ch`, logged at `log_time` and published at `publish_time` (ns).
-    pub fn write<T: Serialize>(&mut self, ch: Channel, log_time: u64, publish_time: u64, msg: &T) -> Result<(), LogError> {
+    pub fn write<T: Serialize>(
+        &mut self,
+        ch: Channel,
+        log_time: u64,
+        publish_time: u64,
+        msg: &T,
+    ) -> Result<(), LogError> {
         self.buf.clear();
         if let Err(source) = serde_json::to_writer(&mut self.buf, msg) {
-            return Err(LogError::Json { path: self.path.clone(), topic: format!("channel {}", ch.id), source });
+            return Err(LogError::Json {
+                path: self.path.clone(),
+                topic: format!("channel {}", ch.id),
+                source,
+            });
         }
         let seq = self.seq.entry(ch.id).or_insert(0);
         *seq = seq.wrapping_add(1);
-        let header = mcap::records::MessageHeader { channel_id: ch.id, sequence: *seq, log_time, publish_time };
-        self.writer.write_to_known_channel(&header, &self.buf).map_err(|source| LogError::Mcap {
-            path: self.path.clone(),
-            source,
-        })
+        let header = mcap::records::MessageHeader {
+            channel_id: ch.id,
+            sequence: *seq,
+            log_time,
+            publish_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
     }
 
     /// Writes a metadata record.
-    pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), LogError> {
-        let m = mcap::records::Metadata { name: name.into(), metadata: entries };
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), LogError> {
+        let m = mcap::records::Metadata {
+            name: name.into(),
+            metadata: entries,
+        };
         self.writer.write_metadata(&m).map_err(|e| self.mcap_err(e))
     }
 
@@ -151,6 +204,17 @@ pub struct LoggedMessage {
     pub data: Vec<u8>,
 }
 
+/// A channel's schema as stored in a log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicSchema {
+    /// Schema name (`salvage.Truth`, `foxglove.Log`, ...).
+    pub name: String,
+    /// Schema encoding (`jsonschema`).
+    pub encoding: String,
+    /// The schema itself.
+    pub data: Vec<u8>,
+}
+
 /// An MCAP file read whole into memory.
 pub struct LogFile {
     path: PathBuf,
@@ -160,8 +224,14 @@ pub struct LogFile {
 impl LogFile {
     /// Reads a file.
     pub fn open(path: &Path) -> Result<LogFile, LogError> {
-        let bytes = std::fs::read(path).map_err(|source| LogError::Io { path: path.to_owned(), source })?;
-        Ok(LogFile { path: path.to_owned(), bytes })
+        let bytes = std::fs::read(path).map_err(|source| LogError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(LogFile {
+            path: path.to_owned(),
+            bytes,
+        })
     }
 
     /// Every message in file order; reads a file without summary (a crashed writer's) too.
@@ -172,7 +242,10 @@ impl LogFile {
         })?;
         let mut out = Vec::new();
         for m in stream {
-            let m = m.map_err(|source| LogError::Mcap { path: self.path.clone(), source })?;
+            let m = m.map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
             out.push(LoggedMessage {
                 topic: m.channel.topic.clone(),
                 log_time: m.log_time,
@@ -191,7 +264,11 @@ impl LogFile {
             .map(|m| {
                 serde_json::from_slice(&m.data)
                     .map(|v| (m.log_time, v))
-                    .map_err(|source| LogError::Json { path: self.path.clone(), topic: topic.into(), source })
+                    .map_err(|source| LogError::Json {
+                        path: self.path.clone(),
+                        topic: topic.into(),
+                        source,
+                    })
             })
             .collect()
     }
@@ -199,12 +276,16 @@ impl LogFile {
     /// The metadata records, by name.
     pub fn metadata(&self) -> Result<BTreeMap<String, BTreeMap<String, String>>, LogError> {
         let mut out = BTreeMap::new();
-        let reader = mcap::read::LinearReader::new(&self.bytes).map_err(|source| LogError::Mcap {
-            path: self.path.clone(),
-            source,
-        })?;
+        let reader =
+            mcap::read::LinearReader::new(&self.bytes).map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
         for rec in reader {
-            let rec = rec.map_err(|source| LogError::Mcap { path: self.path.clone(), source })?;
+            let rec = rec.map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
             if let mcap::records::Record::Metadata(m) = rec {
                 out.insert(m.name, m.metadata);
             }
@@ -212,18 +293,25 @@ impl LogFile {
         Ok(out)
     }
 
-    /// The JSON Schema of each topic's messages.
-    pub fn schemas(&self) -> Result<BTreeMap<String, (String, String, Vec<u8>)>, LogError> {
+    /// The schema of each topic's messages.
+    pub fn schemas(&self) -> Result<BTreeMap<String, TopicSchema>, LogError> {
         let stream = mcap::MessageStream::new(&self.bytes).map_err(|source| LogError::Mcap {
             path: self.path.clone(),
             source,
         })?;
         let mut out = BTreeMap::new();
         for m in stream {
-            let m = m.map_err(|source| LogError::Mcap { path: self.path.clone(), source })?;
+            let m = m.map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
             if let Some(s) = &m.channel.schema {
                 out.entry(m.channel.topic.clone())
-                    .or_insert_with(|| (s.name.clone(), s.encoding.clone(), s.data.to_vec()));
+                    .or_insert_with(|| TopicSchema {
+                        name: s.name.clone(),
+                        encoding: s.encoding.clone(),
+                        data: s.data.to_vec(),
+                    });
             }
         }
         Ok(out)
@@ -248,20 +336,42 @@ mod tests {
         let mut log = JsonLog::create(&path).unwrap();
         let ch = log.channel::<Sample>("/sample", "salvage.Sample").unwrap();
         for i in 0..100u64 {
-            log.write(ch, i * 10, i * 10, &Sample { depth: i as f64, label: format!("n{i}") }).unwrap();
+            log.write(
+                ch,
+                i * 10,
+                i * 10,
+                &Sample {
+                    depth: i as f64,
+                    label: format!("n{i}"),
+                },
+            )
+            .unwrap();
         }
-        log.metadata("run", BTreeMap::from([("seed".into(), "7".into())])).unwrap();
+        log.metadata("run", BTreeMap::from([("seed".into(), "7".into())]))
+            .unwrap();
         log.finish().unwrap();
 
         let f = LogFile::open(&path).unwrap();
         let got: Vec<(u64, Sample)> = f.decode("/sample").unwrap();
         assert_eq!(got.len(), 100);
-        assert_eq!(got[42], (420, Sample { depth: 42.0, label: "n42".into() }));
+        assert_eq!(
+            got[42],
+            (
+                420,
+                Sample {
+                    depth: 42.0,
+                    label: "n42".into()
+                }
+            )
+        );
         assert_eq!(f.metadata().unwrap()["run"]["seed"], "7");
         let schemas = f.schemas().unwrap();
-        let (name, enc, data) = &schemas["/sample"];
-        assert_eq!((name.as_str(), enc.as_str()), ("salvage.Sample", "jsonschema"));
-        let schema: serde_json::Value = serde_json::from_slice(data).unwrap();
+        let s = &schemas["/sample"];
+        assert_eq!(
+            (s.name.as_str(), s.encoding.as_str()),
+            ("salvage.Sample", "jsonschema")
+        );
+        let schema: serde_json::Value = serde_json::from_slice(&s.data).unwrap();
         assert_eq!(schema["properties"]["depth"]["type"], "number");
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -741,7 +741,7 @@ impl ScenarioFile {
     fn check_bag_capacity(&self, c: &mut Checks) {
         let m = crate::model::Model::new(self);
         let neutral = m.neutral_volume(self.scenario.seabed_depth);
-        if !(neutral > 0.0) {
+        if neutral.is_nan() || neutral <= 0.0 {
             c.fail(
                 "vessel.displacement",
                 format!(

@@ -63,7 +63,9 @@ pub enum Measurement {
 }
 
 /// The sensors of the vessel, as an index for per-sensor configuration and statistics.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, JsonSchema, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, JsonSchema, Serialize, Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorId {
     /// Hull pressure transducer.

@@ -188,7 +188,7 @@ pub fn ackermann(
     // Scale-aware singularity test: the smallest singular value against the largest.
     let sv = c.singular_values();
     let (max, min) = (sv.max(), sv.min());
-    if !(min > max * 1e-13) {
+    if min.is_nan() || min <= max * 1e-13 {
         return None;
     }
     let c_inv = c.try_inverse()?;
@@ -258,7 +258,11 @@ pub fn design(
         s = -s;
         s_b = -s_b;
     }
-    if !(s_b > 0.0) || !s.iter().all(|v| v.is_finite()) || !k.iter().all(|v| v.is_finite()) {
+    if s_b.is_nan()
+        || s_b <= 0.0
+        || !s.iter().all(|v| v.is_finite())
+        || !k.iter().all(|v| v.is_finite())
+    {
         return Err(DesignError::NoSlidingVector { depth: z });
     }
     Ok(Design {

@@ -13,7 +13,7 @@ use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 
 use super::design::{Design, design};
-use super::estimator::{DepthEstimator, EstimatorNoise};
+use super::estimator::{DepthEstimator, EstimatorNoise, GasEstimator};
 use super::{ControlOutput, Controller, ControllerEvent, Detector, Estimate, Phase};
 
 /// Everything the board is configured with: its tuning and its model of the vessel.
@@ -29,6 +29,33 @@ pub struct SlidingModeConfig {
     pub target_depth: f64,
     /// Noise figures of the depth and acceleration readings, for the estimator.
     pub noise: EstimatorNoise,
+    /// Standard deviation of the bag fill-fraction reading.
+    pub fill_fraction_noise: f64,
+    /// Random-walk rate of the integrated flow meters, Nm3/s per sqrt(s).
+    pub flow_noise: f64,
+}
+
+impl SlidingModeConfig {
+    /// The board as a scenario configures it: the scenario's vessel as its design model, the
+    /// scenario's sensor noise figures for its estimators.
+    pub fn from_scenario(file: &plant_sim::ScenarioFile) -> Self {
+        let model = Model::new(file);
+        let rho_g = model.rho * model.g;
+        let s = &file.sensors;
+        SlidingModeConfig {
+            tuning: file.controller.clone(),
+            initial_flow: file.scenario.initial_flow,
+            target_depth: file.scenario.target_depth,
+            noise: EstimatorNoise {
+                depth: (s.hull_pressure.pressure.noise / rho_g).max(1e-4),
+                accel: s.attitude.heave_accel.noise.max(1e-3),
+            },
+            fill_fraction_noise: s.bag_status.fill_fraction.noise,
+            // The meters' relative noise on a typical 0.1 Nm3/s flow, plus a floor.
+            flow_noise: (s.gas_line.flow.noise * 0.1).max(0.002),
+            model,
+        }
+    }
 }
 
 /// The controller.
@@ -39,7 +66,7 @@ pub struct SlidingMode {
     est: DepthEstimator,
     pitch: f64,
     pitch_rate: f64,
-    gas_volume: Option<f64>,
+    gas: GasEstimator,
     phase: Phase,
     rest_sum: f64,
     rest_count: u32,
@@ -60,7 +87,12 @@ impl SlidingMode {
             est: DepthEstimator::new(cfg.noise),
             pitch: 0.0,
             pitch_rate: 0.0,
-            gas_volume: None,
+            gas: GasEstimator::new(
+                cfg.model.v_cap,
+                cfg.model.p_atm,
+                cfg.fill_fraction_noise,
+                cfg.flow_noise,
+            ),
             phase: Phase::Inflate,
             rest_sum: 0.0,
             rest_count: 0,
@@ -124,7 +156,7 @@ impl SlidingMode {
             heave_velocity: self.est.speed,
             pitch: self.pitch,
             pitch_rate: self.pitch_rate,
-            gas_volume: self.gas_volume.unwrap_or(0.0),
+            gas_volume: self.gas.volume().unwrap_or(0.0),
             neutral_volume: self.cfg.model.neutral_volume(z),
         }
     }
@@ -167,10 +199,20 @@ impl Controller for SlidingMode {
                     }
                 }
             }
-            Measurement::BagStatus { fill_fraction, .. } => {
-                self.gas_volume = Some(fill_fraction * self.cfg.model.v_cap);
+            Measurement::BagStatus {
+                pressure,
+                fill_fraction,
+                relief_open,
+            } => {
+                self.gas
+                    .bag_reading(t, pressure, fill_fraction, relief_open);
             }
-            Measurement::GasLine { .. } | Measurement::WaterTemperature { .. } => {}
+            Measurement::GasLine {
+                fill_flow,
+                dump_flow,
+                ..
+            } => self.gas.flow_reading(t, fill_flow - dump_flow),
+            Measurement::WaterTemperature { .. } => {}
         }
     }
 
@@ -211,7 +253,7 @@ impl Controller for SlidingMode {
         let estimate = self.estimate();
         let m = &self.cfg.model;
         let t = &self.cfg.tuning;
-        let (command, law_flow, sigma) = match (self.phase, &self.design, self.gas_volume) {
+        let (command, law_flow, sigma) = match (self.phase, &self.design, self.gas.volume()) {
             (Phase::Ascend | Phase::Hold, Some(d), Some(v)) => {
                 let x = nalgebra::Vector5::new(
                     estimate.heave_velocity - self.velocity_ref,

@@ -1,1 +1,410 @@
+//! The run report: the paper's figures 4 to 8 (depth, ascent speed, pitch, pitch rate and gas
+//! flow against time) with several runs overlaid, and the summary tables with the paper's figures
+//! beside ours. Everything is built from what a run logged, so `bench report` on old MCAP files
+//! gives the same page as the run that wrote them.
+
 pub mod render;
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use gateway::mcap_log::{LogError, LogFile};
+use plant_sim::Truth;
+
+use crate::judge::{self, Summary};
+use crate::record::topics;
+use render::{Figure, Limit, Series, Table};
+
+/// A report that could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The log could not be read.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// The log is readable but lacks what the report needs.
+    #[error("{path}: {reason}")]
+    Incomplete {
+        /// The log.
+        path: PathBuf,
+        /// What is missing.
+        reason: String,
+    },
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Render(#[from] render::RenderError),
+    /// The output could not be written.
+    #[error("{path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// One run's curves and verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunTrace {
+    /// Run name (the scenario's).
+    pub name: String,
+    /// Time, s.
+    pub t: Vec<f64>,
+    /// Depth, m.
+    pub depth: Vec<f64>,
+    /// Ascent speed, m/s.
+    pub ascent: Vec<f64>,
+    /// Pitch, deg.
+    pub pitch_deg: Vec<f64>,
+    /// Pitch rate, deg/s.
+    pub pitch_rate_deg: Vec<f64>,
+    /// Net valve flow (fill minus dump), Nm3/s.
+    pub net_flow: Vec<f64>,
+    /// The judge's verdict, when the log has it.
+    pub summary: Option<Summary>,
+}
+
+impl RunTrace {
+    /// From the ground-truth samples of a run.
+    pub fn from_truth(name: &str, truth: &[Truth], summary: Option<Summary>) -> RunTrace {
+        let col = |f: fn(&Truth) -> f64| truth.iter().map(f).collect::<Vec<_>>();
+        RunTrace {
+            name: name.into(),
+            t: col(|s| s.time.as_secs_f64()),
+            depth: col(|s| s.depth),
+            ascent: col(|s| s.ascent_speed),
+            pitch_deg: col(|s| s.pitch.to_degrees()),
+            pitch_rate_deg: col(|s| s.pitch_rate.to_degrees()),
+            net_flow: col(|s| s.fill_flow - s.dump_flow),
+            summary,
+        }
+    }
+
+    /// From a run's MCAP log.
+    pub fn from_log(path: &Path) -> Result<RunTrace, ReportError> {
+        let log = LogFile::open(path)?;
+        let truth: Vec<Truth> = log
+            .decode::<Truth>(topics::TRUTH)?
+            .into_iter()
+            .map(|(_, t)| t)
+            .collect();
+        if truth.is_empty() {
+            return Err(ReportError::Incomplete {
+                path: path.into(),
+                reason: format!("no messages on {}: not a bench run log", topics::TRUTH),
+            });
+        }
+        let meta = log.metadata()?;
+        let summary = meta
+            .get(topics::META_SUMMARY)
+            .and_then(|m| m.get("json"))
+            .and_then(|j| serde_json::from_str::<Summary>(j).ok());
+        let name = meta
+            .get(topics::META_SCENARIO)
+            .and_then(|m| m.get("name").cloned())
+            .or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()))
+            .unwrap_or_default();
+        Ok(RunTrace::from_truth(&name, &truth, summary))
+    }
+}
+
+/// The paper's figures 4 to 8 for a set of runs.
+pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
+    let series = |f: fn(&RunTrace) -> &Vec<f64>| -> Vec<Series> {
+        runs.iter()
+            .map(|r| Series::new(r.name.clone(), r.t.clone(), f(r).clone()))
+            .collect()
+    };
+    let fig =
+        |id: &str, title: &str, y: &str, invert: bool, s: Vec<Series>, limits: Vec<Limit>| Figure {
+            id: id.into(),
+            title: title.into(),
+            x_label: "time (s)".into(),
+            y_label: y.into(),
+            invert_y: invert,
+            series: s,
+            limits,
+        };
+    let mut target_limits = Vec::new();
+    if let Some(s) = runs.iter().find_map(|r| r.summary.as_ref()) {
+        target_limits.push(Limit::new(
+            s.target_depth,
+            format!("commanded depth {} m", s.target_depth),
+        ));
+    }
+    vec![
+        fig(
+            "fig4-depth",
+            "Figure 4: depth",
+            "depth (m)",
+            true,
+            series(|r| &r.depth),
+            target_limits,
+        ),
+        fig(
+            "fig5-ascent-speed",
+            "Figure 5: ascent speed",
+            "ascent speed (m/s)",
+            false,
+            series(|r| &r.ascent),
+            vec![Limit::new(
+                judge::MAX_ASCENT_SPEED,
+                format!("limit {} m/s", judge::MAX_ASCENT_SPEED),
+            )],
+        ),
+        fig(
+            "fig6-pitch",
+            "Figure 6: pitch",
+            "pitch (deg)",
+            false,
+            series(|r| &r.pitch_deg),
+            vec![Limit::new(
+                judge::MAX_PITCH_DEG,
+                format!("limit {} deg", judge::MAX_PITCH_DEG),
+            )],
+        ),
+        fig(
+            "fig7-pitch-rate",
+            "Figure 7: pitch rate",
+            "pitch rate (deg/s)",
+            false,
+            series(|r| &r.pitch_rate_deg),
+            vec![],
+        ),
+        fig(
+            "fig8-gas-flow",
+            "Figure 8: gas flow (fill minus dump)",
+            "net gas flow (Nm3/s)",
+            false,
+            series(|r| &r.net_flow),
+            vec![],
+        ),
+    ]
+}
+
+fn num(x: f64, digits: usize) -> String {
+    format!("{x:.digits$}")
+}
+
+fn opt(x: Option<f64>, digits: usize) -> String {
+    x.map_or("-".into(), |v| num(v, digits))
+}
+
+/// The rows of the summary table: a label and, per run, our figure and the paper's.
+fn rows(s: &Summary) -> Vec<(&'static str, String, String)> {
+    let r = s.reference.clone().unwrap_or_default();
+    vec![
+        (
+            "max ascent speed (m/s)",
+            num(s.max_ascent_speed, 3),
+            opt(r.max_ascent_speed, 3),
+        ),
+        (
+            "max pitch (deg)",
+            num(s.max_pitch_deg, 2),
+            opt(r.max_pitch_deg, 1),
+        ),
+        (
+            "breakout (s)",
+            opt(s.breakout_time, 2),
+            opt(r.breakout_time, 0),
+        ),
+        (
+            "lift at breakout (G)",
+            opt(s.breakout_lift_ratio, 3),
+            "-".into(),
+        ),
+        (
+            "breakout seen by controller (s)",
+            opt(s.detection_time, 2),
+            "-".into(),
+        ),
+        (
+            "first within 0.5 m of target (s)",
+            opt(s.arrival_time, 1),
+            opt(r.arrival_time, 0),
+        ),
+        (
+            "held within 0.5 m from (s)",
+            opt(s.hold_from, 1),
+            "-".into(),
+        ),
+        (
+            "final depth error (m)",
+            num(s.final_depth_error, 3),
+            "-".into(),
+        ),
+        (
+            "gas drawn from supply (Nm3)",
+            num(s.gas_filled, 2),
+            "-".into(),
+        ),
+        (
+            "gas spilled by relief (Nm3)",
+            num(s.gas_spilled, 2),
+            "-".into(),
+        ),
+        (
+            "mean net flow 10 s after breakout (Nm3/s)",
+            opt(s.post_breakout_flow, 3),
+            opt(r.post_breakout_flow, 3),
+        ),
+        (
+            "verdict",
+            if s.pass { "PASS".into() } else { "FAIL".into() },
+            "-".into(),
+        ),
+    ]
+}
+
+/// One plain sentence on each run's peak ascent speed: when, in which phase, how far from the
+/// limit.
+pub fn peak_note(s: &Summary) -> String {
+    let margin = judge::MAX_ASCENT_SPEED - s.max_ascent_speed;
+    let when = match s.breakout_time {
+        Some(b) if s.max_ascent_time >= b => {
+            format!("{:.2} s after breakout", s.max_ascent_time - b)
+        }
+        _ => "before breakout".into(),
+    };
+    let phase = s
+        .max_ascent_phase
+        .map_or("unknown".into(), |p| format!("{p:?}").to_lowercase());
+    let lift = s.breakout_lift_ratio.map_or(String::new(), |l| {
+        format!(", released with {l:.3} G of lift")
+    });
+    let verdict = if margin > 0.0 {
+        format!(
+            "{margin:.3} m/s under the {} m/s limit",
+            judge::MAX_ASCENT_SPEED
+        )
+    } else {
+        format!(
+            "{:.3} m/s over the {} m/s limit",
+            -margin,
+            judge::MAX_ASCENT_SPEED
+        )
+    };
+    let paper = s
+        .reference
+        .as_ref()
+        .and_then(|r| r.max_ascent_speed)
+        .map_or(String::new(), |p| format!("; the paper reports {p} m/s"));
+    format!(
+        "{}: peak ascent {:.3} m/s at {:.2} s, {when} (controller phase {phase}{lift}; breakout seen at {}): {verdict}{paper}.",
+        s.name,
+        s.max_ascent_speed,
+        s.max_ascent_time,
+        opt(s.detection_time, 2),
+    )
+}
+
+/// The summary as a text table for the terminal: one column per run, ours then the paper's.
+pub fn summary_text(summaries: &[Summary]) -> String {
+    let mut out = String::new();
+    let label_w = 42;
+    let col_w = 22;
+    let _ = write!(out, "{:label_w$}", "");
+    for s in summaries {
+        let _ = write!(out, "{:>col_w$}", format!("{} [paper]", s.name));
+    }
+    out.push('\n');
+    let all: Vec<_> = summaries.iter().map(rows).collect();
+    if let Some(first) = all.first() {
+        for (i, (label, _, _)) in first.iter().enumerate() {
+            let _ = write!(out, "{label:label_w$}");
+            for r in &all {
+                let (_, ours, paper) = &r[i];
+                let cell = if paper == "-" {
+                    ours.clone()
+                } else {
+                    format!("{ours} [{paper}]")
+                };
+                let _ = write!(out, "{cell:>col_w$}");
+            }
+            out.push('\n');
+        }
+    }
+    for s in summaries {
+        out.push_str(&peak_note(s));
+        out.push('\n');
+        for f in &s.failures {
+            let _ = writeln!(out, "{}: FAIL: {f}", s.name);
+        }
+    }
+    out
+}
+
+/// The tables of the HTML page.
+pub fn tables(summaries: &[Summary]) -> Vec<Table> {
+    let mut headers = vec!["figure".to_string()];
+    for s in summaries {
+        headers.push(format!("{} (ours)", s.name));
+        headers.push(format!("{} (paper)", s.name));
+    }
+    let all: Vec<_> = summaries.iter().map(rows).collect();
+    let mut table_rows = Vec::new();
+    if let Some(first) = all.first() {
+        for (i, (label, _, _)) in first.iter().enumerate() {
+            let mut row = vec![label.to_string()];
+            for r in &all {
+                row.push(r[i].1.clone());
+                row.push(r[i].2.clone());
+            }
+            table_rows.push(row);
+        }
+    }
+    let mut notes: Vec<String> = summaries.iter().map(peak_note).collect();
+    for s in summaries {
+        notes.extend(s.failures.iter().map(|f| format!("{}: FAIL: {f}", s.name)));
+    }
+    notes.push(format!(
+        "Pass criteria (MODEL.md section 7): ascent speed below {} m/s, pitch below {} deg, within {} m of the commanded depth over the last {} s, no breach.",
+        judge::MAX_ASCENT_SPEED,
+        judge::MAX_PITCH_DEG,
+        judge::HOLD_TOLERANCE,
+        judge::HOLD_WINDOW
+    ));
+    notes.push(format!(
+        "Our post-breakout flow is the mean net commanded flow over the {} s after the controller saw breakout (negative dumps); the paper does not define its figure.",
+        judge::POST_BREAKOUT_WINDOW
+    ));
+    vec![Table {
+        caption: "Summary: our figures beside the paper's".into(),
+        headers,
+        rows: table_rows,
+        notes,
+    }]
+}
+
+/// Writes the SVG figures and `report.html` into `dir`; returns the page's path.
+pub fn write_report(dir: &Path, runs: &[RunTrace]) -> Result<PathBuf, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Write {
+        path: dir.into(),
+        source,
+    })?;
+    let mut rendered = Vec::new();
+    for f in figures(runs) {
+        let svg = render::render_svg(&f)?;
+        let path = dir.join(format!("{}.svg", f.id));
+        std::fs::write(&path, &svg).map_err(|source| ReportError::Write { path, source })?;
+        rendered.push((f, svg));
+    }
+    let summaries: Vec<Summary> = runs.iter().filter_map(|r| r.summary.clone()).collect();
+    let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+    let intro = vec![
+        format!("Runs: {}.", names.join(", ")),
+        "Sliding-mode depth control of a sunken pontoon raised by lift bags (MODEL.md). Figures 4 to 8 follow the paper's; several runs are overlaid as the paper overlays its three depths.".into(),
+    ];
+    let page = render::render_html(
+        "Salvage bench report",
+        &intro,
+        &rendered,
+        &tables(&summaries),
+    );
+    let path = dir.join("report.html");
+    std::fs::write(&path, page).map_err(|source| ReportError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
