@@ -16,8 +16,10 @@ pub const MAX_ASCENT_SPEED: f64 = 0.6;
 pub const MAX_PITCH_DEG: f64 = 15.0;
 /// Hold tolerance around the commanded depth, m.
 pub const HOLD_TOLERANCE: f64 = 0.5;
-/// The hold is judged over the last this many seconds of the run.
-pub const HOLD_WINDOW: f64 = 60.0;
+/// The hold is judged over the last this many seconds of the run: MODEL.md asks that the
+/// vessel "holds within 0.5 m of the commanded depth at the end"; a depth passing through the
+/// band at the last instant is not a hold, so it must stay in the band this long.
+pub const HOLD_WINDOW: f64 = 10.0;
 /// Post-breakout flow: averaged over this many seconds after breakout detection.
 pub const POST_BREAKOUT_WINDOW: f64 = 10.0;
 

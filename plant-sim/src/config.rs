@@ -434,6 +434,9 @@ pub struct ControllerConfig {
     pub breakout_accel_threshold: f64,
     /// Breakout detection: consecutive IMU samples beyond the threshold.
     pub breakout_accel_samples: u32,
+    /// Breakout detection: a single IMU sample beyond this upward acceleration suffices, m/s2
+    /// (a snap release shows at once; the default is over ten times the IMU's noise).
+    pub breakout_accel_single: f64,
     /// Breakout detection: rise above the resting depth, m.
     pub breakout_rise: f64,
     /// Open-loop schedule: piecewise-constant set-points from each entry's time on.
@@ -453,6 +456,7 @@ impl Default for ControllerConfig {
             redesign_depth_step: 0.25,
             breakout_accel_threshold: 0.08,
             breakout_accel_samples: 2,
+            breakout_accel_single: 0.25,
             breakout_rise: 0.15,
             schedule: Vec::new(),
         }
@@ -713,6 +717,7 @@ impl ScenarioFile {
             );
         }
         c.positive("controller.breakout_rise", ct.breakout_rise);
+        c.positive("controller.breakout_accel_single", ct.breakout_accel_single);
         let mut last = f64::NEG_INFINITY;
         for (i, st) in ct.schedule.iter().enumerate() {
             let k = format!("controller.schedule[{i}]");

@@ -117,10 +117,12 @@ impl SlidingMode {
         self.design.as_ref()
     }
 
-    fn breakout(&mut self, by: Detector) {
+    /// Breakout seen in the reading sampled at `at`.
+    fn breakout(&mut self, at: SimTime, by: Detector) {
         if self.phase != Phase::Inflate {
             return;
         }
+        self.now = at;
         self.phase = Phase::Ascend;
         self.depth_ref = self.est.depth;
         self.velocity_ref = -self.cfg.tuning.v_ascent;
@@ -175,7 +177,7 @@ impl Controller for SlidingMode {
                     let rest = self.rest_sum / self.rest_count as f64;
                     if self.rest_count >= 5 && rest - self.est.depth > self.cfg.tuning.breakout_rise
                     {
-                        self.breakout(Detector::DepthRise);
+                        self.breakout(r.sampled_at, Detector::DepthRise);
                     }
                 }
             }
@@ -194,8 +196,10 @@ impl Controller for SlidingMode {
                     } else {
                         self.accel_run = 0;
                     }
-                    if self.accel_run >= self.cfg.tuning.breakout_accel_samples {
-                        self.breakout(Detector::HeaveAcceleration);
+                    if self.accel_run >= self.cfg.tuning.breakout_accel_samples
+                        || heave_accel < -self.cfg.tuning.breakout_accel_single
+                    {
+                        self.breakout(r.sampled_at, Detector::HeaveAcceleration);
                     }
                 }
             }
