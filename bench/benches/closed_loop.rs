@@ -82,8 +82,9 @@ fn plant_only(file: &ScenarioFile, commands: &[(SimTime, ValveCommand)]) -> f64 
     plant.state()[plant_sim::model::ix::Z]
 }
 
-/// Median wall time of `runs` calls of `f`.
-fn median_time(runs: usize, mut f: impl FnMut()) -> Duration {
+/// Median and best wall time of `runs` calls of `f` (the best is the steadier figure on a
+/// shared machine).
+fn time_runs(runs: usize, mut f: impl FnMut()) -> (Duration, Duration) {
     let mut t: Vec<Duration> = (0..runs)
         .map(|_| {
             let start = Instant::now();
@@ -92,14 +93,15 @@ fn median_time(runs: usize, mut f: impl FnMut()) -> Duration {
         })
         .collect();
     t.sort();
-    t[runs / 2]
+    (t[runs / 2], t[0])
 }
 
-fn report(label: &str, runs: usize, t: Duration) {
-    let ms = t.as_secs_f64() * 1e3;
-    let x = DURATION / t.as_secs_f64();
+fn report(label: &str, runs: usize, (median, best): (Duration, Duration)) {
+    let ms = median.as_secs_f64() * 1e3;
+    let x = DURATION / median.as_secs_f64();
+    let best_ms = best.as_secs_f64() * 1e3;
     println!(
-        "{label}: {DURATION:.0} s simulated in {ms:.1} ms (median of {runs}) = {x:.0} x real time"
+        "{label}: {DURATION:.0} s simulated in {ms:.1} ms (median of {runs}; best {best_ms:.1} ms) = {x:.0} x real time"
     );
 }
 
@@ -140,11 +142,11 @@ fn main() {
         return;
     }
     let runs = 10;
-    let t = median_time(runs, || {
+    let t = time_runs(runs, || {
         black_box(closed_loop(black_box(&file)));
     });
     report("case1-30", runs, t);
-    let t = median_time(runs, || {
+    let t = time_runs(runs, || {
         black_box(plant_only(black_box(&file), black_box(&commands)));
     });
     report("case1-30 plant only", runs, t);
