@@ -309,9 +309,16 @@ fn rotate((s, c): (f64, f64), d: f64) -> (f64, f64) {
         let (sd, cd) = d.sin_cos();
         return (s * cd + c * sd, c * cd - s * sd);
     }
+    // Multiplications by the reciprocals, not divisions: a division is 13 cycles on the
+    // critical path and these terms are already below 1e-5 of the result, so rounding the
+    // constants changes nothing.
+    const SIXTH: f64 = 1.0 / 6.0;
+    const TWENTIETH: f64 = 1.0 / 20.0;
+    const TWELFTH: f64 = 1.0 / 12.0;
+    const THIRTIETH: f64 = 1.0 / 30.0;
     let d2 = d * d;
-    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
-    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+    let sd = d * (1.0 - d2 * SIXTH * (1.0 - d2 * TWENTIETH));
+    let cd = 1.0 - d2 * 0.5 * (1.0 - d2 * TWELFTH * (1.0 - d2 * THIRTIETH));
     (s * cd + c * sd, c * cd - s * sd)
 }
 
