@@ -302,9 +302,160 @@ impl Model {
     }
 }
 
+impl Model {
+    /// Heave and pitch accelerations `(w', q')` of a free vessel (MODEL.md section 2) at heave
+    /// velocity `w`, pitch rate `q`, depth `z`, gas `n` and pitch sine and cosine `(s, c)`: the
+    /// motion half of [`Model::derivative`], with the same arithmetic.
+    #[inline(always)]
+    fn accel(
+        &self,
+        u: &StepInputs,
+        w: f64,
+        q: f64,
+        z: f64,
+        n: f64,
+        (s, c): (f64, f64),
+    ) -> (f64, f64) {
+        // `max` and `min` written as comparisons compile to one `maxsd`/`minsd`; f64::max's NaN
+        // handling costs three more instructions on the critical path. They agree for every
+        // non-NaN operand, and a NaN state is garbage either way.
+        let depth = z + self.z_l;
+        let depth = if depth > 0.0 { depth } else { 0.0 };
+        let p_bag = self.p_atm + self.rho * self.g * depth;
+        let v = n * self.p_atm / p_bag;
+        let v = if v < self.v_cap { v } else { self.v_cap };
+        let lift = self.lift_per_volume(p_bag) * v;
+        let b_s = self.structure_buoyancy(z);
+        let big_g = self.weight - b_s;
+        let z_force = self.mass * self.z_g * q * q + (big_g - lift) * c - self.drag * w * w.abs()
+            + self.z_w * w
+            + u.ext_heave;
+        let m_force = -self.mass * self.z_g * w * q
+            - (self.z_g * self.weight - self.z_b * b_s) * s
+            - (self.x_g * self.weight - self.x_b * b_s) * c
+            + (self.z_l * s + self.x_l * c) * lift
+            + self.m_q * q
+            + u.ext_pitch;
+        let mi = &self.mass_inverse;
+        (
+            mi[0][0] * z_force + mi[0][1] * m_force,
+            mi[1][0] * z_force + mi[1][1] * m_force,
+        )
+    }
+
+    /// The constants of [`Model::smooth_step`] for steps of length `h`.
+    pub fn step_constants(&self, h: f64) -> StepConstants {
+        // 1 - e^-x by expm1, exact to round-off even for the small x of a 1 ms step.
+        let x = h * self.inv_tau_valve;
+        StepConstants {
+            h,
+            half: 0.5 * h,
+            sixth: h / 6.0,
+            decay: (-x).exp(),
+            area_half: -(-0.5 * x).exp_m1() * self.tau_valve,
+            area: -(-x).exp_m1() * self.tau_valve,
+        }
+    }
+
+    /// Whether [`Model::smooth_step`] applies from `x` with inputs `u` over a step of `h`: no
+    /// purge, and neither the supply nor the bags can run empty inside the step, so the fill and
+    /// dump lines pass the valves' flows throughout (or carry nothing throughout). NaN anywhere
+    /// makes it false.
+    #[inline]
+    pub fn gas_is_smooth(&self, x: &StateVector, u: &StepInputs, h: f64) -> bool {
+        let (fill, dump) = (x[ix::FILL], x[ix::DUMP]);
+        let fill_max = if fill > u.fill_cmd { fill } else { u.fill_cmd };
+        let dump_max = if dump > u.dump_cmd { dump } else { u.dump_cmd };
+        // A valve's flow stays between its value and its set-point, so over the step a line
+        // moves at most h times the larger of the two.
+        let fill_ok = fill_max == 0.0 || x[ix::SUPPLY] > h * fill_max;
+        let dump_ok = dump_max == 0.0 || x[ix::N] > h * dump_max;
+        !u.purging && fill >= 0.0 && dump >= 0.0 && fill_ok && dump_ok
+    }
+
+    /// One step when [`Model::gas_is_smooth`]: the gas exactly, the motion (unless `u.held`) by
+    /// RK4, given the sine and cosine `base` of the state's pitch.
+    ///
+    /// Each valve is a first-order lag toward a set-point held over the step, so
+    /// `f(t) = f_cmd + (f0 - f_cmd) e^(-t/tau)`, and its integrals into `n` and out of the
+    /// supply are exact in closed form. That takes the four gas states out of the RK4 stages
+    /// (they never depended on the motion); the motion's stages see `n` at the stage times,
+    /// exactly. Against RK4 on the lags this differs by RK4's own truncation,
+    /// `(h/tau)^5/120 = 3e-14` of a valve's distance to its set-point per step.
+    ///
+    /// Returns the new state and the pitch increment, so the caller can carry the pitch's sine
+    /// and cosine on with [`rotate`].
+    #[inline]
+    pub fn smooth_step(
+        &self,
+        x: &StateVector,
+        u: &StepInputs,
+        k: &StepConstants,
+        base: (f64, f64),
+    ) -> (StateVector, f64) {
+        let [w, q, z, theta, n, fill, dump, supply] = *x;
+        let (h, hh) = (k.h, k.half);
+
+        let dev_fill = fill - u.fill_cmd;
+        let dev_dump = dump - u.dump_cmd;
+        let net_cmd = u.fill_cmd - u.dump_cmd;
+        let net_dev = dev_fill - dev_dump;
+        let n_half = n + (net_cmd * hh + net_dev * k.area_half);
+        let n_end = n + (net_cmd * h + net_dev * k.area);
+        let with_gas = |w, q, z, theta| {
+            [
+                w,
+                q,
+                z,
+                theta,
+                n_end,
+                u.fill_cmd + dev_fill * k.decay,
+                u.dump_cmd + dev_dump * k.decay,
+                supply - (u.fill_cmd * h + dev_fill * k.area),
+            ]
+        };
+        if u.held {
+            return (with_gas(w, q, z, theta), 0.0);
+        }
+
+        let (dw1, dq1) = self.accel(u, w, q, z, n, base);
+        let (w2, q2, z2) = (w + hh * dw1, q + hh * dq1, z + hh * w);
+        let (dw2, dq2) = self.accel(u, w2, q2, z2, n_half, rotate(base, hh * q));
+        let (w3, q3, z3) = (w + hh * dw2, q + hh * dq2, z + hh * w2);
+        let (dw3, dq3) = self.accel(u, w3, q3, z3, n_half, rotate(base, hh * q2));
+        let (w4, q4, z4) = (w + h * dw3, q + h * dq3, z + h * w3);
+        let (dw4, dq4) = self.accel(u, w4, q4, z4, n_end, rotate(base, h * q3));
+
+        let sum = |a: f64, b: f64, c: f64, d: f64| k.sixth * (a + 2.0 * (b + c) + d);
+        let dtheta = sum(q, q2, q3, q4);
+        let out = with_gas(
+            w + sum(dw1, dw2, dw3, dw4),
+            q + sum(dq1, dq2, dq3, dq4),
+            z + sum(w, w2, w3, w4),
+            theta + dtheta,
+        );
+        (out, dtheta)
+    }
+}
+
+/// Constants of [`Model::smooth_step`] for one step length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepConstants {
+    /// The step, s.
+    pub h: f64,
+    half: f64,
+    sixth: f64,
+    /// `e^(-h/tau)`: what is left of a valve's distance to its set-point after the step.
+    decay: f64,
+    /// `tau (1 - e^(-h/(2 tau)))`: the integral of a unit distance over half the step, s.
+    area_half: f64,
+    /// `tau (1 - e^(-h/tau))`: the same over the whole step, s.
+    area: f64,
+}
+
 /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for a small `d`.
 #[inline(always)]
-fn rotate((s, c): (f64, f64), d: f64) -> (f64, f64) {
+pub fn rotate((s, c): (f64, f64), d: f64) -> (f64, f64) {
     if d.abs() >= 0.01 {
         let (sd, cd) = d.sin_cos();
         return (s * cd + c * sd, c * cd - s * sd);

@@ -12,7 +12,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BreakoutMode, ScenarioFile};
-use crate::model::{Forces, Model, NX, StateVector, StepInputs, ix};
+use crate::model::{Forces, Model, NX, StateVector, StepConstants, StepInputs, ix, rotate};
 use crate::sensors::{Measurand, SensorSuite};
 
 /// What the plant is given for one step.
@@ -122,9 +122,20 @@ pub struct StepOutput<'a> {
     pub events: &'a [Event],
 }
 
+/// Steps between exact evaluations of the pitch's sine and cosine; in between they are carried
+/// by [`rotate`] through each step's pitch increment. Each rotation is exact to a few ulp
+/// (its series is exact to round-off below 0.01 rad, and the stored pitch's own rounding adds
+/// at most half an ulp of it), so the carried values stay within
+/// `TRIG_RESYNC * 4e-16 = 2.6e-14` of `sin_cos(theta)` for |theta| < 1 rad.
+const TRIG_RESYNC: u32 = 64;
+
 /// The pontoon, its bags, valves and sensors.
 pub struct Plant {
     model: Model,
+    consts: StepConstants,
+    /// `(sin, cos)` of the pitch, valid while `trig_age < TRIG_RESYNC`.
+    trig: (f64, f64),
+    trig_age: u32,
     mode: BreakoutMode,
     k_p: f64,
     breakout_time: SimTime,
@@ -158,8 +169,13 @@ impl Plant {
         x[ix::Z] = s.seabed_depth;
         x[ix::THETA] = s.initial_pitch_deg.to_radians();
         x[ix::SUPPLY] = file.vessel.gas.supply;
+        let model = Model::new(file);
+        let h = step_ns as f64 * 1e-9;
         Plant {
-            model: Model::new(file),
+            consts: model.step_constants(h),
+            trig: (0.0, 1.0),
+            trig_age: TRIG_RESYNC,
+            model,
             mode: s.breakout_mode,
             k_p: s.k_p,
             breakout_time: SimTime::from_secs_f64(s.breakout_time),
@@ -168,7 +184,7 @@ impl Plant {
             breach_depth: file.environment.breach_depth,
             water_temperature: file.environment.water_temperature,
             step_ns,
-            h: step_ns as f64 * 1e-9,
+            h,
             steps: 0,
             x,
             held: true,
@@ -219,6 +235,7 @@ impl Plant {
     /// then free of the seabed unless `held`.
     pub fn set_state(&mut self, x: StateVector, held: bool) {
         self.x = x;
+        self.trig_age = TRIG_RESYNC;
         self.held = held;
         self.suction = held && self.suction;
     }
@@ -258,7 +275,14 @@ impl Plant {
 
         if self.held {
             let u = self.step_inputs(true);
-            let end = self.model.rk4(&self.x, &u, h);
+            let end = if self.model.gas_is_smooth(&self.x, &u, h) {
+                // Held: only the gas moves, and the pitch's sine and cosine are not needed.
+                self.model
+                    .smooth_step(&self.x, &u, &self.consts, (0.0, 1.0))
+                    .0
+            } else {
+                self.model.rk4(&self.x, &u, h)
+            };
             if self.releases(t1, &end) {
                 // Find the release instant inside the step by bisection on the step fraction,
                 // then integrate the rest of the step free.
@@ -291,6 +315,7 @@ impl Plant {
                 });
                 self.held = false;
                 self.suction = false;
+                self.trig_age = TRIG_RESYNC;
                 let rest = h - at;
                 self.x = if rest > 0.0 {
                     self.model.rk4(&xr, &self.step_inputs(false), rest)
@@ -302,13 +327,26 @@ impl Plant {
             }
         } else {
             let u = self.step_inputs(false);
-            self.x = self.model.rk4(&self.x, &u, h);
+            if self.model.gas_is_smooth(&self.x, &u, h) {
+                if self.trig_age >= TRIG_RESYNC {
+                    self.trig = self.x[ix::THETA].sin_cos();
+                    self.trig_age = 0;
+                }
+                let (x, dtheta) = self.model.smooth_step(&self.x, &u, &self.consts, self.trig);
+                self.x = x;
+                self.trig = rotate(self.trig, dtheta);
+                self.trig_age += 1;
+            } else {
+                self.x = self.model.rk4(&self.x, &u, h);
+                self.trig_age = TRIG_RESYNC;
+            }
             if self.x[ix::Z] >= self.seabed && self.x[ix::W] > 0.0 {
                 let speed = self.x[ix::W];
                 self.x[ix::Z] = self.seabed;
                 self.x[ix::W] = 0.0;
                 self.x[ix::Q] = 0.0;
                 self.x[ix::THETA] = self.theta0;
+                self.trig_age = TRIG_RESYNC;
                 self.held = true;
                 self.events.push(Event {
                     time: t1,
