@@ -117,6 +117,22 @@ pub struct Model {
     inv_tau_valve: f64,
     inv_tau_purge: f64,
     inv_p_atm: f64,
+    fast: Products,
+}
+
+/// Products of constants the fast step would otherwise form on every stage.
+#[derive(Debug, Clone, PartialEq)]
+struct Products {
+    /// rho g, Pa/m (and N/m3).
+    rho_g: f64,
+    /// rho_g0 g / p_atm: the gas's own weight per cubic metre per pascal.
+    lift_p: f64,
+    /// m z_G.
+    mzg: f64,
+    /// z_G W.
+    zg_w: f64,
+    /// x_G W.
+    xg_w: f64,
 }
 
 impl Model {
@@ -167,6 +183,13 @@ impl Model {
             inv_tau_valve: 1.0 / v.gas.valve_time_constant,
             inv_tau_purge: 1.0 / e.purge_time_constant,
             inv_p_atm: 1.0 / e.atmospheric_pressure,
+            fast: Products {
+                rho_g: rho * e.gravity,
+                lift_p: e.gas_density * e.gravity / e.atmospheric_pressure,
+                mzg: v.mass * v.z_g,
+                zg_w: v.z_g * v.mass * e.gravity,
+                xg_w: v.x_g * v.mass * e.gravity,
+            },
         }
     }
 
@@ -305,7 +328,12 @@ impl Model {
 impl Model {
     /// Heave and pitch accelerations `(w', q')` of a free vessel (MODEL.md section 2) at heave
     /// velocity `w`, pitch rate `q`, depth `z`, gas `n` and pitch sine and cosine `(s, c)`: the
-    /// motion half of [`Model::derivative`], with the same arithmetic.
+    /// motion half of [`Model::derivative`].
+    ///
+    /// The same sums, regrouped for latency: the mass inverse is applied to each group of terms
+    /// separately, so the lift (at the end of the long chain depth -> pressure -> division ->
+    /// volume) enters the result through one multiply and one add, and the drag through a
+    /// short chain of its own. Regrouping changes only the rounding.
     #[inline(always)]
     fn accel(
         &self,
@@ -316,31 +344,35 @@ impl Model {
         n: f64,
         (s, c): (f64, f64),
     ) -> (f64, f64) {
+        let k = &self.fast;
         // `max` and `min` written as comparisons compile to one `maxsd`/`minsd`; f64::max's NaN
         // handling costs three more instructions on the critical path. They agree for every
         // non-NaN operand, and a NaN state is garbage either way.
         let depth = z + self.z_l;
         let depth = if depth > 0.0 { depth } else { 0.0 };
-        let p_bag = self.p_atm + self.rho * self.g * depth;
+        let p_bag = self.p_atm + k.rho_g * depth;
         let v = n * self.p_atm / p_bag;
         let v = if v < self.v_cap { v } else { self.v_cap };
-        let lift = self.lift_per_volume(p_bag) * v;
+        let lift = (k.rho_g - k.lift_p * p_bag) * v;
+
+        // Hydrostatics and external loads, which depend on the pitch (and on z through mu).
         let b_s = self.structure_buoyancy(z);
-        let big_g = self.weight - b_s;
-        let z_force = self.mass * self.z_g * q * q + (big_g - lift) * c - self.drag * w * w.abs()
-            + self.z_w * w
-            + u.ext_heave;
-        let m_force = -self.mass * self.z_g * w * q
-            - (self.z_g * self.weight - self.z_b * b_s) * s
-            - (self.x_g * self.weight - self.x_b * b_s) * c
-            + (self.z_l * s + self.x_l * c) * lift
-            + self.m_q * q
-            + u.ext_pitch;
+        let z_static = (self.weight - b_s) * c + u.ext_heave;
+        let m_static = u.ext_pitch - (k.zg_w - self.z_b * b_s) * s - (k.xg_w - self.x_b * b_s) * c;
+        // What one newton of lift does to each: -cos(theta) in heave, the lever in pitch.
+        let lever = self.z_l * s + self.x_l * c;
+        // Velocity-dependent terms.
+        let z_vel = self.z_w * w - self.drag * (w * w.abs()) + k.mzg * q * q;
+        let m_vel = self.m_q * q - k.mzg * w * q;
+
         let mi = &self.mass_inverse;
-        (
-            mi[0][0] * z_force + mi[0][1] * m_force,
-            mi[1][0] * z_force + mi[1][1] * m_force,
-        )
+        let dw = (mi[0][0] * z_static + mi[0][1] * m_static)
+            + (mi[0][0] * z_vel + mi[0][1] * m_vel)
+            + lift * (mi[0][1] * lever - mi[0][0] * c);
+        let dq = (mi[1][0] * z_static + mi[1][1] * m_static)
+            + (mi[1][0] * z_vel + mi[1][1] * m_vel)
+            + lift * (mi[1][1] * lever - mi[1][0] * c);
+        (dw, dq)
     }
 
     /// The constants of [`Model::smooth_step`] for steps of length `h`.
@@ -385,7 +417,7 @@ impl Model {
     ///
     /// Returns the new state and the pitch increment, so the caller can carry the pitch's sine
     /// and cosine on with [`rotate`].
-    #[inline]
+    #[inline(always)]
     pub fn smooth_step(
         &self,
         x: &StateVector,

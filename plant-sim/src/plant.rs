@@ -240,6 +240,7 @@ impl Plant {
         self.suction = held && self.suction;
     }
 
+    #[inline]
     fn step_inputs(&self, held: bool) -> StepInputs {
         let clamp = |v: f64, max: f64| if v.is_nan() { 0.0 } else { v.clamp(0.0, max) };
         StepInputs {
@@ -272,88 +273,31 @@ impl Plant {
         let t0 = self.time();
         let t1 = t0.plus_nanos(self.step_ns);
         let h = self.h;
+        // The state stays in locals for the whole step and is stored once: going through
+        // `self.x` between the integration and the limits cost store-forwarding stalls.
+        let u = self.step_inputs(self.held);
+        let mut x = self.x;
 
         if self.held {
-            let u = self.step_inputs(true);
-            let end = if self.model.gas_is_smooth(&self.x, &u, h) {
-                // Held: only the gas moves, and the pitch's sine and cosine are not needed.
-                self.model
-                    .smooth_step(&self.x, &u, &self.consts, (0.0, 1.0))
-                    .0
-            } else {
-                self.model.rk4(&self.x, &u, h)
-            };
-            if self.releases(t1, &end) {
-                // Find the release instant inside the step by bisection on the step fraction,
-                // then integrate the rest of the step free.
-                let (mut lo, mut hi) = (0u64, self.step_ns);
-                if self.releases(t0, &self.x) {
-                    hi = 0;
-                }
-                while hi - lo > 1 {
-                    let mid = lo + (hi - lo) / 2;
-                    let xm = self.model.rk4(&self.x, &u, mid as f64 * 1e-9);
-                    if self.releases(t0.plus_nanos(mid), &xm) {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                let at = hi as f64 * 1e-9;
-                let xr = if hi == 0 {
-                    self.x
-                } else {
-                    self.model.rk4(&self.x, &u, at)
-                };
-                let f = self.model.forces(&xr);
-                self.events.push(Event {
-                    time: t0.plus_nanos(hi),
-                    kind: EventKind::Breakout {
-                        lift_ratio: f.lift / f.submerged_weight,
-                        suction: self.suction,
-                    },
-                });
-                self.held = false;
-                self.suction = false;
-                self.trig_age = TRIG_RESYNC;
-                let rest = h - at;
-                self.x = if rest > 0.0 {
-                    self.model.rk4(&xr, &self.step_inputs(false), rest)
-                } else {
-                    xr
-                };
-            } else {
-                self.x = end;
-            }
+            x = self.held_step(t0, t1, &u);
         } else {
-            let u = self.step_inputs(false);
-            if self.model.gas_is_smooth(&self.x, &u, h) {
+            if self.model.gas_is_smooth(&x, &u, h) {
                 if self.trig_age >= TRIG_RESYNC {
-                    self.trig = self.x[ix::THETA].sin_cos();
+                    self.trig = x[ix::THETA].sin_cos();
                     self.trig_age = 0;
                 }
-                let (x, dtheta) = self.model.smooth_step(&self.x, &u, &self.consts, self.trig);
-                self.x = x;
+                let (next, dtheta) = self.model.smooth_step(&x, &u, &self.consts, self.trig);
+                x = next;
                 self.trig = rotate(self.trig, dtheta);
                 self.trig_age += 1;
             } else {
-                self.x = self.model.rk4(&self.x, &u, h);
+                x = self.model.rk4(&x, &u, h);
                 self.trig_age = TRIG_RESYNC;
             }
-            if self.x[ix::Z] >= self.seabed && self.x[ix::W] > 0.0 {
-                let speed = self.x[ix::W];
-                self.x[ix::Z] = self.seabed;
-                self.x[ix::W] = 0.0;
-                self.x[ix::Q] = 0.0;
-                self.x[ix::THETA] = self.theta0;
-                self.trig_age = TRIG_RESYNC;
-                self.held = true;
-                self.events.push(Event {
-                    time: t1,
-                    kind: EventKind::Landed { speed },
-                });
+            if x[ix::Z] >= self.seabed && x[ix::W] > 0.0 {
+                self.land(t1, &mut x);
             }
-            if !self.breached && self.x[ix::Z] <= self.breach_depth {
+            if !self.breached && x[ix::Z] <= self.breach_depth {
                 self.breached = true;
                 self.events.push(Event {
                     time: t1,
@@ -362,7 +306,9 @@ impl Plant {
             }
         }
         self.steps += 1;
-        self.after_step(t1);
+        // The set-points do not depend on `held`, the only input that may have changed.
+        self.after_step(t1, &mut x, &u);
+        self.x = x;
 
         if self.sensors.due(t1) {
             let m = self.measurand();
@@ -377,10 +323,81 @@ impl Plant {
         }
     }
 
+    /// One step from `self.x` of a held vessel, from `t0` to `t1`: the gas moves and, if the
+    /// vessel is released inside the step, the rest of the step is free. Returns the new state.
+    #[inline(never)]
+    fn held_step(&mut self, t0: SimTime, t1: SimTime, u: &StepInputs) -> StateVector {
+        let h = self.h;
+        let end = if self.model.gas_is_smooth(&self.x, u, h) {
+            // Held: only the gas moves, and the pitch's sine and cosine are not needed.
+            self.model
+                .smooth_step(&self.x, u, &self.consts, (0.0, 1.0))
+                .0
+        } else {
+            self.model.rk4(&self.x, u, h)
+        };
+        if !self.releases(t1, &end) {
+            return end;
+        }
+        // Find the release instant inside the step by bisection on the step fraction, then
+        // integrate the rest of the step free.
+        let (mut lo, mut hi) = (0u64, self.step_ns);
+        if self.releases(t0, &self.x) {
+            hi = 0;
+        }
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            let xm = self.model.rk4(&self.x, u, mid as f64 * 1e-9);
+            if self.releases(t0.plus_nanos(mid), &xm) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let at = hi as f64 * 1e-9;
+        let xr = if hi == 0 {
+            self.x
+        } else {
+            self.model.rk4(&self.x, u, at)
+        };
+        let f = self.model.forces(&xr);
+        self.events.push(Event {
+            time: t0.plus_nanos(hi),
+            kind: EventKind::Breakout {
+                lift_ratio: f.lift / f.submerged_weight,
+                suction: self.suction,
+            },
+        });
+        self.held = false;
+        self.suction = false;
+        self.trig_age = TRIG_RESYNC;
+        let rest = h - at;
+        if rest > 0.0 {
+            self.model.rk4(&xr, &self.step_inputs(false), rest)
+        } else {
+            xr
+        }
+    }
+
+    /// The vessel touched the seabed at `t` in state `x`: it settles flat and is held.
+    #[cold]
+    fn land(&mut self, t: SimTime, x: &mut StateVector) {
+        let speed = x[ix::W];
+        x[ix::Z] = self.seabed;
+        x[ix::W] = 0.0;
+        x[ix::Q] = 0.0;
+        x[ix::THETA] = self.theta0;
+        self.trig_age = TRIG_RESYNC;
+        self.held = true;
+        self.events.push(Event {
+            time: t,
+            kind: EventKind::Landed { speed },
+        });
+    }
+
     /// Limits that hold between steps: no negative gas or flow, the relief valves' spill.
-    fn after_step(&mut self, t: SimTime) {
-        let u = self.step_inputs(self.held);
-        let x = &mut self.x;
+    #[inline(always)]
+    fn after_step(&mut self, t: SimTime, x: &mut StateVector, u: &StepInputs) {
         // Purged bags empty exponentially; below a nanolitre they are empty.
         if x[ix::N] < 1e-12 {
             x[ix::N] = 0.0;
