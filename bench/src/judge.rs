@@ -167,8 +167,10 @@ impl Judge {
         } else if s.arrival_time.is_none() {
             s.arrival_time = Some(now.as_secs_f64());
         }
-        if now.as_secs_f64() >= self.window_start {
-            self.max_window_err = self.max_window_err.max(err);
+        // Only a larger error can change the maximum, so the time is converted only then (the
+        // same result as max(), which also ignores a NaN error).
+        if err > self.max_window_err && now.as_secs_f64() >= self.window_start {
+            self.max_window_err = err;
         }
     }
 

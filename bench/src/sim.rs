@@ -128,8 +128,9 @@ pub fn run<S: Sink + ?Sized>(
             sink.truth(&plant.truth());
             next_truth = next_truth.plus_nanos(truth_ns);
         }
-        if now.as_nanos() / 1_000_000_000 >= next_progress {
-            next_progress += 1;
+        // Whole seconds, compared without a 64-bit division per step.
+        if now.as_nanos() >= next_progress {
+            next_progress += 1_000_000_000;
             progress(now.as_secs_f64());
         }
     }

@@ -86,10 +86,17 @@ fn quantise(x: f64, step: f64) -> f64 {
     }
 }
 
+/// Later than any time a run reaches.
+const NEVER: SimTime = SimTime(u64::MAX);
+
 /// All the vessel's sensors.
 pub struct SensorSuite {
     cfg: Sensors,
     sensors: Vec<Sensor>,
+    /// The earliest `next_sample` of an enabled sensor, so `due` is one comparison per step.
+    next_sample: SimTime,
+    /// The earliest delivery time in flight, so `deliver` returns at once between readings.
+    next_delivery: SimTime,
 }
 
 impl SensorSuite {
@@ -132,18 +139,37 @@ impl SensorSuite {
             .enumerate()
             .map(|(i, &(id, rate, lat, en))| Sensor::new(id, i as u64, seed, rate, lat, en))
             .collect();
-        SensorSuite {
+        let mut suite = SensorSuite {
             cfg: cfg.clone(),
             sensors,
-        }
+            next_sample: SimTime::ZERO,
+            next_delivery: NEVER,
+        };
+        suite.next_sample = suite.earliest_sample();
+        suite
+    }
+
+    fn earliest_sample(&self) -> SimTime {
+        self.sensors
+            .iter()
+            .filter(|s| s.enabled)
+            .map(|s| s.next_sample)
+            .min()
+            .unwrap_or(NEVER)
+    }
+
+    fn earliest_delivery(&self) -> SimTime {
+        self.sensors
+            .iter()
+            .filter_map(|s| s.in_flight.front().map(|f| f.0))
+            .min()
+            .unwrap_or(NEVER)
     }
 
     /// Whether any sensor samples at `now`; the plant computes the measurand only then.
     #[inline]
     pub fn due(&self, now: SimTime) -> bool {
-        self.sensors
-            .iter()
-            .any(|s| s.enabled && s.next_sample <= now)
+        self.next_sample <= now
     }
 
     /// Samples every sensor that is due at `now` from `truth`.
@@ -208,11 +234,21 @@ impl SensorSuite {
             s.in_flight
                 .push_back((now.plus_nanos(s.latency_ns), reading));
         }
+        self.next_sample = self.earliest_sample();
+        self.next_delivery = self.earliest_delivery();
     }
 
     /// Moves every reading whose latency has elapsed by `now` into `out`.
     #[inline]
     pub fn deliver(&mut self, now: SimTime, out: &mut Vec<Reading>) {
+        if now < self.next_delivery {
+            return;
+        }
+        self.deliver_all(now, out);
+    }
+
+    #[inline(never)]
+    fn deliver_all(&mut self, now: SimTime, out: &mut Vec<Reading>) {
         for s in &mut self.sensors {
             while let Some(&(at, r)) = s.in_flight.front() {
                 if at > now {
@@ -222,6 +258,7 @@ impl SensorSuite {
                 out.push(r);
             }
         }
+        self.next_delivery = self.earliest_delivery();
     }
 
     /// The earliest time any sensor next samples or delivers.
