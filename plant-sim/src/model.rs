@@ -117,6 +117,22 @@ pub struct Model {
     inv_tau_valve: f64,
     inv_tau_purge: f64,
     inv_p_atm: f64,
+    fast: Products,
+}
+
+/// Products of constants the fast step would otherwise form on every stage.
+#[derive(Debug, Clone, PartialEq)]
+struct Products {
+    /// rho g, Pa/m (and N/m3).
+    rho_g: f64,
+    /// rho_g0 g / p_atm: the gas's own weight per cubic metre per pascal.
+    lift_p: f64,
+    /// m z_G.
+    mzg: f64,
+    /// z_G W.
+    zg_w: f64,
+    /// x_G W.
+    xg_w: f64,
 }
 
 impl Model {
@@ -167,6 +183,13 @@ impl Model {
             inv_tau_valve: 1.0 / v.gas.valve_time_constant,
             inv_tau_purge: 1.0 / e.purge_time_constant,
             inv_p_atm: 1.0 / e.atmospheric_pressure,
+            fast: Products {
+                rho_g: rho * e.gravity,
+                lift_p: e.gas_density * e.gravity / e.atmospheric_pressure,
+                mzg: v.mass * v.z_g,
+                zg_w: v.z_g * v.mass * e.gravity,
+                xg_w: v.x_g * v.mass * e.gravity,
+            },
         }
     }
 
@@ -302,16 +325,183 @@ impl Model {
     }
 }
 
+impl Model {
+    /// Heave and pitch accelerations `(w', q')` of a free vessel (MODEL.md section 2) at heave
+    /// velocity `w`, pitch rate `q`, depth `z`, gas `n` and pitch sine and cosine `(s, c)`: the
+    /// motion half of [`Model::derivative`].
+    ///
+    /// The same sums, regrouped for latency: the mass inverse is applied to each group of terms
+    /// separately, so the lift (at the end of the long chain depth -> pressure -> division ->
+    /// volume) enters the result through one multiply and one add, and the drag through a
+    /// short chain of its own. Regrouping changes only the rounding.
+    #[inline(always)]
+    fn accel(
+        &self,
+        u: &StepInputs,
+        w: f64,
+        q: f64,
+        z: f64,
+        n: f64,
+        (s, c): (f64, f64),
+    ) -> (f64, f64) {
+        let k = &self.fast;
+        // `max` and `min` written as comparisons compile to one `maxsd`/`minsd`; f64::max's NaN
+        // handling costs three more instructions on the critical path. They agree for every
+        // non-NaN operand, and a NaN state is garbage either way.
+        let depth = z + self.z_l;
+        let depth = if depth > 0.0 { depth } else { 0.0 };
+        let p_bag = self.p_atm + k.rho_g * depth;
+        let v = n * self.p_atm / p_bag;
+        let v = if v < self.v_cap { v } else { self.v_cap };
+        let lift = (k.rho_g - k.lift_p * p_bag) * v;
+
+        // Hydrostatics and external loads, which depend on the pitch (and on z through mu).
+        let b_s = self.structure_buoyancy(z);
+        let z_static = (self.weight - b_s) * c + u.ext_heave;
+        let m_static = u.ext_pitch - (k.zg_w - self.z_b * b_s) * s - (k.xg_w - self.x_b * b_s) * c;
+        // What one newton of lift does to each: -cos(theta) in heave, the lever in pitch.
+        let lever = self.z_l * s + self.x_l * c;
+        // Velocity-dependent terms.
+        let z_vel = self.z_w * w - self.drag * (w * w.abs()) + k.mzg * q * q;
+        let m_vel = self.m_q * q - k.mzg * w * q;
+
+        let mi = &self.mass_inverse;
+        let dw = (mi[0][0] * z_static + mi[0][1] * m_static)
+            + (mi[0][0] * z_vel + mi[0][1] * m_vel)
+            + lift * (mi[0][1] * lever - mi[0][0] * c);
+        let dq = (mi[1][0] * z_static + mi[1][1] * m_static)
+            + (mi[1][0] * z_vel + mi[1][1] * m_vel)
+            + lift * (mi[1][1] * lever - mi[1][0] * c);
+        (dw, dq)
+    }
+
+    /// The constants of [`Model::smooth_step`] for steps of length `h`.
+    pub fn step_constants(&self, h: f64) -> StepConstants {
+        // 1 - e^-x by expm1, exact to round-off even for the small x of a 1 ms step.
+        let x = h * self.inv_tau_valve;
+        StepConstants {
+            h,
+            half: 0.5 * h,
+            sixth: h / 6.0,
+            decay: (-x).exp(),
+            area_half: -(-0.5 * x).exp_m1() * self.tau_valve,
+            area: -(-x).exp_m1() * self.tau_valve,
+        }
+    }
+
+    /// Whether [`Model::smooth_step`] applies from `x` with inputs `u` over a step of `h`: no
+    /// purge, and neither the supply nor the bags can run empty inside the step, so the fill and
+    /// dump lines pass the valves' flows throughout (or carry nothing throughout). NaN anywhere
+    /// makes it false.
+    #[inline]
+    pub fn gas_is_smooth(&self, x: &StateVector, u: &StepInputs, h: f64) -> bool {
+        let (fill, dump) = (x[ix::FILL], x[ix::DUMP]);
+        let fill_max = if fill > u.fill_cmd { fill } else { u.fill_cmd };
+        let dump_max = if dump > u.dump_cmd { dump } else { u.dump_cmd };
+        // A valve's flow stays between its value and its set-point, so over the step a line
+        // moves at most h times the larger of the two.
+        let fill_ok = fill_max == 0.0 || x[ix::SUPPLY] > h * fill_max;
+        let dump_ok = dump_max == 0.0 || x[ix::N] > h * dump_max;
+        !u.purging && fill >= 0.0 && dump >= 0.0 && fill_ok && dump_ok
+    }
+
+    /// One step when [`Model::gas_is_smooth`]: the gas exactly, the motion (unless `u.held`) by
+    /// RK4, given the sine and cosine `base` of the state's pitch.
+    ///
+    /// Each valve is a first-order lag toward a set-point held over the step, so
+    /// `f(t) = f_cmd + (f0 - f_cmd) e^(-t/tau)`, and its integrals into `n` and out of the
+    /// supply are exact in closed form. That takes the four gas states out of the RK4 stages
+    /// (they never depended on the motion); the motion's stages see `n` at the stage times,
+    /// exactly. Against RK4 on the lags this differs by RK4's own truncation,
+    /// `(h/tau)^5/120 = 3e-14` of a valve's distance to its set-point per step.
+    ///
+    /// Returns the new state and the pitch increment, so the caller can carry the pitch's sine
+    /// and cosine on with [`rotate`].
+    #[inline(always)]
+    pub fn smooth_step(
+        &self,
+        x: &StateVector,
+        u: &StepInputs,
+        k: &StepConstants,
+        base: (f64, f64),
+    ) -> (StateVector, f64) {
+        let [w, q, z, theta, n, fill, dump, supply] = *x;
+        let (h, hh) = (k.h, k.half);
+
+        let dev_fill = fill - u.fill_cmd;
+        let dev_dump = dump - u.dump_cmd;
+        let net_cmd = u.fill_cmd - u.dump_cmd;
+        let net_dev = dev_fill - dev_dump;
+        let n_half = n + (net_cmd * hh + net_dev * k.area_half);
+        let n_end = n + (net_cmd * h + net_dev * k.area);
+        let with_gas = |w, q, z, theta| {
+            [
+                w,
+                q,
+                z,
+                theta,
+                n_end,
+                u.fill_cmd + dev_fill * k.decay,
+                u.dump_cmd + dev_dump * k.decay,
+                supply - (u.fill_cmd * h + dev_fill * k.area),
+            ]
+        };
+        if u.held {
+            return (with_gas(w, q, z, theta), 0.0);
+        }
+
+        let (dw1, dq1) = self.accel(u, w, q, z, n, base);
+        let (w2, q2, z2) = (w + hh * dw1, q + hh * dq1, z + hh * w);
+        let (dw2, dq2) = self.accel(u, w2, q2, z2, n_half, rotate(base, hh * q));
+        let (w3, q3, z3) = (w + hh * dw2, q + hh * dq2, z + hh * w2);
+        let (dw3, dq3) = self.accel(u, w3, q3, z3, n_half, rotate(base, hh * q2));
+        let (w4, q4, z4) = (w + h * dw3, q + h * dq3, z + h * w3);
+        let (dw4, dq4) = self.accel(u, w4, q4, z4, n_end, rotate(base, h * q3));
+
+        let sum = |a: f64, b: f64, c: f64, d: f64| k.sixth * (a + 2.0 * (b + c) + d);
+        let dtheta = sum(q, q2, q3, q4);
+        let out = with_gas(
+            w + sum(dw1, dw2, dw3, dw4),
+            q + sum(dq1, dq2, dq3, dq4),
+            z + sum(w, w2, w3, w4),
+            theta + dtheta,
+        );
+        (out, dtheta)
+    }
+}
+
+/// Constants of [`Model::smooth_step`] for one step length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepConstants {
+    /// The step, s.
+    pub h: f64,
+    half: f64,
+    sixth: f64,
+    /// `e^(-h/tau)`: what is left of a valve's distance to its set-point after the step.
+    decay: f64,
+    /// `tau (1 - e^(-h/(2 tau)))`: the integral of a unit distance over half the step, s.
+    area_half: f64,
+    /// `tau (1 - e^(-h/tau))`: the same over the whole step, s.
+    area: f64,
+}
+
 /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for a small `d`.
 #[inline(always)]
-fn rotate((s, c): (f64, f64), d: f64) -> (f64, f64) {
+pub fn rotate((s, c): (f64, f64), d: f64) -> (f64, f64) {
     if d.abs() >= 0.01 {
         let (sd, cd) = d.sin_cos();
         return (s * cd + c * sd, c * cd - s * sd);
     }
+    // Multiplications by the reciprocals, not divisions: a division is 13 cycles on the
+    // critical path and these terms are already below 1e-5 of the result, so rounding the
+    // constants changes nothing.
+    const SIXTH: f64 = 1.0 / 6.0;
+    const TWENTIETH: f64 = 1.0 / 20.0;
+    const TWELFTH: f64 = 1.0 / 12.0;
+    const THIRTIETH: f64 = 1.0 / 30.0;
     let d2 = d * d;
-    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
-    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+    let sd = d * (1.0 - d2 * SIXTH * (1.0 - d2 * TWENTIETH));
+    let cd = 1.0 - d2 * 0.5 * (1.0 - d2 * TWELFTH * (1.0 - d2 * THIRTIETH));
     (s * cd + c * sd, c * cd - s * sd)
 }
 
