@@ -98,8 +98,11 @@ fn model_mismatches(
     let mut bad = Vec::new();
     for i in 0..5 {
         let row_max = (0..5).map(|j| a[(i, j)].abs()).fold(b[i].abs(), f64::max);
+        // The gas row's numerical slopes are differences of differences (dV/dt itself comes
+        // from central differences of V(n, z)), good to about 1e-4 of an entry, not 1e-5.
+        let rel = if i == 4 { 1e-4 } else { 1e-5 };
         for j in 0..5 {
-            let tol = 1e-5 * a[(i, j)].abs() + 1e-7 * row_max + 1e-14;
+            let tol = rel * a[(i, j)].abs() + 1e-7 * row_max + 1e-14;
             if (lm.a[(i, j)] - a[(i, j)]).abs() > tol {
                 bad.push(format!(
                     "{label}: A[{i}][{j}] analytic {:e} numerical {:e}",
@@ -274,9 +277,6 @@ fn design_input_column_is_free_gas_at_bag_pressure() {
 }
 
 #[test]
-#[ignore = "bench bug: design() at a NaN depth never returns (nalgebra's complex_eigenvalues \
-            of a NaN matrix does not converge), so this test would hang the suite; run with \
-            --ignored once design() refuses non-finite operating points"]
 fn design_refuses_a_non_finite_depth_instead_of_hanging() {
     let file = defaults();
     let m = Model::new(&file);

@@ -36,6 +36,16 @@ pub enum DesignError {
         /// Depth of the operating point, m.
         depth: f64,
     },
+    /// The operating point or the model there is not finite (a NaN estimate, say).
+    #[error(
+        "no design at depth {depth} m, reference speed {w_ref} m/s: not a finite operating point"
+    )]
+    NotFinite {
+        /// Depth of the operating point, m.
+        depth: f64,
+        /// Reference heave speed, m/s.
+        w_ref: f64,
+    },
     /// The closed loop has no usable left null vector.
     #[error("no sliding vector: the closed loop at {depth:.2} m has no zero pole")]
     NoSlidingVector {
@@ -141,12 +151,15 @@ pub fn linearise(m: &Model, z: f64, w_ref: f64) -> LinearModel {
     a.set_row(1, &row(1));
     a[(2, 0)] = 1.0;
     a[(3, 1)] = 1.0;
-    // V = n p_atm / p_bag: V' = f p_atm / p_bag - V rho g w / p_bag.
-    a[(4, 0)] = if z + m.z_l > 0.0 {
-        -v_n * m.rho * m.g / p_bag
-    } else {
-        0.0
-    };
+    // V = n p_atm / p_bag: V' = f p_atm / p_bag - V rho g w / p_bag, linearised at
+    // (w_ref, V_n): slopes against w, against V (the expansion rate at the reference speed) and
+    // against z (the bag pressure in the denominator).
+    if z + m.z_l > 0.0 {
+        let rho_g = m.rho * m.g;
+        a[(4, 0)] = -v_n * rho_g / p_bag;
+        a[(4, 4)] = -rho_g * w_ref / p_bag;
+        a[(4, 2)] = v_n * rho_g * rho_g * w_ref / (p_bag * p_bag);
+    }
     let b = Vector5::new(0.0, 0.0, 0.0, 0.0, m.p_atm / p_bag);
     LinearModel {
         a,
@@ -230,7 +243,13 @@ pub fn design(
     p_heave: f64,
     p_depth: f64,
 ) -> Result<Design, DesignError> {
+    if !(z.is_finite() && w_ref.is_finite()) {
+        return Err(DesignError::NotFinite { depth: z, w_ref });
+    }
     let lm = linearise(m, z, w_ref);
+    if !lm.a.iter().chain(lm.b.iter()).all(|v| v.is_finite()) {
+        return Err(DesignError::NotFinite { depth: z, w_ref });
+    }
     let [p1, p2] = pitch_poles(&lm.a);
     let poles = [
         Complex::new(0.0, 0.0),
