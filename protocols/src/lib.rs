@@ -13,6 +13,8 @@
 mod ascii;
 pub mod can;
 pub mod candump;
+pub mod catalog;
+pub mod dbc;
 pub mod nmea;
 pub mod sensor;
 pub mod slcan;
