@@ -263,12 +263,15 @@ impl Linear {
     #[inline]
     pub fn encode(&self, value: f64, buf: &mut [u8; 8]) -> bool {
         let (lo, hi) = self.bounds();
+        // A decoded extreme can differ from the DBC's bound by round-off; that is not
+        // saturation.
+        let slack = self.factor.abs() * 1e-6;
         let (v, saturated) = if value.is_nan() {
             (0f64.clamp(lo, hi), true)
         } else if value < lo {
-            (lo, true)
+            (lo, value < lo - slack)
         } else if value > hi {
-            (hi, true)
+            (hi, value > hi + slack)
         } else {
             (value, false)
         };
