@@ -474,6 +474,23 @@ fn generate(dbc: &Dbc) -> Result<String, String> {
         }
         o.push_str("        }\n    }\n\n");
         o.push_str("    /// Decodes a frame of this message: a data frame with this identifier and at least\n    /// [`Self::LEN`] bytes.\n    pub fn from_frame(frame: &CanFrame) -> Result<Self, DecodeError> {\n        crate::dbc::check_data_frame(frame)?;\n        if frame.id() != Self::ID {\n            return Err(DecodeError::UnknownId(frame.id()));\n        }\n        let data = frame.data();\n        if data.len() < Self::LEN {\n            return Err(DecodeError::TooShort {\n                id: Self::ID,\n                expected: Self::LEN,\n                got: data.len(),\n            });\n        }\n        Ok(Self::decode_payload(&Payload::new(data)))\n    }\n\n");
+        o.push_str("    /// Every signal's value by DBC name, in DBC order: physical values, flags as 0 or 1,\n    /// enums as their raw value.\n");
+        writeln!(
+            o,
+            "    pub fn values(&self) -> [(&'static str, f64); {}] {{\n        [",
+            fields.len()
+        )
+        .ok();
+        for f in fields {
+            let expr = match &f.ty {
+                FieldType::Bool => format!("f64::from(u8::from(self.{}))", f.ident),
+                FieldType::Int(_) => format!("self.{} as f64", f.ident),
+                FieldType::Float => format!("self.{}", f.ident),
+                FieldType::Enum { .. } => format!("self.{}.raw() as f64", f.ident),
+            };
+            writeln!(o, "            ({:?}, {expr}),", f.signal).ok();
+        }
+        o.push_str("        ]\n    }\n\n");
         o.push_str("    /// Encodes the frame; out-of-range values saturate to the signal's range and are\n    /// flagged in [`Encoded::saturated`].\n    pub fn encode(&self) -> Encoded {\n        let mut buf = [0u8; 8];\n        let mut saturated = 0u64;\n");
         for (i, f) in fields.iter().enumerate() {
             let c = f.ident.to_uppercase();
@@ -530,6 +547,15 @@ fn generate(dbc: &Dbc) -> Result<String, String> {
     o.push_str("    /// Encodes the frame (see each message's `encode`).\n    pub fn encode(&self) -> Encoded {\n        match self {\n");
     for (m, ..) in &messages {
         writeln!(o, "            Message::{}(m) => m.encode(),", m.name).ok();
+    }
+    o.push_str("        }\n    }\n\n    /// Every signal's value by DBC name (see each message's `values`).\n    pub fn values(&self) -> Vec<(&'static str, f64)> {\n        match self {\n");
+    for (m, ..) in &messages {
+        writeln!(
+            o,
+            "            Message::{}(m) => m.values().to_vec(),",
+            m.name
+        )
+        .ok();
     }
     o.push_str("        }\n    }\n\n    /// The DBC message name.\n    pub const fn name(&self) -> &'static str {\n        match self {\n");
     for (m, ..) in &messages {
