@@ -233,7 +233,7 @@ fn our_frames(rng: &mut Rng) -> Vec<CanFrame> {
             Measurement::BagStatus {
                 pressure: rng.range(1e5, 5e5),
                 fill_fraction: rng.range(0.0, 1.1),
-                relief_open: rng.next() % 2 == 0,
+                relief_open: rng.next().is_multiple_of(2),
             },
             Measurement::GasLine {
                 fill_flow: rng.range(0.0, 0.3),
@@ -358,7 +358,7 @@ fn runtime_decoder_agrees_with_cantools_on_any_layout() {
             if m.name == "Muxed" {
                 b[0] = (i % 3) as u8; // 0 and 1 are defined, 2 is not
             }
-            let len = if i % 50 == 0 {
+            let len = if i.is_multiple_of(50) {
                 m.len.saturating_sub(1)
             } else {
                 m.len

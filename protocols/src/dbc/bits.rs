@@ -220,6 +220,46 @@ impl BitLayout {
     }
 }
 
+/// A layout with its position and mask worked out once, for the run-time decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Cut {
+    lsb: u32,
+    mask: u64,
+    big_endian: bool,
+    /// `64 - size` for signed signals (the sign-extension shift); 0 for unsigned ones.
+    sext: u32,
+}
+
+impl Cut {
+    /// `None` if the layout does not fit in 8 bytes.
+    pub(crate) fn new(l: &BitLayout) -> Option<Cut> {
+        Some(Cut {
+            lsb: l.lsb_position()?,
+            mask: mask(l.size),
+            big_endian: l.order == ByteOrder::BigEndian,
+            sext: if l.signed { 64 - u32::from(l.size) } else { 0 },
+        })
+    }
+
+    /// The raw bits, zero-extended.
+    #[inline]
+    pub(crate) fn bits(&self, p: &Payload) -> u64 {
+        let word = if self.big_endian { p.be } else { p.le };
+        (word >> self.lsb) & self.mask
+    }
+
+    /// The raw integer, sign-extended when signed.
+    #[inline]
+    pub(crate) fn int(&self, p: &Payload) -> i128 {
+        let bits = self.bits(p);
+        if self.sext > 0 {
+            i128::from(((bits << self.sext) as i64) >> self.sext)
+        } else {
+            i128::from(bits)
+        }
+    }
+}
+
 /// A linearly scaled integer signal: `physical = raw * factor + offset`, limited to
 /// `[min, max]` when the DBC gives a range (`[0|0]` means none).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@ use can_dbc::{
     AttributeValue, Dbc, MessageId, MultiplexIndicator, NumericValue, SignalExtendedValueType,
 };
 
-use super::bits::{BitLayout, ByteOrder, Linear, Payload};
+use super::bits::{BitLayout, ByteOrder, Cut, Linear, Payload};
 use super::{DecodeError, LoadError};
 use crate::can::{CanFrame, CanId};
 
@@ -50,6 +50,7 @@ pub struct SignalDef {
     pub comment: Option<String>,
     /// `VAL_` entries: raw value and label.
     pub choices: Vec<(i64, String)>,
+    cut: Cut,
 }
 
 impl SignalDef {
@@ -71,16 +72,16 @@ impl SignalDef {
         let l = &self.scaling;
         match self.kind {
             ValueKind::Integer => {
-                let raw = l.layout.extract_int(p);
+                let raw = self.cut.int(p);
                 (raw, raw as f64 * l.factor + l.offset)
             }
             ValueKind::Float32 => {
-                let bits = l.layout.extract(p);
+                let bits = self.cut.bits(p);
                 let v = f64::from(f32::from_bits(bits as u32));
                 (i128::from(bits), v * l.factor + l.offset)
             }
             ValueKind::Float64 => {
-                let bits = l.layout.extract(p);
+                let bits = self.cut.bits(p);
                 (i128::from(bits), f64::from_bits(bits) * l.factor + l.offset)
             }
         }
@@ -316,7 +317,7 @@ impl Database {
         let switch = message
             .multiplexor
             .and_then(|i| message.signals.get(i))
-            .map(|s| s.scaling.layout.extract(&p));
+            .map(|s| s.cut.bits(&p));
         for signal in &message.signals {
             if let Presence::When(v) = signal.presence
                 && switch != Some(v)
@@ -383,6 +384,8 @@ fn message_def(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessageDef, String> {
         layout
             .check(len)
             .map_err(|e| format!("signal {}: {e}", s.name))?;
+        let cut =
+            Cut::new(&layout).ok_or_else(|| format!("signal {}: outside the frame", s.name))?;
         let kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
             None | Some(SignalExtendedValueType::SignedOrUnsignedInteger) => ValueKind::Integer,
             Some(SignalExtendedValueType::IEEEfloat32Bit) if size == 32 => ValueKind::Float32,
@@ -422,6 +425,7 @@ fn message_def(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessageDef, String> {
             unit: s.unit.clone(),
             comment: dbc.signal_comment(m.id, &s.name).map(str::to_owned),
             choices,
+            cut,
         });
     }
     if multiplexor.is_none()
