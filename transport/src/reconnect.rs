@@ -1,0 +1,145 @@
+//! A CAN bus that reopens its link when the link is lost.
+
+use crate::{CanAddress, CanBus, CanInterface, TransportError};
+use protocols::can::CanFrame;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::Mutex;
+
+/// Delays between attempts to reopen: `initial`, doubling up to `max`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Backoff {
+    /// First delay after a failed attempt.
+    pub initial: Duration,
+    /// Longest delay.
+    pub max: Duration,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Backoff {
+            initial: Duration::from_millis(50),
+            max: Duration::from_secs(2),
+        }
+    }
+}
+
+/// A [`CanBus`] that opens its address lazily and reopens it, with [`Backoff`], whenever the
+/// link is lost ([`TransportError::is_link_lost`]: a serial port unplugged, a TCP connection
+/// closed) or cannot be opened yet (device absent, connection refused).
+///
+/// `send` and `recv` wait for the link to come back, indefinitely: bound them with
+/// `tokio::time::timeout` where that matters. Frames sent while the link is down are not
+/// queued; a `send` that failed because the link was lost is retried once on the new link. A
+/// handshake refused by a socketcand server (an unknown bus) is returned, not retried.
+#[derive(Debug)]
+pub struct Reconnecting {
+    address: CanAddress,
+    backoff: Backoff,
+    current: Mutex<Option<Arc<CanBus>>>,
+    opens: AtomicU64,
+}
+
+fn retryable_open(e: &TransportError) -> bool {
+    matches!(
+        e,
+        TransportError::SerialOpen { .. }
+            | TransportError::SocketCanOpen { .. }
+            | TransportError::Connect { .. }
+            | TransportError::Timeout { .. }
+            | TransportError::Io { .. }
+    ) || e.is_link_lost()
+}
+
+impl Reconnecting {
+    /// A reconnecting bus for `address`; nothing is opened until the first `send` or `recv`
+    /// (or [`connect`](Reconnecting::connect)).
+    pub fn new(address: CanAddress, backoff: Backoff) -> Self {
+        Reconnecting {
+            address,
+            backoff,
+            current: Mutex::new(None),
+            opens: AtomicU64::new(0),
+        }
+    }
+
+    /// Parses `address` and wraps it with the default backoff.
+    pub fn from_address(address: &str) -> Result<Self, TransportError> {
+        Ok(Self::new(address.parse()?, Backoff::default()))
+    }
+
+    /// The address it (re)opens.
+    pub fn address(&self) -> &CanAddress {
+        &self.address
+    }
+
+    /// How many times the link was opened (1 after the first open, 2 after one reconnect).
+    pub fn opens(&self) -> u64 {
+        self.opens.load(Ordering::Relaxed)
+    }
+
+    /// Opens the link now if it is not open, waiting with backoff until it is.
+    pub async fn connect(&self) -> Result<(), TransportError> {
+        self.link().await.map(|_| ())
+    }
+
+    async fn link(&self) -> Result<Arc<CanBus>, TransportError> {
+        let mut current = self.current.lock().await;
+        if let Some(bus) = &*current {
+            return Ok(bus.clone());
+        }
+        let mut delay = self.backoff.initial;
+        loop {
+            match CanBus::open_address(&self.address).await {
+                Ok(bus) => {
+                    let bus = Arc::new(bus);
+                    *current = Some(bus.clone());
+                    self.opens.fetch_add(1, Ordering::Relaxed);
+                    return Ok(bus);
+                }
+                Err(e) if retryable_open(&e) => {
+                    tokio::time::sleep(delay).await;
+                    delay = (delay * 2).min(self.backoff.max);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    async fn lost(&self, bus: &Arc<CanBus>) {
+        let mut current = self.current.lock().await;
+        if current.as_ref().is_some_and(|c| Arc::ptr_eq(c, bus)) {
+            *current = None;
+        }
+    }
+}
+
+impl CanInterface for Reconnecting {
+    async fn send(&self, frame: &CanFrame) -> Result<(), TransportError> {
+        let mut retried = false;
+        loop {
+            let bus = self.link().await?;
+            match bus.send(frame).await {
+                Err(e) if e.is_link_lost() => {
+                    self.lost(&bus).await;
+                    if retried {
+                        return Err(e);
+                    }
+                    retried = true;
+                }
+                other => return other,
+            }
+        }
+    }
+
+    async fn recv(&self) -> Result<CanFrame, TransportError> {
+        loop {
+            let bus = self.link().await?;
+            match bus.recv().await {
+                Err(e) if e.is_link_lost() => self.lost(&bus).await,
+                other => return other,
+            }
+        }
+    }
+}
