@@ -208,3 +208,29 @@ async fn a_missing_serial_port_is_a_typed_open_error() {
         "{e}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_emulated_adapter_bridged_onto_the_virtual_bus() {
+    timeout(Duration::from_secs(10), async {
+        let hub = transport::VirtualBus::start("127.0.0.1:0").await.unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("ttyVCAN0");
+        let adapter = SlcanAdapter::new(Pty::open_linked(&link).unwrap(), "adapter");
+        let member = hub.join("vcan0", false).unwrap();
+        let bridged = tokio::spawn(async move { transport::bridge(&adapter, &member).await });
+
+        let tcp = CanBus::open(&hub.address("vcan0")).await.unwrap();
+        let serial = CanBus::open(&format!("slcan:{}", link.display()))
+            .await
+            .unwrap();
+        let [a, b, ..] = frames()[..] else { panic!() };
+        // The host's first frame also proves its init went through the adapter.
+        serial.send(&a).await.unwrap();
+        assert_eq!(timeout(T, tcp.recv()).await.unwrap().unwrap(), a);
+        tcp.send(&b).await.unwrap();
+        assert_eq!(timeout(T, serial.recv()).await.unwrap().unwrap(), b);
+        bridged.abort();
+    })
+    .await
+    .expect("test finished in time");
+}
