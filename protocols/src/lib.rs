@@ -13,6 +13,7 @@
 mod ascii;
 pub mod can;
 pub mod candump;
+pub mod mavlink;
 pub mod nmea;
 pub mod sensor;
 pub mod slcan;
