@@ -5,9 +5,10 @@
 /// Initial value of the checksum.
 pub const INIT: u16 = 0xFFFF;
 
-/// Byte-at-a-time lookup table of the reflected polynomial 0x8408.
-const TABLE: [u16; 256] = {
-    let mut table = [0u16; 256];
+/// Slicing-by-8 lookup tables of the reflected polynomial 0x8408: `TABLES[0]` is the classic
+/// byte-at-a-time table, `TABLES[k][b]` the CRC state after byte `b` followed by `k` zero bytes.
+const TABLES: [[u16; 256]; 8] = {
+    let mut t = [[0u16; 256]; 8];
     let mut i = 0;
     while i < 256 {
         let mut crc = i as u16;
@@ -20,16 +21,39 @@ const TABLE: [u16; 256] = {
             };
             bit += 1;
         }
-        table[i] = crc;
+        t[0][i] = crc;
         i += 1;
     }
-    table
+    let mut k = 1;
+    while k < 8 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
 };
+const TABLE: [u16; 256] = TABLES[0];
 
-/// Continues a checksum over `bytes`.
+/// Continues a checksum over `bytes`, eight bytes at a time.
 #[inline]
 pub fn update(mut crc: u16, bytes: &[u8]) -> u16 {
-    for &b in bytes {
+    let mut chunks = bytes.chunks_exact(8);
+    for c in &mut chunks {
+        let [lo, hi] = crc.to_le_bytes();
+        crc = TABLES[7][usize::from(c[0] ^ lo)]
+            ^ TABLES[6][usize::from(c[1] ^ hi)]
+            ^ TABLES[5][usize::from(c[2])]
+            ^ TABLES[4][usize::from(c[3])]
+            ^ TABLES[3][usize::from(c[4])]
+            ^ TABLES[2][usize::from(c[5])]
+            ^ TABLES[1][usize::from(c[6])]
+            ^ TABLES[0][usize::from(c[7])];
+    }
+    for &b in chunks.remainder() {
         crc = (crc >> 8) ^ TABLE[usize::from((crc as u8) ^ b)];
     }
     crc
@@ -67,6 +91,17 @@ mod tests {
     fn check_value() {
         // The catalogue check value of CRC-16/MCRF4XX.
         assert_eq!(update(INIT, b"123456789"), 0x6F91);
+    }
+
+    #[test]
+    fn sliced_equals_bytewise() {
+        let data: Vec<u8> = (0..300u32).map(|i| (i * 131 + 7) as u8).collect();
+        for len in 0..data.len() {
+            let bytewise = data[..len].iter().fold(INIT, |crc, &b| {
+                (crc >> 8) ^ TABLE[usize::from((crc as u8) ^ b)]
+            });
+            assert_eq!(update(INIT, &data[..len]), bytewise, "len {len}");
+        }
     }
 
     #[test]

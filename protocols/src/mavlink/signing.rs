@@ -18,6 +18,7 @@
 use super::frame::{FrameRef, RawFrame, SIGNATURE_LEN, Version};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use thiserror::Error;
 
 /// The signing epoch, 2015-01-01T00:00:00Z, in UNIX microseconds.
@@ -95,21 +96,60 @@ impl SignatureBlock {
 }
 
 /// The 6-byte signature of `covered` (a frame from its start byte through its checksum).
+///
+/// The message hashed (key, frame, link id, timestamp) is at most 32 + 277 + 7 bytes, so it is
+/// padded on the stack and fed to the SHA-256 compression function directly, without the
+/// buffering of the streaming `Digest` interface.
 pub fn compute_signature(
     key: &SigningKey,
     covered: &[u8],
     link_id: u8,
     timestamp: Timestamp,
 ) -> [u8; 6] {
-    let ts = timestamp.0.to_le_bytes();
-    let mut h = Sha256::new();
-    h.update(key.0);
-    h.update(covered);
-    h.update([link_id]);
-    h.update(&ts[..6]);
-    let digest = h.finalize();
+    const INITIAL: [u32; 8] = [
+        0x6a09_e667,
+        0xbb67_ae85,
+        0x3c6e_f372,
+        0xa54f_f53a,
+        0x510e_527f,
+        0x9b05_688c,
+        0x1f83_d9ab,
+        0x5be0_cd19,
+    ];
+    let len = 32 + covered.len() + 7;
+    if len > 6 * 64 - 9 {
+        // Longer than any frame: take the general path.
+        let ts = timestamp.0.to_le_bytes();
+        let mut h = Sha256::new();
+        h.update(key.0);
+        h.update(covered);
+        h.update([link_id]);
+        h.update(&ts[..6]);
+        let mut out = [0u8; 6];
+        out.copy_from_slice(&h.finalize()[..6]);
+        return out;
+    }
+    let mut buf = [0u8; 6 * 64];
+    buf[..32].copy_from_slice(&key.0);
+    buf[32..32 + covered.len()].copy_from_slice(covered);
+    let at = 32 + covered.len();
+    buf[at] = link_id;
+    buf[at + 1..at + 7].copy_from_slice(&timestamp.0.to_le_bytes()[..6]);
+    buf[len] = 0x80;
+    let blocks = (len + 9).div_ceil(64);
+    let end = blocks * 64;
+    buf[end - 8..end].copy_from_slice(&((len as u64) * 8).to_be_bytes());
+    type Block = sha2::digest::generic_array::GenericArray<u8, sha2::digest::consts::U64>;
+    let n = end / 64;
+    let mut blocks: [Block; 6] = core::array::from_fn(|_| Block::default());
+    for (i, block) in blocks[..n].iter_mut().enumerate() {
+        block.copy_from_slice(&buf[i * 64..(i + 1) * 64]);
+    }
+    let mut state = INITIAL;
+    sha2::compress256(&mut state, &blocks[..n]);
     let mut out = [0u8; 6];
-    out.copy_from_slice(&digest[..6]);
+    out[..4].copy_from_slice(&state[0].to_be_bytes());
+    out[4..].copy_from_slice(&state[1].to_be_bytes()[..2]);
     out
 }
 
@@ -203,11 +243,31 @@ pub struct VerifyCounts {
     pub replayed: u64,
 }
 
+/// Hashes a stream key (three bytes) with one multiplication: SipHash's protection against
+/// chosen keys buys nothing for a key space of 2^24, and it costs as much as the rest of a
+/// lookup.
+#[derive(Default)]
+struct StreamHasher(u64);
+
+impl Hasher for StreamHasher {
+    fn finish(&self) -> u64 {
+        self.0.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 << 8) | u64::from(b);
+        }
+    }
+}
+
+type Streams = HashMap<(u8, u8, u8), Timestamp, BuildHasherDefault<StreamHasher>>;
+
 /// Checks incoming frames on a signed link.
 #[derive(Debug, Clone)]
 pub struct Verifier {
     key: SigningKey,
-    streams: HashMap<(u8, u8, u8), Timestamp>,
+    streams: Streams,
     newest: Timestamp,
     counts: VerifyCounts,
 }
@@ -217,7 +277,7 @@ impl Verifier {
     pub fn new(key: SigningKey) -> Verifier {
         Verifier {
             key,
-            streams: HashMap::new(),
+            streams: Streams::default(),
             newest: Timestamp(0),
             counts: VerifyCounts::default(),
         }
@@ -277,5 +337,30 @@ impl Verifier {
         self.streams.insert(key, block.timestamp);
         self.newest = self.newest.max(block.timestamp);
         Verdict::Accepted
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn direct_compression_equals_digest() {
+        let key = SigningKey(core::array::from_fn(|i| i as u8));
+        for len in 0..=267 {
+            let covered: Vec<u8> = (0..len).map(|i| (i * 7) as u8).collect();
+            let ts = Timestamp::from_raw(0x1234_5678_9ABC);
+            let mut h = Sha256::new();
+            h.update(key.0);
+            h.update(&covered);
+            h.update([9]);
+            h.update(&ts.raw().to_le_bytes()[..6]);
+            let expected: [u8; 6] = h.finalize()[..6].try_into().unwrap();
+            assert_eq!(
+                compute_signature(&key, &covered, 9, ts),
+                expected,
+                "len {len}"
+            );
+        }
     }
 }
