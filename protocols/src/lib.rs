@@ -4,7 +4,9 @@
 //! The semantic messages that cross the plant/controller boundary are [`sensor`] readings and
 //! [`valve`] commands, timed by the simulation clock [`time`]. Beside them are the byte-level
 //! codecs of the links that carry them: [`can`] frames, [`slcan`], [`socketcand`], [`candump`]
-//! log lines and [`nmea`] 0183 (the CAN catalogue and MAVLink come next).
+//! log lines, [`nmea`] 0183, the CAN catalogue ([`catalog`], generated from
+//! `can/salvage.dbc`, and [`dbc`] for any catalogue at run time) and [`mavlink`] (the salvage
+//! dialect, a raw frame scanner, signing and `.tlog` files).
 //!
 //! The codecs are sans-IO: they turn bytes into values and values into bytes, and never touch a
 //! socket, a file or a clock. Each `parse` is total (no panic on any input) and each streaming
@@ -15,6 +17,7 @@ pub mod can;
 pub mod candump;
 pub mod catalog;
 pub mod dbc;
+pub mod mavlink;
 pub mod nmea;
 pub mod sensor;
 pub mod slcan;
