@@ -352,6 +352,72 @@ pub mod status {
     pub const BUS_ERROR: u8 = 0x80;
 }
 
+/// Bus state in the Linux kernel's slcan state line (`s` + state + counters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BusState {
+    /// `a`: error active.
+    Active,
+    /// `w`: error warning.
+    Warning,
+    /// `p`: error passive.
+    Passive,
+    /// `b`: bus off.
+    BusOff,
+}
+
+impl BusState {
+    fn code(self) -> u8 {
+        match self {
+            BusState::Active => b'a',
+            BusState::Warning => b'w',
+            BusState::Passive => b'p',
+            BusState::BusOff => b'b',
+        }
+    }
+
+    fn from_code(c: u8) -> Option<BusState> {
+        Some(match c {
+            b'a' => BusState::Active,
+            b'w' => BusState::Warning,
+            b'p' => BusState::Passive,
+            b'b' => BusState::BusOff,
+            _ => return None,
+        })
+    }
+}
+
+/// Bus errors of the Linux kernel's slcan error line (`e` + count + one letter each), as bits.
+pub mod bus_error {
+    /// `a`: acknowledgement error.
+    pub const ACK: u8 = 0x01;
+    /// `b`: bit-0 error.
+    pub const BIT0: u8 = 0x02;
+    /// `B`: bit-1 error.
+    pub const BIT1: u8 = 0x04;
+    /// `c`: CRC error.
+    pub const CRC: u8 = 0x08;
+    /// `f`: form error.
+    pub const FORM: u8 = 0x10;
+    /// `o`: receive overrun.
+    pub const RX_OVERRUN: u8 = 0x20;
+    /// `O`: transmit overrun.
+    pub const TX_OVERRUN: u8 = 0x40;
+    /// `s`: stuff error.
+    pub const STUFF: u8 = 0x80;
+
+    /// Each bit with its letter, in the order they are written.
+    pub(crate) const LETTERS: [(u8, u8); 8] = [
+        (ACK, b'a'),
+        (BIT0, b'b'),
+        (BIT1, b'B'),
+        (CRC, b'c'),
+        (FORM, b'f'),
+        (RX_OVERRUN, b'o'),
+        (TX_OVERRUN, b'O'),
+        (STUFF, b's'),
+    ];
+}
+
 /// A message from the adapter to the host.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Response {
@@ -383,6 +449,19 @@ pub enum Response {
         /// `Z` (extended) rather than `z`.
         extended: bool,
     },
+    /// The Linux kernel's state line, `sSRRRTTT`: bus state and the receive and transmit error
+    /// counters in three decimal digits each (`sb256256` is bus-off with both at 256).
+    BusState {
+        /// The state.
+        state: BusState,
+        /// Receive error counter, 0..=999.
+        rx_errors: u16,
+        /// Transmit error counter, 0..=999.
+        tx_errors: u16,
+    },
+    /// The Linux kernel's error line, `eN` and N letters (`e3bcO`: bit-0, CRC and transmit
+    /// overrun errors), as [`bus_error`] bits.
+    BusErrors(u8),
 }
 
 impl Response {
@@ -435,6 +514,46 @@ impl Response {
                 Ok(Response::Status(v[0]))
             }
             b'z' | b'Z' => Err(SlcanError::BadLength),
+            b's' => {
+                let [st, digits @ ..] = rest else {
+                    return Err(SlcanError::BadLength);
+                };
+                let state = BusState::from_code(*st).ok_or(SlcanError::Unknown(*st))?;
+                if digits.len() != 6 {
+                    return Err(SlcanError::BadLength);
+                }
+                let dec = |d: &[u8]| -> Result<u16, SlcanError> {
+                    d.iter().try_fold(0u16, |acc, &c| {
+                        if c.is_ascii_digit() {
+                            Ok(acc * 10 + u16::from(c - b'0'))
+                        } else {
+                            Err(SlcanError::BadHex)
+                        }
+                    })
+                };
+                Ok(Response::BusState {
+                    state,
+                    rx_errors: dec(&digits[..3])?,
+                    tx_errors: dec(&digits[3..])?,
+                })
+            }
+            b'e' => {
+                let [n, letters @ ..] = rest else {
+                    return Err(SlcanError::BadLength);
+                };
+                if !(b'0'..=b'8').contains(n) || letters.len() != usize::from(n - b'0') {
+                    return Err(SlcanError::BadLength);
+                }
+                let mut bits = 0u8;
+                for &c in letters {
+                    let (bit, _) = bus_error::LETTERS
+                        .iter()
+                        .find(|(_, l)| *l == c)
+                        .ok_or(SlcanError::Unknown(c))?;
+                    bits |= bit;
+                }
+                Ok(Response::BusErrors(bits))
+            }
             other => Err(SlcanError::Unknown(other)),
         }
     }
@@ -461,6 +580,31 @@ impl Response {
                 ascii::push_hex_byte(out, *f);
             }
             Response::Sent { extended } => out.push(if *extended { b'Z' } else { b'z' }),
+            Response::BusState {
+                state,
+                rx_errors,
+                tx_errors,
+            } => {
+                out.push(b's');
+                out.push(state.code());
+                for v in [*rx_errors, *tx_errors] {
+                    let v = v.min(999);
+                    out.extend_from_slice(&[
+                        b'0' + (v / 100) as u8,
+                        b'0' + (v / 10 % 10) as u8,
+                        b'0' + (v % 10) as u8,
+                    ]);
+                }
+            }
+            Response::BusErrors(bits) => {
+                out.push(b'e');
+                out.push(b'0' + bits.count_ones() as u8);
+                for (bit, letter) in bus_error::LETTERS {
+                    if bits & bit != 0 {
+                        out.push(letter);
+                    }
+                }
+            }
         }
         out.push(CR);
     }
@@ -798,5 +942,76 @@ mod tests {
         assert_eq!(f.data(), &[0xAB]);
         assert_eq!(d.next_command(), None);
         assert_eq!(d.stats().dropped(), 0);
+    }
+}
+
+#[cfg(test)]
+mod kernel_line_tests {
+    use super::*;
+
+    #[test]
+    fn the_kernels_state_and_error_lines_parse_and_emit() {
+        let bus_off = Response::BusState {
+            state: BusState::BusOff,
+            rx_errors: 256,
+            tx_errors: 256,
+        };
+        assert_eq!(Response::parse(b"sb256256"), Ok(bus_off));
+        let active = Response::BusState {
+            state: BusState::Active,
+            rx_errors: 57,
+            tx_errors: 33,
+        };
+        assert_eq!(Response::parse(b"sa057033"), Ok(active));
+        let three = bus_error::BIT0 | bus_error::CRC | bus_error::TX_OVERRUN;
+        assert_eq!(Response::parse(b"e3bcO"), Ok(Response::BusErrors(three)));
+        assert_eq!(
+            Response::parse(b"e1a"),
+            Ok(Response::BusErrors(bus_error::ACK))
+        );
+        for r in [
+            bus_off,
+            active,
+            Response::BusErrors(three),
+            Response::BusErrors(0),
+        ] {
+            let mut out = Vec::new();
+            r.emit(&mut out);
+            assert_eq!(out.last(), Some(&CR));
+            assert_eq!(
+                Response::parse(&out[..out.len() - 1]),
+                Ok(r),
+                "{:?}",
+                String::from_utf8_lossy(&out)
+            );
+        }
+        assert!(Response::parse(b"sx000000").is_err(), "unknown state");
+        assert!(Response::parse(b"sa0570").is_err(), "short counters");
+        assert!(Response::parse(b"sa05703x").is_err(), "non-digit counter");
+        assert!(
+            Response::parse(b"e2a").is_err(),
+            "count does not match the letters"
+        );
+        assert!(Response::parse(b"e1z").is_err(), "unknown error letter");
+    }
+
+    #[test]
+    fn the_host_decoder_delivers_kernel_lines_between_frames() {
+        let mut d = ResponseDecoder::new();
+        d.push(b"t1230\rsp128000\re1s\r");
+        assert!(matches!(d.next_response(), Some(Response::Frame { .. })));
+        assert_eq!(
+            d.next_response(),
+            Some(Response::BusState {
+                state: BusState::Passive,
+                rx_errors: 128,
+                tx_errors: 0
+            })
+        );
+        assert_eq!(
+            d.next_response(),
+            Some(Response::BusErrors(bus_error::STUFF))
+        );
+        assert_eq!(d.next_response(), None);
     }
 }
