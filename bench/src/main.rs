@@ -95,9 +95,46 @@ fn main() -> ExitCode {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(BadInput(e)) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", chain(&e));
             ExitCode::from(2)
         }
+    }
+}
+
+/// The error and its causes on one line, leaving out a cause whose text the message before it
+/// already carries (the typed errors of the libraries print their source themselves).
+fn chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
+/// A file name from a scenario name: path separators and anything unusual become `_`, so a
+/// name never writes outside the output folder.
+fn file_stem(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let s = s.trim_start_matches('.');
+    if s.is_empty() {
+        "run".into()
+    } else {
+        s.to_string()
     }
 }
 
@@ -172,9 +209,17 @@ fn sim_cmd(
 
     let mut summaries: Vec<Summary> = Vec::new();
     let mut traces = Vec::new();
+    let mut used = std::collections::HashSet::new();
     for file in &files {
         let name = &file.scenario.name;
-        let log_path = dir.join(format!("{name}.mcap"));
+        let stem = file_stem(name);
+        let mut unique = stem.clone();
+        let mut k = 2;
+        while !used.insert(unique.clone()) {
+            unique = format!("{stem}-{k}");
+            k += 1;
+        }
+        let log_path = dir.join(format!("{unique}.mcap"));
         let mcap = McapSink::create(&log_path, file)?;
         let mut sink = RunSink {
             mcap,

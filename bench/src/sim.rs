@@ -100,7 +100,8 @@ pub fn run<S: Sink + ?Sized>(
             judge.plant_event(e);
             sink.plant_event(e);
         }
-        if now >= next_ctrl {
+        let periodic = now >= next_ctrl;
+        if periodic || ctrl.wants_tick() {
             let co = ctrl.tick(now);
             inputs.valve = co.command;
             judge.control(&co);
@@ -110,7 +111,9 @@ pub fn run<S: Sink + ?Sized>(
                 judge.controller_event(t, &e);
                 sink.controller_event(t, &e);
             }
-            next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
+            if periodic {
+                next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
+            }
         }
         if now >= next_truth {
             sink.truth(&plant.truth());

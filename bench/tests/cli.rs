@@ -61,7 +61,8 @@ fn sim_passes_logs_everything_and_reports() {
     ] {
         assert!(msgs.iter().any(|m| m.topic == topic), "no {topic}");
     }
-    // 700 s at 20 Hz of truth plus the initial state; 50 Hz of control plus the first tick.
+    // 700 s at 20 Hz of truth plus the initial state; 50 Hz of control plus the first tick,
+    // and one tick off the grid when the board sees breakout.
     assert_eq!(
         msgs.iter().filter(|m| m.topic == "/plant/truth").count(),
         14_001
@@ -70,7 +71,7 @@ fn sim_passes_logs_everything_and_reports() {
         msgs.iter()
             .filter(|m| m.topic == "/controller/output")
             .count(),
-        35_001
+        35_002
     );
     let schemas = log.schemas().unwrap();
     assert_eq!(schemas["/log"].name, "foxglove.Log");

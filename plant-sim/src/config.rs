@@ -477,6 +477,10 @@ pub struct ScheduleStep {
     pub dump: f64,
 }
 
+/// The longest run a scenario may ask for, s (a week of sea time; a bench run records about
+/// 100 MB of truth per simulated day).
+pub const MAX_DURATION: f64 = 7.0 * 86_400.0;
+
 /// A refused scenario file.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -569,7 +573,7 @@ impl ScenarioFile {
         );
         c.non_negative("scenario.initial_flow", s.initial_flow);
         c.non_negative("scenario.target_depth", s.target_depth);
-        c.positive("scenario.duration", s.duration);
+        c.range("scenario.duration", s.duration, 1e-3, MAX_DURATION);
         c.non_negative("scenario.breakout_time", s.breakout_time);
         c.non_negative("scenario.k_p", s.k_p);
         c.range("scenario.plant_step", s.plant_step, 1e-5, 0.1);

@@ -260,12 +260,13 @@ impl Model {
         // spent, the dump valve passes nothing once the bags are empty.
         let fill_eff = if supply > 0.0 { fill } else { 0.0 };
         let dump_eff = if n > 0.0 { dump } else { 0.0 };
-        let purge = if u.purging {
-            n * self.inv_tau_purge
+        // Breached bags are open to the air: they vent with the purge time constant, and what
+        // the fill line still delivers goes straight through them.
+        let dn = if u.purging {
+            -n * self.inv_tau_purge
         } else {
-            0.0
+            fill_eff - dump_eff
         };
-        let dn = fill_eff - dump_eff - purge;
         let dfill = (u.fill_cmd - fill) * self.inv_tau_valve;
         let ddump = (u.dump_cmd - dump) * self.inv_tau_valve;
         let dsupply = -fill_eff;

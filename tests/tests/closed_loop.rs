@@ -78,9 +78,9 @@ fn same_seed_gives_identical_output_other_seed_other_readings_close_trajectory()
     let tb = breakout_time(&a);
     assert!((15.0..35.0).contains(&tb), "breakout at {tb} s");
     assert!(a.controls.iter().any(|c| c.phase == Phase::Ascend));
-    // 20 Hz truth, 50 Hz control, every sensor.
+    // 20 Hz truth, 50 Hz control plus the one tick the breakout demands, every sensor.
     assert_eq!(a.truths.len(), (duration * 20.0) as usize + 1);
-    assert_eq!(a.controls.len(), (duration * 50.0) as usize + 1);
+    assert_eq!(a.controls.len(), (duration * 50.0) as usize + 2);
     assert!(a.readings.len() > (duration * 90.0) as usize);
 
     // Same seed: bit for bit.

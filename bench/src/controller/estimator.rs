@@ -88,14 +88,6 @@ impl DepthEstimator {
             [p10 - k1 * p00, p11 - k1 * p01],
         ];
     }
-
-    /// Holds the vessel still at `z` (known to rest on the seabed): the speed is zero.
-    pub fn at_rest(&mut self) {
-        self.speed = 0.0;
-        self.p[1][1] = self.p[1][1].min(1e-6);
-        self.p[0][1] = 0.0;
-        self.p[1][0] = 0.0;
-    }
 }
 
 #[cfg(test)]

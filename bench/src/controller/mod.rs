@@ -113,4 +113,9 @@ pub trait Controller {
     fn tick(&mut self, now: SimTime) -> ControlOutput;
     /// Events since the last call.
     fn drain_events(&mut self, out: &mut Vec<(SimTime, ControllerEvent)>);
+    /// Whether a reading just demanded a command before the next periodic tick (a board's
+    /// interrupt: breakout seen). The driver then ticks at once, off the periodic grid.
+    fn wants_tick(&self) -> bool {
+        false
+    }
 }

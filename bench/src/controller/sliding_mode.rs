@@ -75,6 +75,8 @@ pub struct SlidingMode {
     velocity_ref: f64,
     last_tick: Option<SimTime>,
     design: Option<Design>,
+    urgent: bool,
+    rejected: u64,
     events: Vec<(SimTime, ControllerEvent)>,
     now: SimTime,
 }
@@ -101,6 +103,8 @@ impl SlidingMode {
             velocity_ref: 0.0,
             last_tick: None,
             design: None,
+            urgent: false,
+            rejected: 0,
             events: Vec::new(),
             now: SimTime::ZERO,
             cfg,
@@ -110,6 +114,11 @@ impl SlidingMode {
     /// The phase now.
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// Readings refused because a value was not a finite number (a garbled sensor).
+    pub fn rejected_readings(&self) -> u64 {
+        self.rejected
     }
 
     /// The design in use, if one has been made.
@@ -123,6 +132,7 @@ impl SlidingMode {
             return;
         }
         self.now = at;
+        self.urgent = true;
         self.phase = Phase::Ascend;
         self.depth_ref = self.est.depth;
         self.velocity_ref = -self.cfg.tuning.v_ascent;
@@ -166,6 +176,36 @@ impl SlidingMode {
 
 impl Controller for SlidingMode {
     fn on_reading(&mut self, r: &Reading) {
+        // A garbled reading (NaN or infinite anywhere) is counted and dropped: one would poison
+        // the estimators for the rest of the run.
+        let finite = match r.value {
+            Measurement::HullPressure { pressure } => pressure.is_finite(),
+            Measurement::Attitude {
+                pitch,
+                roll,
+                pitch_rate,
+                heave_accel,
+            } => [pitch, roll, pitch_rate, heave_accel]
+                .iter()
+                .all(|v| v.is_finite()),
+            Measurement::BagStatus {
+                pressure,
+                fill_fraction,
+                ..
+            } => pressure.is_finite() && fill_fraction.is_finite(),
+            Measurement::GasLine {
+                fill_flow,
+                dump_flow,
+                supply_left,
+            } => [fill_flow, dump_flow, supply_left]
+                .iter()
+                .all(|v| v.is_finite()),
+            Measurement::WaterTemperature { celsius } => celsius.is_finite(),
+        };
+        if !finite {
+            self.rejected += 1;
+            return;
+        }
         let t = r.sampled_at.as_secs_f64();
         match r.value {
             Measurement::HullPressure { pressure } => {
@@ -220,8 +260,13 @@ impl Controller for SlidingMode {
         }
     }
 
+    fn wants_tick(&self) -> bool {
+        self.urgent
+    }
+
     fn tick(&mut self, now: SimTime) -> ControlOutput {
         self.now = now;
+        self.urgent = false;
         let dt = self.last_tick.map_or(0.0, |t| {
             (now.as_nanos().saturating_sub(t.as_nanos())) as f64 * 1e-9
         });

@@ -244,7 +244,7 @@ fn rows(s: &Summary) -> Vec<(&'static str, String, String)> {
             "-".into(),
         ),
         (
-            "mean net flow 10 s after breakout (Nm3/s)",
+            "net flow 10 s after breakout (Nm3/s) *",
             opt(s.post_breakout_flow, 3),
             opt(r.post_breakout_flow, 3),
         ),
@@ -255,6 +255,9 @@ fn rows(s: &Summary) -> Vec<(&'static str, String, String)> {
         ),
     ]
 }
+
+/// What the flow row compares, said under every table that shows it.
+const FLOW_NOTE: &str = "ours: mean net commanded flow over the 10 s after the controller saw breakout, negative when dumping; the paper's 'post-breakout flow' states neither its sign nor its window, so the two are not like for like.";
 
 /// One plain sentence on each run's peak ascent speed: when, in which phase, how far from the
 /// limit.
@@ -324,6 +327,7 @@ pub fn summary_text(summaries: &[Summary]) -> String {
             out.push('\n');
         }
     }
+    let _ = writeln!(out, "* {FLOW_NOTE}");
     for s in summaries {
         out.push_str(&peak_note(s));
         out.push('\n');
@@ -364,10 +368,7 @@ pub fn tables(summaries: &[Summary]) -> Vec<Table> {
         judge::HOLD_TOLERANCE,
         judge::HOLD_WINDOW
     ));
-    notes.push(format!(
-        "Our post-breakout flow is the mean net commanded flow over the {} s after the controller saw breakout (negative dumps); the paper does not define its figure.",
-        judge::POST_BREAKOUT_WINDOW
-    ));
+    notes.push(format!("* {FLOW_NOTE}"));
     vec![Table {
         caption: "Summary: our figures beside the paper's".into(),
         headers,
