@@ -534,6 +534,17 @@ mod tests {
         let lift = m.lift_per_volume(p30) * v;
         let ratio = lift / m.submerged_weight(30.0);
         assert!((ratio - 1.3).abs() < 0.005, "{ratio}");
+
+        // The plant follows MODEL.md section 1's own formula, bags at z + z_L = 28.5 m: the same
+        // 15 Nm3 is 3.92 m3 there and lifts 1.344 G, which is what a time-mode release at 30 m
+        // sees (the report prints it).
+        let f = m.forces(&[0.0, 0.0, 30.0, 0.0, 15.0, 0.0, 0.0, 0.0]);
+        assert!((f.gas_volume - 3.918).abs() < 0.001, "{}", f.gas_volume);
+        assert!(
+            (f.lift / f.submerged_weight - 1.344).abs() < 0.001,
+            "{}",
+            f.lift / f.submerged_weight
+        );
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! Decode throughput of the text codecs, in messages/s and bytes/s.
+//! Decode throughput of the text codecs (slcan, NMEA 0183, candump, socketcand), in messages/s
+//! and bytes/s.
 //!
 //! Each benchmark decodes a prepared stream of 10 000 messages fed in 4 KiB pieces, the way a
 //! serial port or socket read loop would deliver it.
@@ -8,6 +9,7 @@ use protocols::can::{AnyFrame, CanFdFrame, CanFrame, CanId};
 use protocols::candump::{self, Direction, IfName, LogEntry, Precision, Timestamp};
 use protocols::nmea::{self, Measurement, Mtw, Talker, Transducer, Xdr};
 use protocols::slcan::{self, Response};
+use protocols::socketcand::{self, ServerMessage};
 use std::hint::black_box;
 
 const MESSAGES: usize = 10_000;
@@ -49,6 +51,23 @@ fn slcan_stream() -> Vec<u8> {
             timestamp: Some(rng.below(60_000) as u16),
         }
         .emit(&mut out);
+    }
+    out
+}
+
+fn socketcand_stream() -> Vec<u8> {
+    let mut rng = Rng(0x5EED_0004);
+    let mut out = Vec::new();
+    for i in 0..MESSAGES {
+        ServerMessage::Frame {
+            frame: classic_frame(&mut rng),
+            timestamp: socketcand::Timestamp {
+                secs: 1_765_000_000 + i as u64 / 1000,
+                usecs: rng.below(1_000_000) as u32,
+            },
+        }
+        .emit(&mut out)
+        .unwrap();
     }
     out
 }
@@ -227,5 +246,32 @@ fn bench_candump(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_slcan, bench_nmea, bench_candump);
+fn bench_socketcand(c: &mut Criterion) {
+    let stream = socketcand_stream();
+    let mut g = c.benchmark_group("socketcand");
+    g.throughput(throughput(&stream));
+    g.bench_function("decode frames (client side)", |b| {
+        b.iter(|| {
+            let mut d = socketcand::ServerDecoder::new();
+            let mut n = 0usize;
+            for piece in stream.chunks(READ_SIZE) {
+                d.push(piece);
+                while let Some(m) = d.next_message() {
+                    black_box(&m);
+                    n += 1;
+                }
+            }
+            assert_eq!(n, MESSAGES);
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_slcan,
+    bench_nmea,
+    bench_candump,
+    bench_socketcand
+);
 criterion_main!(benches);
