@@ -536,12 +536,12 @@ mod tests {
         assert!((ratio - 1.3).abs() < 0.005, "{ratio}");
 
         // The plant follows MODEL.md section 1's own formula, bags at z + z_L = 28.5 m: the same
-        // 15 Nm3 is 3.92 m3 there and lifts 1.344 G, which is what a time-mode release at 30 m
-        // sees (the report prints it).
+        // 15 Nm3 is 3.92 m3 there and lifts 1.347 G (a time-mode release at 100 s sees 1.344 G: the
+        // fill valve's 0.2 s lag leaves 14.97 Nm3 in).
         let f = m.forces(&[0.0, 0.0, 30.0, 0.0, 15.0, 0.0, 0.0, 0.0]);
         assert!((f.gas_volume - 3.918).abs() < 0.001, "{}", f.gas_volume);
         assert!(
-            (f.lift / f.submerged_weight - 1.344).abs() < 0.001,
+            (f.lift / f.submerged_weight - 1.3466).abs() < 0.0005,
             "{}",
             f.lift / f.submerged_weight
         );
