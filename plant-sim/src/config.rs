@@ -7,6 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
+use protocols::sensor::SensorId;
 use serde::{Deserialize, Serialize};
 
 /// A whole scenario file.
@@ -264,24 +265,6 @@ impl Default for Environment {
     }
 }
 
-/// One sensor's sampling and error model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SensorModel {
-    /// Sample rate, Hz.
-    pub rate: f64,
-    /// Latency from sampling to delivery, s.
-    #[serde(default)]
-    pub latency: f64,
-    /// Whether the sensor reports at all.
-    #[serde(default = "yes")]
-    pub enabled: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
 /// A measured channel's error model: Gaussian noise, constant bias and quantisation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -396,6 +379,63 @@ pub struct Sensors {
     pub gas_line: GasLineSensor,
     /// Water temperature.
     pub water_temperature: WaterTemperatureSensor,
+}
+
+/// When a sensor samples and reports, from its section of `[sensors]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorTiming {
+    /// Which sensor.
+    pub id: SensorId,
+    /// Sample rate, Hz.
+    pub rate: f64,
+    /// Latency from sampling to delivery, s.
+    pub latency: f64,
+    /// Whether it reports at all.
+    pub enabled: bool,
+}
+
+impl Sensors {
+    /// Every sensor's timing, in the order of [`SensorId::ALL`].
+    pub fn timing(&self) -> [SensorTiming; 5] {
+        let t = |id, rate, latency, enabled| SensorTiming {
+            id,
+            rate,
+            latency,
+            enabled,
+        };
+        [
+            t(
+                SensorId::HullPressure,
+                self.hull_pressure.rate,
+                self.hull_pressure.latency,
+                self.hull_pressure.enabled,
+            ),
+            t(
+                SensorId::Attitude,
+                self.attitude.rate,
+                self.attitude.latency,
+                self.attitude.enabled,
+            ),
+            t(
+                SensorId::BagStatus,
+                self.bag_status.rate,
+                self.bag_status.latency,
+                self.bag_status.enabled,
+            ),
+            t(
+                SensorId::GasLine,
+                self.gas_line.rate,
+                self.gas_line.latency,
+                self.gas_line.enabled,
+            ),
+            t(
+                SensorId::WaterTemperature,
+                self.water_temperature.rate,
+                self.water_temperature.latency,
+                self.water_temperature.enabled,
+            ),
+        ]
+    }
 }
 
 /// Which controller closes the loop.
@@ -564,7 +604,6 @@ impl ScenarioFile {
         let mut c = Checks::default();
         let s = &self.scenario;
         c.positive("scenario.seabed_depth", s.seabed_depth);
-        c.finite("scenario.initial_pitch_deg", s.initial_pitch_deg);
         c.range(
             "scenario.initial_pitch_deg",
             s.initial_pitch_deg,
@@ -650,27 +689,10 @@ impl ScenarioFile {
         }
 
         let sn = &self.sensors;
-        for (k, rate, lat) in [
-            (
-                "sensors.hull_pressure",
-                sn.hull_pressure.rate,
-                sn.hull_pressure.latency,
-            ),
-            ("sensors.attitude", sn.attitude.rate, sn.attitude.latency),
-            (
-                "sensors.bag_status",
-                sn.bag_status.rate,
-                sn.bag_status.latency,
-            ),
-            ("sensors.gas_line", sn.gas_line.rate, sn.gas_line.latency),
-            (
-                "sensors.water_temperature",
-                sn.water_temperature.rate,
-                sn.water_temperature.latency,
-            ),
-        ] {
-            c.range(&format!("{k}.rate"), rate, 0.01, 10_000.0);
-            c.range(&format!("{k}.latency"), lat, 0.0, 10.0);
+        for t in sn.timing() {
+            let k = format!("sensors.{}", t.id.name());
+            c.range(&format!("{k}.rate"), t.rate, 0.01, 10_000.0);
+            c.range(&format!("{k}.latency"), t.latency, 0.0, 10.0);
         }
         let channels = [
             ("sensors.hull_pressure.pressure", sn.hull_pressure.pressure),

@@ -505,9 +505,4 @@ impl Plant {
             breached: self.breached,
         }
     }
-
-    /// The earliest time after which a sensor samples or delivers.
-    pub fn next_sensor_event(&self) -> Option<SimTime> {
-        self.sensors.next_event()
-    }
 }

@@ -102,42 +102,11 @@ pub struct SensorSuite {
 impl SensorSuite {
     /// The sensors of a scenario, seeded.
     pub fn new(cfg: &Sensors, seed: u64) -> SensorSuite {
-        let spec = [
-            (
-                SensorId::HullPressure,
-                cfg.hull_pressure.rate,
-                cfg.hull_pressure.latency,
-                cfg.hull_pressure.enabled,
-            ),
-            (
-                SensorId::Attitude,
-                cfg.attitude.rate,
-                cfg.attitude.latency,
-                cfg.attitude.enabled,
-            ),
-            (
-                SensorId::BagStatus,
-                cfg.bag_status.rate,
-                cfg.bag_status.latency,
-                cfg.bag_status.enabled,
-            ),
-            (
-                SensorId::GasLine,
-                cfg.gas_line.rate,
-                cfg.gas_line.latency,
-                cfg.gas_line.enabled,
-            ),
-            (
-                SensorId::WaterTemperature,
-                cfg.water_temperature.rate,
-                cfg.water_temperature.latency,
-                cfg.water_temperature.enabled,
-            ),
-        ];
-        let sensors = spec
+        let sensors = cfg
+            .timing()
             .iter()
             .enumerate()
-            .map(|(i, &(id, rate, lat, en))| Sensor::new(id, i as u64, seed, rate, lat, en))
+            .map(|(i, t)| Sensor::new(t.id, i as u64, seed, t.rate, t.latency, t.enabled))
             .collect();
         let mut suite = SensorSuite {
             cfg: cfg.clone(),
@@ -259,15 +228,6 @@ impl SensorSuite {
             }
         }
         self.next_delivery = self.earliest_delivery();
-    }
-
-    /// The earliest time any sensor next samples or delivers.
-    pub fn next_event(&self) -> Option<SimTime> {
-        self.sensors
-            .iter()
-            .filter(|s| s.enabled)
-            .flat_map(|s| std::iter::once(s.next_sample).chain(s.in_flight.front().map(|f| f.0)))
-            .min()
     }
 }
 
