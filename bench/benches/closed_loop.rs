@@ -19,7 +19,6 @@ use std::time::{Duration, Instant};
 use bench::controller::ControlOutput;
 use bench::sim::{Discard, RunOptions, Sink};
 use criterion::{Criterion, Throughput};
-use plant_sim::config::BreakoutMode;
 use plant_sim::{Plant, PlantInputs, ScenarioFile};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
@@ -27,22 +26,10 @@ use protocols::valve::ValveCommand;
 /// Simulated seconds per run.
 const DURATION: f64 = 1500.0;
 
-/// case1-30: from `scenarios/case1-30.toml` at the workspace root if it is there, else built
-/// from the defaults as MODEL.md section 7 describes it.
+/// case1-30, from `scenarios/case1-30.toml` at the workspace root.
 fn scenario() -> ScenarioFile {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let path = root.join("scenarios").join("case1-30.toml");
-    let mut f = if path.exists() {
-        ScenarioFile::load(&path).expect("scenarios/case1-30.toml")
-    } else {
-        let mut f = ScenarioFile::default();
-        f.scenario.name = "case1-30".into();
-        f.scenario.seabed_depth = 30.0;
-        f.scenario.initial_flow = 0.15;
-        f.scenario.breakout_mode = BreakoutMode::Time;
-        f.scenario.breakout_time = 100.0;
-        f
-    };
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/case1-30.toml");
+    let mut f = ScenarioFile::load(&path).expect("scenarios/case1-30.toml");
     f.scenario.duration = DURATION;
     f
 }
