@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use gateway::mcap_log::{Channel, JsonLog, LogError};
+use logbook::{Channel, JsonLog, LogError};
 use plant_sim::{Event, EventKind, ScenarioFile, Truth};
 use protocols::sensor::{Reading, SensorId};
 use protocols::time::SimTime;

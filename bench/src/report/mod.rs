@@ -8,7 +8,7 @@ pub mod render;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use gateway::mcap_log::{LogError, LogFile};
+use logbook::{LogError, LogFile};
 use plant_sim::Truth;
 
 use crate::judge::{self, Summary};

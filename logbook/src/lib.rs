@@ -1,4 +1,5 @@
-//! MCAP logs with JSON-encoded channels that Foxglove can plot.
+//! The MCAP log format shared by the bench (run logs) and the gateway (field recordings): logs
+//! with JSON-encoded channels that Foxglove can plot.
 //!
 //! Each channel is registered with a JSON Schema (schema encoding `jsonschema`, message encoding
 //! `json`), generated from the Rust type it carries, so a reader years later knows every field.
