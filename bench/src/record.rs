@@ -253,6 +253,17 @@ impl Sink for McapSink {
                 3,
                 format!("design failed at {depth:.2} m; keeping the last"),
             ),
+            ControllerEvent::SensorFallback { sensor, to_backup } => (
+                3,
+                if to_backup {
+                    format!("{} stale: using the serial backup", sensor.name())
+                } else {
+                    format!("{} back: primary in use", sensor.name())
+                },
+            ),
+            ControllerEvent::TargetChanged { depth } => {
+                (2, format!("target depth now {depth:.2} m"))
+            }
         };
         self.text(time, level, "controller", msg);
     }

@@ -9,7 +9,7 @@ pub mod estimator;
 pub mod open_loop;
 pub mod sliding_mode;
 
-use protocols::sensor::Reading;
+use protocols::sensor::{Reading, SensorId};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 use schemars::JsonSchema;
@@ -65,6 +65,66 @@ pub enum ControllerEvent {
         /// Depth of the failed operating point, m.
         depth: f64,
     },
+    /// The primary (CAN) sensor of a kind went stale and the serial backup took over
+    /// (`to_backup`), or the primary came back.
+    SensorFallback {
+        /// The primary sensor concerned.
+        sensor: SensorId,
+        /// True when switching to the backup, false when back on the primary.
+        to_backup: bool,
+    },
+    /// The target depth changed on a request (a surface command).
+    TargetChanged {
+        /// New target depth, m.
+        depth: f64,
+    },
+}
+
+/// Conditions the controller reports alongside its commands (the `ControllerStatus` alarms).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, JsonSchema, Serialize, Deserialize)]
+pub struct Alarms {
+    /// A sensor the law needs has not reported within the staleness timeout.
+    pub sensor_stale: bool,
+    /// The last redesign failed; the previous design is in use.
+    pub design_failed: bool,
+    /// The gas supply gauge reads empty.
+    pub supply_low: bool,
+    /// The law's flow was clamped to the valves' range at the last tick.
+    pub command_limited: bool,
+}
+
+/// A request to the controller from outside (the surface's MAVLink commands, through the board).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Request {
+    /// Start a lift toward `target_depth`, with `initial_flow` (Nm3/s) before breakout if given.
+    Start {
+        /// Target depth, m.
+        target_depth: f64,
+        /// Fill flow of the inflation phase, Nm3/s; `None` keeps the configured one.
+        initial_flow: Option<f64>,
+    },
+    /// Change the target depth, with a new reference speed if given.
+    SetTargetDepth {
+        /// Target depth, m.
+        depth: f64,
+        /// Reference ascent speed, m/s; `None` keeps the configured one.
+        speed: Option<f64>,
+    },
+    /// Hold the depth estimated now.
+    Hold,
+}
+
+/// What the controller made of a [`Request`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RequestOutcome {
+    /// Done.
+    Accepted,
+    /// Not now (wrong phase); it may be accepted later.
+    TemporarilyRejected(&'static str),
+    /// Never with these parameters.
+    Denied(&'static str),
+    /// This controller does not do that.
+    Unsupported,
 }
 
 /// The controller's estimate of the state, from its sensors.
@@ -117,5 +177,20 @@ pub trait Controller {
     /// interrupt: breakout seen). The driver then ticks at once, off the periodic grid.
     fn wants_tick(&self) -> bool {
         false
+    }
+    /// A reading from a backup (serial) sensor arrived. A controller uses it only while the
+    /// primary sensor of its kind is stale; the default ignores it.
+    fn on_backup_reading(&mut self, _reading: &Reading) {}
+    /// The alarms now.
+    fn alarms(&self) -> Alarms {
+        Alarms::default()
+    }
+    /// The depth the controller is driving to, if it has one.
+    fn target_depth(&self) -> Option<f64> {
+        None
+    }
+    /// A request from outside, at `now`.
+    fn request(&mut self, _now: SimTime, _request: &Request) -> RequestOutcome {
+        RequestOutcome::Unsupported
     }
 }

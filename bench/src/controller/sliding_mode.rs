@@ -8,13 +8,33 @@
 
 use plant_sim::Model;
 use plant_sim::config::ControllerConfig;
-use protocols::sensor::{Measurement, Reading};
+use protocols::sensor::{Measurement, Reading, SensorId};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 
 use super::design::{Design, design};
 use super::estimator::{DepthEstimator, EstimatorNoise, GasEstimator};
-use super::{ControlOutput, Controller, ControllerEvent, Detector, Estimate, Phase};
+use super::{
+    Alarms, ControlOutput, Controller, ControllerEvent, Detector, Estimate, Phase, Request,
+    RequestOutcome,
+};
+
+/// Default time without a primary reading after which the sensor counts as stale, s.
+pub const DEFAULT_STALE_AFTER: f64 = 0.25;
+
+/// The primary sensors whose staleness the controller watches, in the order of its tables.
+const WATCHED: [SensorId; 4] = [
+    SensorId::HullPressure,
+    SensorId::Attitude,
+    SensorId::BagStatus,
+    SensorId::GasLine,
+];
+const HULL: usize = 0;
+const ATTITUDE: usize = 1;
+
+fn watched_index(id: SensorId) -> Option<usize> {
+    WATCHED.iter().position(|&w| w == id)
+}
 
 /// Everything the board is configured with: its tuning and its model of the vessel.
 #[derive(Debug, Clone)]
@@ -33,6 +53,9 @@ pub struct SlidingModeConfig {
     pub fill_fraction_noise: f64,
     /// Random-walk rate of the integrated flow meters, Nm3/s per sqrt(s).
     pub flow_noise: f64,
+    /// A primary sensor with no reading for this long is stale, s: the alarm is raised and a
+    /// backup reading of its kind (hull pressure, inclination) is used in its place.
+    pub stale_after: f64,
 }
 
 impl SlidingModeConfig {
@@ -53,6 +76,7 @@ impl SlidingModeConfig {
             fill_fraction_noise: s.bag_status.fill_fraction.noise,
             // The meters' relative noise on a typical 0.1 Nm3/s flow, plus a floor.
             flow_noise: (s.gas_line.flow.noise * 0.1).max(0.002),
+            stale_after: DEFAULT_STALE_AFTER,
             model,
         }
     }
@@ -79,6 +103,16 @@ pub struct SlidingMode {
     rejected: u64,
     events: Vec<(SimTime, ControllerEvent)>,
     now: SimTime,
+    stale_after_ns: u64,
+    /// Sampling time of the last primary reading of each watched sensor.
+    last_primary: [Option<SimTime>; 4],
+    /// Whether the backup stands in for the primary (hull pressure, attitude).
+    on_backup: [bool; 2],
+    /// The last backup inclination: (sampling time, s; pitch, rad).
+    backup_pitch: Option<(f64, f64)>,
+    design_failed: bool,
+    supply_low: bool,
+    command_limited: bool,
 }
 
 impl SlidingMode {
@@ -107,6 +141,13 @@ impl SlidingMode {
             rejected: 0,
             events: Vec::new(),
             now: SimTime::ZERO,
+            stale_after_ns: (cfg.stale_after.max(0.0) * 1e9).round() as u64,
+            last_primary: [None; 4],
+            on_backup: [false; 2],
+            backup_pitch: None,
+            design_failed: false,
+            supply_low: false,
+            command_limited: false,
             cfg,
         }
     }
@@ -152,12 +193,15 @@ impl SlidingMode {
         match design(&self.cfg.model, z, self.velocity_ref, t.p_heave, t.p_depth) {
             Ok(d) => {
                 self.design = Some(d);
+                self.design_failed = false;
                 self.events
                     .push((self.now, ControllerEvent::Redesign { depth: z }));
             }
-            Err(_) => self
-                .events
-                .push((self.now, ControllerEvent::DesignFailed { depth: z })),
+            Err(_) => {
+                self.design_failed = true;
+                self.events
+                    .push((self.now, ControllerEvent::DesignFailed { depth: z }))
+            }
         }
     }
 
@@ -174,53 +218,106 @@ impl SlidingMode {
     }
 }
 
+impl SlidingMode {
+    /// Whether the primary sensor at `index` of [`WATCHED`] has been quiet for longer than the
+    /// staleness timeout at `now` (never heard counts from time zero, the board's boot).
+    fn is_stale(&self, index: usize, now: SimTime) -> bool {
+        let last = self.last_primary[index].unwrap_or(SimTime::ZERO);
+        now.as_nanos().saturating_sub(last.as_nanos()) > self.stale_after_ns
+    }
+
+    /// Whether the primary sensor `id` is stale at the controller's last tick.
+    pub fn sensor_stale(&self, id: SensorId) -> bool {
+        watched_index(id).is_some_and(|i| self.is_stale(i, self.now))
+    }
+
+    /// Whether the backup stands in for the primary hull pressure / attitude sensor now.
+    pub fn on_backup(&self, id: SensorId) -> bool {
+        match id {
+            SensorId::HullPressure => self.on_backup[HULL],
+            SensorId::Attitude => self.on_backup[ATTITUDE],
+            _ => false,
+        }
+    }
+
+    fn switch(&mut self, at: SimTime, index: usize, to_backup: bool) {
+        if self.on_backup[index] != to_backup {
+            self.on_backup[index] = to_backup;
+            self.events.push((
+                at,
+                ControllerEvent::SensorFallback {
+                    sensor: WATCHED[index],
+                    to_backup,
+                },
+            ));
+        }
+    }
+
+    /// A hull pressure reading, from the primary or (while it is stale) the backup.
+    fn hull_pressure(&mut self, at: SimTime, pressure: f64) {
+        let z = (pressure - self.cfg.model.p_atm) / self.rho_g;
+        if self.on_backup[ATTITUDE] || self.is_stale(ATTITUDE, at) {
+            // No heave acceleration to propagate with: a constant-speed prediction instead.
+            self.est.accel(at.as_secs_f64(), 0.0);
+        }
+        self.est.depth_reading(z);
+        if self.phase == Phase::Inflate {
+            self.rest_sum += z;
+            self.rest_count += 1;
+            let rest = self.rest_sum / self.rest_count as f64;
+            if self.rest_count >= 5 && rest - self.est.depth > self.cfg.tuning.breakout_rise {
+                self.breakout(at, Detector::DepthRise);
+            }
+        }
+    }
+}
+
+/// Whether every value of a measurement is a finite number.
+fn is_finite(m: &Measurement) -> bool {
+    match *m {
+        Measurement::HullPressure { pressure } => pressure.is_finite(),
+        Measurement::Attitude {
+            pitch,
+            roll,
+            pitch_rate,
+            heave_accel,
+        } => [pitch, roll, pitch_rate, heave_accel]
+            .iter()
+            .all(|v| v.is_finite()),
+        Measurement::BagStatus {
+            pressure,
+            fill_fraction,
+            ..
+        } => pressure.is_finite() && fill_fraction.is_finite(),
+        Measurement::GasLine {
+            fill_flow,
+            dump_flow,
+            supply_left,
+        } => [fill_flow, dump_flow, supply_left]
+            .iter()
+            .all(|v| v.is_finite()),
+        Measurement::WaterTemperature { celsius } => celsius.is_finite(),
+        Measurement::Inclination { pitch, roll } => pitch.is_finite() && roll.is_finite(),
+    }
+}
+
 impl Controller for SlidingMode {
     fn on_reading(&mut self, r: &Reading) {
         // A garbled reading (NaN or infinite anywhere) is counted and dropped: one would poison
         // the estimators for the rest of the run.
-        let finite = match r.value {
-            Measurement::HullPressure { pressure } => pressure.is_finite(),
-            Measurement::Attitude {
-                pitch,
-                roll,
-                pitch_rate,
-                heave_accel,
-            } => [pitch, roll, pitch_rate, heave_accel]
-                .iter()
-                .all(|v| v.is_finite()),
-            Measurement::BagStatus {
-                pressure,
-                fill_fraction,
-                ..
-            } => pressure.is_finite() && fill_fraction.is_finite(),
-            Measurement::GasLine {
-                fill_flow,
-                dump_flow,
-                supply_left,
-            } => [fill_flow, dump_flow, supply_left]
-                .iter()
-                .all(|v| v.is_finite()),
-            Measurement::WaterTemperature { celsius } => celsius.is_finite(),
-        };
-        if !finite {
+        if !is_finite(&r.value) {
             self.rejected += 1;
             return;
         }
+        if let Some(i) = watched_index(r.value.sensor()) {
+            self.last_primary[i] = Some(r.sampled_at);
+            if i < self.on_backup.len() {
+                self.switch(r.sampled_at, i, false);
+            }
+        }
         let t = r.sampled_at.as_secs_f64();
         match r.value {
-            Measurement::HullPressure { pressure } => {
-                let z = (pressure - self.cfg.model.p_atm) / self.rho_g;
-                self.est.depth_reading(z);
-                if self.phase == Phase::Inflate {
-                    self.rest_sum += z;
-                    self.rest_count += 1;
-                    let rest = self.rest_sum / self.rest_count as f64;
-                    if self.rest_count >= 5 && rest - self.est.depth > self.cfg.tuning.breakout_rise
-                    {
-                        self.breakout(r.sampled_at, Detector::DepthRise);
-                    }
-                }
-            }
+            Measurement::HullPressure { pressure } => self.hull_pressure(r.sampled_at, pressure),
             Measurement::Attitude {
                 pitch,
                 pitch_rate,
@@ -254,9 +351,121 @@ impl Controller for SlidingMode {
             Measurement::GasLine {
                 fill_flow,
                 dump_flow,
-                ..
-            } => self.gas.flow_reading(t, fill_flow - dump_flow),
-            Measurement::WaterTemperature { .. } => {}
+                supply_left,
+            } => {
+                self.supply_low = supply_left <= 0.0;
+                self.gas.flow_reading(t, fill_flow - dump_flow);
+            }
+            // The backup inclinometer's reading, given as a primary: it has no rate or
+            // acceleration, so only through `on_backup_reading`.
+            Measurement::WaterTemperature { .. } | Measurement::Inclination { .. } => {}
+        }
+    }
+
+    fn on_backup_reading(&mut self, r: &Reading) {
+        if !is_finite(&r.value) {
+            self.rejected += 1;
+            return;
+        }
+        let at = r.sampled_at;
+        match r.value {
+            Measurement::HullPressure { pressure } => {
+                if self.is_stale(HULL, at) {
+                    self.switch(at, HULL, true);
+                    self.hull_pressure(at, pressure);
+                }
+            }
+            Measurement::Inclination { pitch, .. } => {
+                let t = at.as_secs_f64();
+                let previous = self.backup_pitch.replace((t, pitch));
+                if self.is_stale(ATTITUDE, at) {
+                    self.switch(at, ATTITUDE, true);
+                    // The inclinometer gives no rate: the difference of two samples does.
+                    self.pitch_rate = match previous {
+                        Some((t0, p0)) if t > t0 && t - t0 < 1.0 => (pitch - p0) / (t - t0),
+                        _ => 0.0,
+                    };
+                    self.pitch = pitch;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn alarms(&self) -> Alarms {
+        Alarms {
+            sensor_stale: (0..WATCHED.len()).any(|i| self.is_stale(i, self.now)),
+            design_failed: self.design_failed,
+            supply_low: self.supply_low,
+            command_limited: self.command_limited,
+        }
+    }
+
+    fn target_depth(&self) -> Option<f64> {
+        Some(self.cfg.target_depth)
+    }
+
+    fn request(&mut self, now: SimTime, request: &Request) -> RequestOutcome {
+        let valid_depth = |d: f64| d.is_finite() && d >= 0.0;
+        match *request {
+            Request::Start {
+                target_depth,
+                initial_flow,
+            } => {
+                if !valid_depth(target_depth)
+                    || initial_flow.is_some_and(|f| !(f.is_finite() && f >= 0.0))
+                {
+                    return RequestOutcome::Denied("target depth or flow out of range");
+                }
+                if self.phase != Phase::Inflate {
+                    return RequestOutcome::TemporarilyRejected("lift already under way");
+                }
+                self.cfg.target_depth = target_depth;
+                if let Some(f) = initial_flow {
+                    self.cfg.initial_flow = f;
+                }
+                self.events.push((
+                    now,
+                    ControllerEvent::TargetChanged {
+                        depth: target_depth,
+                    },
+                ));
+                RequestOutcome::Accepted
+            }
+            Request::SetTargetDepth { depth, speed } => {
+                if !valid_depth(depth) || speed.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                    return RequestOutcome::Denied("target depth or speed out of range");
+                }
+                self.now = now;
+                self.cfg.target_depth = depth;
+                if let Some(v) = speed {
+                    self.cfg.tuning.v_ascent = v;
+                }
+                self.events
+                    .push((now, ControllerEvent::TargetChanged { depth }));
+                if matches!(self.phase, Phase::Ascend | Phase::Hold) && depth != self.depth_ref {
+                    self.phase = Phase::Ascend;
+                    self.velocity_ref =
+                        self.cfg.tuning.v_ascent * (depth - self.depth_ref).signum();
+                    self.redesign();
+                }
+                RequestOutcome::Accepted
+            }
+            Request::Hold => {
+                if !matches!(self.phase, Phase::Ascend | Phase::Hold) {
+                    return RequestOutcome::TemporarilyRejected("no breakout yet");
+                }
+                self.now = now;
+                let z = self.est.depth;
+                self.cfg.target_depth = z;
+                self.depth_ref = z;
+                self.velocity_ref = 0.0;
+                self.phase = Phase::Hold;
+                self.events
+                    .push((now, ControllerEvent::HoldStarted { depth: z }));
+                self.redesign();
+                RequestOutcome::Accepted
+            }
         }
     }
 
@@ -267,6 +476,7 @@ impl Controller for SlidingMode {
     fn tick(&mut self, now: SimTime) -> ControlOutput {
         self.now = now;
         self.urgent = false;
+        self.command_limited = false;
         let dt = self.last_tick.map_or(0.0, |t| {
             (now.as_nanos().saturating_sub(t.as_nanos())) as f64 * 1e-9
         });
@@ -318,6 +528,7 @@ impl Controller for SlidingMode {
                 } else {
                     f.clamp(-m.dump_max, m.fill_max)
                 };
+                self.command_limited = clamped != f;
                 (ValveCommand::from_net_flow(clamped), f, sigma)
             }
             (Phase::Inflate, _, _) => {
