@@ -1,5 +1,6 @@
 //! The bench: the reference controller, the in-process closed loop, the judge and the report.
 
+pub mod board;
 pub mod controller;
 pub mod judge;
 pub mod record;

@@ -69,6 +69,10 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    // -- bench controller (the virtual controller board) --
+    /// The virtual controller board: the scenario's controller in its own process, sensors in
+    /// and valve commands out over CAN, backup sensors over NMEA, MAVLink to the surface.
+    Controller(bench::board::driver::ControllerArgs),
 }
 
 /// A failure that is the user's input, not the run's verdict.
@@ -90,6 +94,7 @@ fn main() -> ExitCode {
             truth_rate,
         } => sim_cmd(&scenarios, out, seed, truth_rate),
         Command::Report { logs, out } => report_cmd(&logs, out),
+        Command::Controller(args) => bench::board::driver::main(args).map_err(BadInput),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,

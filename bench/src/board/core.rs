@@ -1,0 +1,1029 @@
+//! The board as a sans-IO state machine, in the manner of quinn-proto: the driver hands it
+//! what arrived (`handle_*`) with the board's clock, calls [`Board::handle_timeout`] when
+//! [`Board::poll_timeout`] says, and sends what `poll_*` gives. See the [module
+//! docs](super) for the timing contract.
+
+use std::collections::VecDeque;
+use std::fmt;
+
+use plant_sim::ScenarioFile;
+use protocols::can::CanFrame;
+use protocols::catalog::{self, Decoded, messages, messages::Message};
+use protocols::mavlink::dialect::salvage;
+use protocols::mavlink::{
+    self as mav, FrameRef, Header, RawFrame, ScanCounts, Scanner, Signer, Timestamp,
+};
+use protocols::nmea;
+use protocols::sensor::{Measurement, Reading};
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+
+use super::telemetry::{self, MavlinkConfig};
+use crate::controller::{
+    Alarms, ControlOutput, Controller, ControllerEvent, Phase, Request, RequestOutcome,
+};
+
+/// How the board keeps time with the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Timing {
+    /// One `ValveCommand` per `Sync`, readings stamped with the Sync's time.
+    Lockstep,
+    /// Readings stamped on receipt, ticks on the board's clock.
+    Realtime,
+}
+
+/// The board's configuration.
+#[derive(Debug, Clone)]
+pub struct BoardConfig {
+    /// Lockstep or real time.
+    pub timing: Timing,
+    /// Control period, ns.
+    pub control_period_ns: u64,
+    /// `ControllerStatus` period, ns.
+    pub status_period_ns: u64,
+    /// `ControllerHeartbeat` period, ns.
+    pub heartbeat_period_ns: u64,
+    /// The board's CAN node id (2: `Controller` in the DBC).
+    pub node_id: u8,
+    /// Fill valve capacity, Nm3/s (for the telemetry's 0..1 valve openings).
+    pub fill_max: f64,
+    /// Dump valve capacity, Nm3/s.
+    pub dump_max: f64,
+    /// Atmospheric pressure, Pa (for the gauge pressure sent to the surface).
+    pub p_atm: f64,
+    /// The surface link.
+    pub mavlink: MavlinkConfig,
+    /// Board events kept for [`Board::poll_event`] before the oldest are dropped.
+    pub event_queue: usize,
+}
+
+impl BoardConfig {
+    /// The board a scenario configures: its control rate and valves.
+    pub fn from_scenario(file: &ScenarioFile, timing: Timing) -> Self {
+        let model = plant_sim::Model::new(file);
+        BoardConfig {
+            timing,
+            control_period_ns: ((1e9 / file.controller.rate).round() as u64).max(1),
+            status_period_ns: 100_000_000,
+            heartbeat_period_ns: 100_000_000,
+            node_id: 2,
+            fill_max: model.fill_max,
+            dump_max: model.dump_max,
+            p_atm: model.p_atm,
+            mavlink: MavlinkConfig::default(),
+            event_queue: 4096,
+        }
+    }
+}
+
+/// What happened on the board, for the driver's log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BoardEvent {
+    /// A control tick.
+    Control(ControlOutput),
+    /// A controller event.
+    Controller(SimTime, ControllerEvent),
+    /// A surface command and its answer.
+    Command {
+        /// `MAV_CMD` number.
+        command: u16,
+        /// `MAV_RESULT` sent back.
+        result: salvage::MavResult,
+    },
+    /// The plant's heartbeat says it is stopping.
+    PlantStopping,
+}
+
+/// Counters of everything the board received, dropped and sent.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct BoardStats {
+    /// CAN frames received.
+    pub can_frames: u64,
+    /// Sensor frames among them.
+    pub sensor_frames: u64,
+    /// CAN frames of no catalogue message, or too short for theirs (garbled): skipped.
+    pub can_undecodable: u64,
+    /// Sync frames received.
+    pub syncs: u64,
+    /// Syncs whose time went backwards.
+    pub syncs_backwards: u64,
+    /// Plant heartbeats received.
+    pub plant_heartbeats: u64,
+    /// Valve commands seen from another controller on the bus.
+    pub foreign_valve_commands: u64,
+    /// Control ticks.
+    pub ticks: u64,
+    /// Ticks taken at once on the controller's request (breakout).
+    pub urgent_ticks: u64,
+    /// Real time: control periods missed because the board was late.
+    pub missed_periods: u64,
+    /// `ValveCommand` frames sent.
+    pub valve_commands: u64,
+    /// `ControllerStatus` frames sent.
+    pub status_frames: u64,
+    /// `ControllerHeartbeat` frames sent.
+    pub heartbeat_frames: u64,
+    /// NMEA: bytes received.
+    pub nmea_bytes: u64,
+    /// NMEA: backup readings taken from sentences.
+    pub backup_readings: u64,
+    /// NMEA: valid sentences that are not a backup reading.
+    pub nmea_unrecognised: u64,
+    /// NMEA decoder counters (bad checksums, malformed, noise, ...).
+    pub nmea: nmea::Stats,
+    /// MAVLink: bytes received.
+    pub mavlink_bytes_in: u64,
+    /// MAVLink scanner counters (frames, bad CRC, noise, ...).
+    pub mavlink_scan: ScanCounts,
+    /// MAVLink frames received that did not decode or are not for this board.
+    pub mavlink_ignored: u64,
+    /// `COMMAND_LONG`s for this board.
+    pub commands: u64,
+    /// `COMMAND_ACK`s sent.
+    pub acks: u64,
+    /// `STATUSTEXT`s sent.
+    pub status_texts: u64,
+    /// MAVLink frames sent.
+    pub mavlink_frames_out: u64,
+    /// MAVLink bytes sent.
+    pub mavlink_bytes_out: u64,
+    /// Board events dropped because nobody took them.
+    pub events_dropped: u64,
+}
+
+impl fmt::Display for BoardStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = &self.nmea;
+        let m = &self.mavlink_scan;
+        writeln!(
+            f,
+            "can: {} frames in ({} sensor, {} sync{}, {} plant heartbeat, {} undecodable, {} foreign valve commands)",
+            self.can_frames,
+            self.sensor_frames,
+            self.syncs,
+            if self.syncs_backwards > 0 {
+                format!(", {} backwards", self.syncs_backwards)
+            } else {
+                String::new()
+            },
+            self.plant_heartbeats,
+            self.can_undecodable,
+            self.foreign_valve_commands
+        )?;
+        writeln!(
+            f,
+            "can: {} valve commands, {} status, {} heartbeats out; {} ticks ({} urgent, {} periods missed)",
+            self.valve_commands,
+            self.status_frames,
+            self.heartbeat_frames,
+            self.ticks,
+            self.urgent_ticks,
+            self.missed_periods
+        )?;
+        writeln!(
+            f,
+            "nmea: {} bytes, {} sentences, {} backup readings, {} unrecognised, {} bad checksum, {} malformed, {} overlong, {} noise bytes",
+            self.nmea_bytes,
+            n.decoded,
+            self.backup_readings,
+            self.nmea_unrecognised,
+            n.bad_checksum,
+            n.malformed,
+            n.overlong,
+            n.noise_bytes
+        )?;
+        write!(
+            f,
+            "mavlink: {} bytes, {} frames in ({:?}), {} ignored, {} commands, {} acks; {} frames / {} bytes out ({} status texts)",
+            self.mavlink_bytes_in,
+            m.frames(),
+            m,
+            self.mavlink_ignored,
+            self.commands,
+            self.acks,
+            self.mavlink_frames_out,
+            self.mavlink_bytes_out,
+            self.status_texts
+        )
+    }
+}
+
+/// A reading waiting for the next Sync (lockstep).
+#[derive(Debug, Clone, Copy)]
+enum Pending {
+    Primary(Measurement),
+    Backup(Measurement),
+}
+
+/// The last values the sensors gave, for the surface.
+#[derive(Debug, Clone, Copy, Default)]
+struct Latest {
+    hull_pressure: Option<f64>,
+    pitch: f64,
+    roll: f64,
+    pitch_rate: f64,
+    water_celsius: Option<f64>,
+    relief_open: bool,
+    supply_left: Option<f64>,
+    seen_reading: bool,
+}
+
+/// The virtual controller board.
+pub struct Board {
+    cfg: BoardConfig,
+    ctrl: Box<dyn Controller + Send>,
+    pending: Vec<Pending>,
+    /// The control clock: the last Sync's time (lockstep) or the board's clock (real time).
+    control_now: SimTime,
+    last_sync: Option<SimTime>,
+    next_ctrl: SimTime,
+    next_status: SimTime,
+    next_can_heartbeat: SimTime,
+    next_mav_heartbeat: SimTime,
+    next_telemetry: SimTime,
+    next_attitude: SimTime,
+    next_pressure: SimTime,
+    command: ValveCommand,
+    last_output: ControlOutput,
+    abort_dump: Option<f64>,
+    alarms: Alarms,
+    latest: Latest,
+    nmea: nmea::Decoder,
+    scanner: Scanner,
+    signer: Option<Signer>,
+    valve_seq: u8,
+    status_seq: u8,
+    heartbeat_seq: u8,
+    mav_seq: u8,
+    can_out: VecDeque<CanFrame>,
+    mav_out: VecDeque<RawFrame>,
+    events: VecDeque<BoardEvent>,
+    controller_events: Vec<(SimTime, ControllerEvent)>,
+    plant_stopping: bool,
+    stopping: bool,
+    /// The board's clock as last seen (for signing timestamps).
+    mav_clock: SimTime,
+    stats: BoardStats,
+}
+
+impl fmt::Debug for Board {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Board")
+            .field("timing", &self.cfg.timing)
+            .field("control_now", &self.control_now)
+            .field("command", &self.command)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+fn seq_next(seq: &mut u8) -> u8 {
+    let s = *seq;
+    *seq = (*seq + 1) & 0x0F;
+    s
+}
+
+fn ms(t: SimTime) -> u32 {
+    (t.as_nanos() / 1_000_000).min(u64::from(u32::MAX)) as u32
+}
+
+impl Board {
+    /// A board with `controller`, booting at board time zero: the controller's first tick (at
+    /// time zero) is made now, as `bench sim` makes it before the first step.
+    pub fn new(cfg: BoardConfig, mut controller: Box<dyn Controller + Send>) -> Board {
+        let first = controller.tick(SimTime::ZERO);
+        let signer = cfg
+            .mavlink
+            .signing
+            .as_ref()
+            .map(|(key, link)| Signer::new(key.clone(), *link));
+        let mut board = Board {
+            next_ctrl: SimTime::from_nanos(cfg.control_period_ns),
+            next_status: SimTime::ZERO,
+            next_can_heartbeat: SimTime::ZERO,
+            next_mav_heartbeat: SimTime::ZERO,
+            next_telemetry: SimTime::ZERO,
+            next_attitude: SimTime::ZERO,
+            next_pressure: SimTime::ZERO,
+            command: first.command,
+            last_output: first,
+            ctrl: controller,
+            pending: Vec::new(),
+            control_now: SimTime::ZERO,
+            last_sync: None,
+            abort_dump: None,
+            alarms: Alarms::default(),
+            latest: Latest::default(),
+            nmea: nmea::Decoder::new(),
+            scanner: Scanner::new(),
+            signer,
+            valve_seq: 0,
+            status_seq: 0,
+            heartbeat_seq: 0,
+            mav_seq: 0,
+            can_out: VecDeque::new(),
+            mav_out: VecDeque::new(),
+            events: VecDeque::new(),
+            controller_events: Vec::new(),
+            plant_stopping: false,
+            stopping: false,
+            mav_clock: SimTime::ZERO,
+            stats: BoardStats::default(),
+            cfg,
+        };
+        board.push_event(BoardEvent::Control(first));
+        board.after_tick();
+        if board.cfg.timing == Timing::Realtime {
+            // A real board commands its valves from boot; in lockstep the first Sync asks.
+            board.send_valve_command(None);
+        }
+        board
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BoardConfig {
+        &self.cfg
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> &BoardStats {
+        &self.stats
+    }
+
+    /// The valve command in force.
+    pub fn command(&self) -> ValveCommand {
+        self.command
+    }
+
+    /// The last control tick's output.
+    pub fn last_output(&self) -> &ControlOutput {
+        &self.last_output
+    }
+
+    /// Whether the surface aborted the lift.
+    pub fn aborted(&self) -> bool {
+        self.abort_dump.is_some()
+    }
+
+    /// Whether the plant's heartbeat said it is stopping (the run is over).
+    pub fn plant_stopping(&self) -> bool {
+        self.plant_stopping
+    }
+
+    /// The controller (for inspection).
+    pub fn controller(&self) -> &(dyn Controller + Send) {
+        self.ctrl.as_ref()
+    }
+
+    // ---- inputs ----
+
+    /// A CAN frame arrived at board time `now`.
+    pub fn handle_can(&mut self, now: SimTime, frame: &CanFrame) {
+        self.stats.can_frames += 1;
+        match catalog::from_frame(frame) {
+            Ok(Decoded::Measurement { measurement, .. }) => {
+                self.stats.sensor_frames += 1;
+                match self.cfg.timing {
+                    Timing::Lockstep => self.pending.push(Pending::Primary(measurement)),
+                    Timing::Realtime => {
+                        self.feed(Pending::Primary(measurement), now);
+                        self.urgent_tick(now);
+                    }
+                }
+            }
+            Ok(Decoded::ValveCommand { .. }) => self.stats.foreign_valve_commands += 1,
+            Ok(Decoded::Other(Message::Sync(sync))) => {
+                self.stats.syncs += 1;
+                if self.cfg.timing == Timing::Lockstep {
+                    self.on_sync(now, &sync);
+                }
+            }
+            Ok(Decoded::Other(Message::PlantHeartbeat(hb))) => {
+                self.stats.plant_heartbeats += 1;
+                if hb.state == messages::State::Stopping && !self.plant_stopping {
+                    self.plant_stopping = true;
+                    self.push_event(BoardEvent::PlantStopping);
+                }
+            }
+            Ok(Decoded::Other(_)) => {}
+            Err(_) => self.stats.can_undecodable += 1,
+        }
+    }
+
+    /// Bytes from the backup sensors' serial line arrived at board time `now`.
+    pub fn handle_nmea(&mut self, now: SimTime, bytes: &[u8]) {
+        self.stats.nmea_bytes += bytes.len() as u64;
+        self.nmea.push(bytes);
+        let mut got = Vec::new();
+        while let Some(sentence) = self.nmea.next_sentence() {
+            match super::nmea::backup_measurement(&sentence) {
+                Some(m) => got.push(m),
+                None => self.stats.nmea_unrecognised += 1,
+            }
+        }
+        self.stats.nmea = *self.nmea.stats();
+        for m in got {
+            self.stats.backup_readings += 1;
+            match self.cfg.timing {
+                Timing::Lockstep => self.pending.push(Pending::Backup(m)),
+                Timing::Realtime => {
+                    self.feed(Pending::Backup(m), now);
+                    self.urgent_tick(now);
+                }
+            }
+        }
+    }
+
+    /// Bytes from the surface (MAVLink) arrived at board time `now`.
+    pub fn handle_mavlink(&mut self, now: SimTime, bytes: &[u8]) {
+        self.stats.mavlink_bytes_in += bytes.len() as u64;
+        self.scanner.push(bytes);
+        let mut frames = Vec::new();
+        while let Some(f) = self.scanner.next_frame() {
+            frames.push(f.to_owned());
+        }
+        self.stats.mavlink_scan = self.scanner.counts();
+        for f in &frames {
+            self.on_mavlink_frame(now, f.as_frame());
+        }
+    }
+
+    /// The next board time at which [`handle_timeout`](Board::handle_timeout) has work.
+    pub fn poll_timeout(&self) -> SimTime {
+        let m = self
+            .next_mav_heartbeat
+            .min(self.next_telemetry)
+            .min(self.next_attitude)
+            .min(self.next_pressure);
+        match self.cfg.timing {
+            Timing::Lockstep => m,
+            Timing::Realtime => m
+                .min(self.next_ctrl)
+                .min(self.next_status)
+                .min(self.next_can_heartbeat),
+        }
+    }
+
+    /// Does what is due at board time `now`: the MAVLink streams and, in real time, the
+    /// control tick and the CAN status frames.
+    pub fn handle_timeout(&mut self, now: SimTime) {
+        if self.cfg.timing == Timing::Realtime {
+            if now >= self.next_ctrl {
+                self.control_now = now;
+                self.tick(now);
+                self.send_valve_command(None);
+                let period = self.cfg.control_period_ns;
+                self.next_ctrl = self.next_ctrl.plus_nanos(period);
+                if self.next_ctrl <= now {
+                    let behind = (now.as_nanos() - self.next_ctrl.as_nanos()) / period + 1;
+                    self.stats.missed_periods += behind;
+                    self.next_ctrl = self.next_ctrl.plus_nanos(behind * period);
+                }
+            }
+            self.can_periodic(now, now);
+        }
+        self.mavlink_periodic(now);
+    }
+
+    /// Stops: a last heartbeat with state `Stopping` on CAN and MAVLink.
+    pub fn shutdown(&mut self, now: SimTime) {
+        self.stopping = true;
+        self.mav_clock = self.mav_clock.max(now);
+        self.send_can_heartbeat(now);
+        self.send_mav_heartbeat();
+        self.send_text(salvage::MavSeverity::MAV_SEVERITY_NOTICE, "board stopping");
+    }
+
+    // ---- outputs ----
+
+    /// The next CAN frame to send.
+    pub fn poll_can(&mut self) -> Option<CanFrame> {
+        self.can_out.pop_front()
+    }
+
+    /// The next MAVLink frame to send.
+    pub fn poll_mavlink(&mut self) -> Option<RawFrame> {
+        self.mav_out.pop_front()
+    }
+
+    /// The next board event.
+    pub fn poll_event(&mut self) -> Option<BoardEvent> {
+        self.events.pop_front()
+    }
+
+    // ---- internals ----
+
+    fn push_event(&mut self, e: BoardEvent) {
+        if self.events.len() >= self.cfg.event_queue {
+            self.events.pop_front();
+            self.stats.events_dropped += 1;
+        }
+        self.events.push_back(e);
+    }
+
+    fn feed(&mut self, p: Pending, at: SimTime) {
+        let (m, backup) = match p {
+            Pending::Primary(m) => (m, false),
+            Pending::Backup(m) => (m, true),
+        };
+        self.note_latest(&m, backup);
+        let r = Reading {
+            sampled_at: at,
+            value: m,
+        };
+        if backup {
+            self.ctrl.on_backup_reading(&r);
+        } else {
+            self.ctrl.on_reading(&r);
+        }
+    }
+
+    /// Keeps the latest values for the surface; a backup value only while the controller
+    /// uses the backup of that kind.
+    fn note_latest(&mut self, m: &Measurement, backup: bool) {
+        let l = &mut self.latest;
+        l.seen_reading = true;
+        let use_backup = backup && self.alarms.sensor_stale;
+        match *m {
+            Measurement::HullPressure { pressure } if !backup || use_backup => {
+                l.hull_pressure = Some(pressure);
+            }
+            Measurement::Attitude {
+                pitch,
+                roll,
+                pitch_rate,
+                ..
+            } => {
+                l.pitch = pitch;
+                l.roll = roll;
+                l.pitch_rate = pitch_rate;
+            }
+            Measurement::Inclination { pitch, roll } if use_backup => {
+                l.pitch = pitch;
+                l.roll = roll;
+            }
+            Measurement::BagStatus { relief_open, .. } => l.relief_open = relief_open,
+            Measurement::GasLine { supply_left, .. } => l.supply_left = Some(supply_left),
+            Measurement::WaterTemperature { celsius } => l.water_celsius = Some(celsius),
+            _ => {}
+        }
+    }
+
+    fn urgent_tick(&mut self, now: SimTime) {
+        if self.ctrl.wants_tick() {
+            self.stats.urgent_ticks += 1;
+            self.control_now = now;
+            self.tick(now);
+            if self.cfg.timing == Timing::Realtime {
+                self.send_valve_command(None);
+            }
+        }
+    }
+
+    fn on_sync(&mut self, _now: SimTime, sync: &messages::Sync) {
+        let ms = (sync.sim_time * 1000.0).round().max(0.0) as u64;
+        let t = SimTime::from_nanos(ms * 1_000_000);
+        if self.last_sync.is_some_and(|last| t < last) {
+            self.stats.syncs_backwards += 1;
+        }
+        self.last_sync = Some(t);
+        self.control_now = t;
+        let pending = std::mem::take(&mut self.pending);
+        for p in &pending {
+            self.feed(*p, t);
+        }
+        self.pending = pending;
+        self.pending.clear();
+        let periodic = t >= self.next_ctrl;
+        if periodic || self.ctrl.wants_tick() {
+            if !periodic {
+                self.stats.urgent_ticks += 1;
+            }
+            self.tick(t);
+            if periodic {
+                self.next_ctrl = self.next_ctrl.plus_nanos(self.cfg.control_period_ns);
+            }
+        }
+        self.send_valve_command(Some(sync.seq));
+        self.can_periodic(t, t);
+    }
+
+    fn tick(&mut self, now: SimTime) {
+        self.stats.ticks += 1;
+        let out = self.ctrl.tick(now);
+        self.command = match self.abort_dump {
+            Some(dump) => ValveCommand { fill: 0.0, dump },
+            None => out.command,
+        };
+        self.last_output = out;
+        self.push_event(BoardEvent::Control(out));
+        self.after_tick();
+    }
+
+    /// Events and alarms after a tick or a request.
+    fn after_tick(&mut self) {
+        let mut evs = std::mem::take(&mut self.controller_events);
+        self.ctrl.drain_events(&mut evs);
+        for (t, e) in evs.drain(..) {
+            self.announce(&e);
+            self.push_event(BoardEvent::Controller(t, e));
+        }
+        self.controller_events = evs;
+        let alarms = self.ctrl.alarms();
+        let before = self.alarms;
+        self.alarms = alarms;
+        use salvage::MavSeverity::*;
+        if alarms.sensor_stale && !before.sensor_stale {
+            self.send_text(MAV_SEVERITY_WARNING, "alarm: sensor stale");
+        } else if !alarms.sensor_stale && before.sensor_stale {
+            self.send_text(MAV_SEVERITY_INFO, "sensors fresh again");
+        }
+        if alarms.supply_low && !before.supply_low {
+            self.send_text(MAV_SEVERITY_CRITICAL, "alarm: gas supply exhausted");
+        }
+    }
+
+    /// A `STATUSTEXT` for the events the surface should hear of.
+    fn announce(&mut self, e: &ControllerEvent) {
+        use salvage::MavSeverity::*;
+        let (severity, text) = match *e {
+            ControllerEvent::BreakoutDetected { by, depth } => (
+                MAV_SEVERITY_NOTICE,
+                format!("breakout at {depth:.2} m ({by:?})"),
+            ),
+            ControllerEvent::HoldStarted { depth } => (
+                MAV_SEVERITY_NOTICE,
+                format!("target reached: holding {depth:.2} m"),
+            ),
+            ControllerEvent::DesignFailed { depth } => (
+                MAV_SEVERITY_WARNING,
+                format!("alarm: design failed at {depth:.2} m"),
+            ),
+            ControllerEvent::SensorFallback { sensor, to_backup } => {
+                if to_backup {
+                    (
+                        MAV_SEVERITY_WARNING,
+                        format!("{} stale: serial backup", sensor.name()),
+                    )
+                } else {
+                    (MAV_SEVERITY_INFO, format!("{} back on CAN", sensor.name()))
+                }
+            }
+            ControllerEvent::TargetChanged { depth } => {
+                (MAV_SEVERITY_INFO, format!("target depth {depth:.2} m"))
+            }
+            ControllerEvent::Redesign { .. } => return,
+        };
+        self.send_text(severity, &text);
+    }
+
+    fn send_valve_command(&mut self, seq: Option<u8>) {
+        let seq = seq.unwrap_or_else(|| seq_next(&mut self.valve_seq));
+        self.can_out
+            .push_back(catalog::command_to_frame(&self.command, seq).frame);
+        self.stats.valve_commands += 1;
+    }
+
+    /// `ControllerStatus` and `ControllerHeartbeat` when due on the control clock `t`;
+    /// `uptime` is the board's clock.
+    fn can_periodic(&mut self, t: SimTime, uptime: SimTime) {
+        if t >= self.next_status {
+            self.next_status = t.plus_nanos(self.cfg.status_period_ns);
+            let phase = if self.abort_dump.is_some() {
+                messages::Phase::Other(4)
+            } else {
+                match self.last_output.phase {
+                    Phase::Inflate => messages::Phase::Inflate,
+                    Phase::Ascend => messages::Phase::Ascend,
+                    Phase::Hold => messages::Phase::Hold,
+                    Phase::Schedule => messages::Phase::Schedule,
+                }
+            };
+            let a = self.alarms;
+            let status = messages::ControllerStatus {
+                phase,
+                alarm_sensor_stale: a.sensor_stale,
+                alarm_design_failed: a.design_failed,
+                alarm_supply_low: a.supply_low,
+                alarm_command_limited: a.command_limited,
+                sigma: self.last_output.sigma,
+                seq: seq_next(&mut self.status_seq),
+            };
+            self.can_out.push_back(status.encode().frame);
+            self.stats.status_frames += 1;
+        }
+        if t >= self.next_can_heartbeat {
+            self.next_can_heartbeat = t.plus_nanos(self.cfg.heartbeat_period_ns);
+            self.send_can_heartbeat(uptime);
+        }
+    }
+
+    fn node_state(&self) -> messages::State {
+        if self.stopping {
+            messages::State::Stopping
+        } else if !self.latest.seen_reading {
+            messages::State::Booting
+        } else if self.abort_dump.is_some() || self.alarms != Alarms::default() {
+            messages::State::Degraded
+        } else {
+            messages::State::Operational
+        }
+    }
+
+    fn send_can_heartbeat(&mut self, uptime: SimTime) {
+        let hb = messages::ControllerHeartbeat {
+            node_id: messages::NodeId::from_raw(self.cfg.node_id),
+            state: self.node_state(),
+            seq: seq_next(&mut self.heartbeat_seq),
+            uptime: uptime.as_secs_f64(),
+        };
+        self.can_out.push_back(hb.encode().frame);
+        self.stats.heartbeat_frames += 1;
+    }
+
+    // ---- MAVLink ----
+
+    fn mavlink_periodic(&mut self, now: SimTime) {
+        let c = &self.cfg.mavlink;
+        let (hb, tel, att, pr) = (
+            c.heartbeat_period_ns,
+            c.telemetry_period_ns,
+            c.attitude_period_ns,
+            c.pressure_period_ns,
+        );
+        self.mav_clock = now;
+        if now >= self.next_mav_heartbeat {
+            self.next_mav_heartbeat = now.plus_nanos(hb);
+            self.send_mav_heartbeat();
+        }
+        if now >= self.next_telemetry {
+            self.next_telemetry = now.plus_nanos(tel);
+            let m = self.telemetry(now);
+            self.send_mav(&m);
+        }
+        if now >= self.next_attitude {
+            self.next_attitude = now.plus_nanos(att);
+            let l = &self.latest;
+            let m = salvage::MavMessage::ATTITUDE(salvage::ATTITUDE_DATA {
+                time_boot_ms: ms(now),
+                roll: l.roll as f32,
+                pitch: l.pitch as f32,
+                yaw: 0.0,
+                rollspeed: 0.0,
+                pitchspeed: l.pitch_rate as f32,
+                yawspeed: 0.0,
+            });
+            self.send_mav(&m);
+        }
+        if now >= self.next_pressure {
+            self.next_pressure = now.plus_nanos(pr);
+            let l = &self.latest;
+            let p = l.hull_pressure.unwrap_or(self.cfg.p_atm);
+            let m = salvage::MavMessage::SCALED_PRESSURE(salvage::SCALED_PRESSURE_DATA {
+                time_boot_ms: ms(now),
+                press_abs: (p / 100.0) as f32,
+                press_diff: ((p - self.cfg.p_atm) / 100.0) as f32,
+                temperature: l
+                    .water_celsius
+                    .map_or(0, |c| (c * 100.0).round().clamp(-32768.0, 32767.0) as i16),
+                temperature_press_diff: 0,
+            });
+            self.send_mav(&m);
+        }
+    }
+
+    fn telemetry(&self, now: SimTime) -> salvage::MavMessage {
+        let o = &self.last_output;
+        let mut alarms = salvage::SalvageAlarm::empty();
+        if self.alarms.sensor_stale {
+            alarms |= salvage::SalvageAlarm::SALVAGE_ALARM_SENSOR_STALE;
+        }
+        if self.alarms.supply_low || self.latest.supply_left.is_some_and(|s| s <= 0.0) {
+            alarms |= salvage::SalvageAlarm::SALVAGE_ALARM_SUPPLY_EXHAUSTED;
+        }
+        if self.latest.relief_open {
+            alarms |= salvage::SalvageAlarm::SALVAGE_ALARM_RELIEF_OPEN;
+        }
+        let phase = if self.abort_dump.is_some() {
+            salvage::SalvagePhase::SALVAGE_PHASE_ABORT
+        } else {
+            match o.phase {
+                Phase::Inflate => salvage::SalvagePhase::SALVAGE_PHASE_INFLATE,
+                Phase::Ascend => salvage::SalvagePhase::SALVAGE_PHASE_ASCEND,
+                Phase::Hold => salvage::SalvagePhase::SALVAGE_PHASE_HOLD,
+                Phase::Schedule => salvage::SalvagePhase::SALVAGE_PHASE_SCHEDULE,
+            }
+        };
+        let frac = |v: f64, max: f64| if max > 0.0 { (v / max) as f32 } else { 0.0 };
+        salvage::MavMessage::SALVAGE_TELEMETRY(salvage::SALVAGE_TELEMETRY_DATA {
+            time_boot_ms: ms(now),
+            depth: o.estimate.depth as f32,
+            depth_rate: o.estimate.heave_velocity as f32,
+            target_depth: self.ctrl.target_depth().unwrap_or(o.depth_ref) as f32,
+            pitch: o.estimate.pitch as f32,
+            pitch_rate: o.estimate.pitch_rate as f32,
+            gas_volume: o.estimate.gas_volume as f32,
+            fill_valve: frac(self.command.fill, self.cfg.fill_max),
+            dump_valve: frac(self.command.dump, self.cfg.dump_max),
+            sliding: o.sigma as f32,
+            alarms,
+            phase,
+        })
+    }
+
+    fn send_mav_heartbeat(&mut self) {
+        use salvage::MavState::*;
+        let status = if self.stopping {
+            MAV_STATE_POWEROFF
+        } else if self.abort_dump.is_some() {
+            MAV_STATE_EMERGENCY
+        } else if self.alarms.sensor_stale || self.alarms.supply_low {
+            MAV_STATE_CRITICAL
+        } else if self.latest.seen_reading {
+            MAV_STATE_ACTIVE
+        } else {
+            MAV_STATE_STANDBY
+        };
+        let m = salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA {
+            custom_mode: self.last_output.phase as u32,
+            mavtype: salvage::MavType::MAV_TYPE_SUBMARINE,
+            autopilot: salvage::MavAutopilot::MAV_AUTOPILOT_GENERIC,
+            base_mode: salvage::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: status,
+            mavlink_version: 3,
+        });
+        self.send_mav(&m);
+    }
+
+    fn send_text(&mut self, severity: salvage::MavSeverity, text: &str) {
+        let m = salvage::MavMessage::STATUSTEXT(salvage::STATUSTEXT_DATA {
+            severity,
+            text: telemetry::status_text(text).into(),
+            id: 0,
+            chunk_seq: 0,
+        });
+        self.stats.status_texts += 1;
+        self.send_mav(&m);
+    }
+
+    fn header(&mut self) -> Header {
+        let seq = self.mav_seq;
+        self.mav_seq = self.mav_seq.wrapping_add(1);
+        Header {
+            seq,
+            sysid: self.cfg.mavlink.sysid,
+            compid: self.cfg.mavlink.compid,
+        }
+    }
+
+    fn send_mav(&mut self, m: &salvage::MavMessage) {
+        let header = self.header();
+        if let Some(frame) = telemetry::encode(header, m) {
+            self.queue_mav(frame);
+        }
+    }
+
+    fn queue_mav(&mut self, frame: RawFrame) {
+        let frame = match &mut self.signer {
+            Some(signer) => {
+                let us = self.cfg.mavlink.unix_boot_us + self.mav_clock.as_nanos() / 1000;
+                match signer.sign(frame.as_frame(), Timestamp::from_unix_micros(us)) {
+                    Ok(signed) => signed,
+                    Err(_) => frame,
+                }
+            }
+            None => frame,
+        };
+        self.stats.mavlink_frames_out += 1;
+        self.stats.mavlink_bytes_out += frame.as_bytes().len() as u64;
+        self.mav_out.push_back(frame);
+    }
+
+    fn on_mavlink_frame(&mut self, now: SimTime, frame: FrameRef<'_>) {
+        self.mav_clock = self.mav_clock.max(now);
+        if frame.msgid() != 76 {
+            // Only COMMAND_LONG is for the board; heartbeats of the surface and the rest are
+            // ignored.
+            self.stats.mavlink_ignored += 1;
+            return;
+        }
+        let from = frame.header();
+        let raw = command_long_fields(frame.payload());
+        if (raw.target_system != 0 && raw.target_system != self.cfg.mavlink.sysid)
+            || (raw.target_component != 0 && raw.target_component != self.cfg.mavlink.compid)
+        {
+            self.stats.mavlink_ignored += 1;
+            return;
+        }
+        self.stats.commands += 1;
+        let result = self.command_result(&raw);
+        self.push_event(BoardEvent::Command {
+            command: raw.command,
+            result,
+        });
+        self.send_ack(raw.command, result, from.sysid, from.compid);
+        self.after_tick();
+    }
+
+    fn command_result(&mut self, c: &CommandLong) -> salvage::MavResult {
+        use salvage::MavResult::*;
+        let p = c.params;
+        let positive = |v: f32| (v.is_finite() && v > 0.0).then_some(f64::from(v));
+        let request = match c.command {
+            mav::MAV_CMD_SALVAGE_START => Request::Start {
+                target_depth: f64::from(p[0]),
+                initial_flow: positive(p[1]),
+            },
+            mav::MAV_CMD_SALVAGE_SET_TARGET_DEPTH => Request::SetTargetDepth {
+                depth: f64::from(p[0]),
+                speed: positive(p[1]),
+            },
+            mav::MAV_CMD_SALVAGE_HOLD => Request::Hold,
+            mav::MAV_CMD_SALVAGE_ABORT => {
+                let dump = p[0];
+                if !(dump.is_finite() && (0.0..=1.0).contains(&dump)) {
+                    return MAV_RESULT_DENIED;
+                }
+                let frac = if dump == 0.0 { 1.0 } else { f64::from(dump) };
+                let d = frac * self.cfg.dump_max;
+                self.abort_dump = Some(d);
+                self.command = ValveCommand { fill: 0.0, dump: d };
+                self.send_text(
+                    salvage::MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &format!("abort: fill shut, dumping {:.0} %", frac * 100.0),
+                );
+                return MAV_RESULT_ACCEPTED;
+            }
+            _ => return MAV_RESULT_UNSUPPORTED,
+        };
+        if self.abort_dump.is_some() {
+            return MAV_RESULT_DENIED;
+        }
+        match self.ctrl.request(self.control_now, &request) {
+            RequestOutcome::Accepted => MAV_RESULT_ACCEPTED,
+            RequestOutcome::TemporarilyRejected(why) => {
+                self.send_text(
+                    salvage::MavSeverity::MAV_SEVERITY_INFO,
+                    &format!("command {}: {why}", c.command),
+                );
+                MAV_RESULT_TEMPORARILY_REJECTED
+            }
+            RequestOutcome::Denied(why) => {
+                self.send_text(
+                    salvage::MavSeverity::MAV_SEVERITY_INFO,
+                    &format!("command {}: {why}", c.command),
+                );
+                MAV_RESULT_DENIED
+            }
+            RequestOutcome::Unsupported => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn send_ack(&mut self, command: u16, result: salvage::MavResult, sysid: u8, compid: u8) {
+        // Built from raw fields, so a command no dialect knows still gets its answer.
+        let mut payload = [0u8; 10];
+        payload[..2].copy_from_slice(&command.to_le_bytes());
+        payload[2] = result as u8;
+        payload[8] = sysid;
+        payload[9] = compid;
+        let len = payload.iter().rposition(|&b| b != 0).map_or(1, |i| i + 1);
+        let header = self.header();
+        let crc_extra = protocols::mavlink::known::lookup(77).map_or(143, |k| k.crc_extra);
+        if let Ok(frame) = RawFrame::build(
+            protocols::mavlink::Version::V2,
+            header,
+            77,
+            &payload[..len],
+            crc_extra,
+        ) {
+            self.stats.acks += 1;
+            self.queue_mav(frame);
+        }
+    }
+}
+
+/// The fields of a `COMMAND_LONG` payload (id 76), read raw so that any command number is
+/// seen; MAVLink 2's truncated trailing zeros are restored.
+#[derive(Debug, Clone, Copy)]
+struct CommandLong {
+    params: [f32; 7],
+    command: u16,
+    target_system: u8,
+    target_component: u8,
+}
+
+fn command_long_fields(payload: &[u8]) -> CommandLong {
+    let mut p = [0u8; 33];
+    let n = payload.len().min(33);
+    p[..n].copy_from_slice(&payload[..n]);
+    let mut params = [0f32; 7];
+    for (i, v) in params.iter_mut().enumerate() {
+        *v = f32::from_le_bytes([p[4 * i], p[4 * i + 1], p[4 * i + 2], p[4 * i + 3]]);
+    }
+    CommandLong {
+        params,
+        command: u16::from_le_bytes([p[28], p[29]]),
+        target_system: p[30],
+        target_component: p[31],
+    }
+}

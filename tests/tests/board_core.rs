@@ -1,0 +1,705 @@
+//! The sans-IO controller board (`bench::board::Board`): frames in, frames out, no I/O.
+//!
+//! The plant of `plant_sim` plays the vessel in process and its readings cross the board's
+//! codecs exactly as they would the bus (CAN frames of the DBC, NMEA `XDR` sentences, MAVLink
+//! bytes), so these tests check the board's half of the HIL contract without sockets.
+
+use bench::board::{Board, BoardConfig, BoardEvent, Timing, telemetry};
+use bench::controller::{ControllerEvent, Phase};
+use bench::sim::make_controller;
+use plant_sim::{Plant, PlantInputs, ScenarioFile};
+use protocols::can::CanFrame;
+use protocols::catalog::{self, Decoded, messages, messages::Message};
+use protocols::mavlink::dialect::{self, salvage};
+use protocols::mavlink::{
+    Header, RawFrame, SALVAGE_TELEMETRY_ID, Scanner, Signer, SigningKey, Verdict, Verifier, Version,
+};
+use protocols::nmea::{Measurement as XdrMeasurement, Talker, Transducer, Xdr};
+use protocols::sensor::{Measurement, SensorId};
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+use std::path::Path;
+
+fn scenario(name: &str) -> ScenarioFile {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
+    ScenarioFile::load(&path).expect("scenario loads")
+}
+
+fn board(file: &ScenarioFile, timing: Timing) -> Board {
+    Board::new(
+        BoardConfig::from_scenario(file, timing),
+        make_controller(file),
+    )
+}
+
+fn sync_frame(step: u32, t: SimTime, seq: u8) -> CanFrame {
+    messages::Sync {
+        step,
+        sim_time: (t.as_nanos() / 1_000_000) as f64 / 1000.0,
+        seq: seq & 0x0F,
+    }
+    .encode()
+    .frame
+}
+
+fn hull_sentence(pressure: f64) -> Vec<u8> {
+    let mut out = Vec::new();
+    Xdr {
+        talker: Talker::YX,
+        measurements: vec![XdrMeasurement {
+            transducer: Transducer::PressurePascal,
+            value: Some(pressure.round()),
+            name: "HULL".into(),
+        }],
+    }
+    .emit(&mut out)
+    .unwrap();
+    out
+}
+
+/// What the board sent on CAN, decoded.
+#[derive(Debug, Default)]
+struct CanOut {
+    commands: Vec<(ValveCommand, u8)>,
+    status: Vec<messages::ControllerStatus>,
+    heartbeats: Vec<messages::ControllerHeartbeat>,
+}
+
+fn drain_can(board: &mut Board) -> CanOut {
+    let mut out = CanOut::default();
+    while let Some(f) = board.poll_can() {
+        match catalog::from_frame(&f).expect("the board sends catalogue frames") {
+            Decoded::ValveCommand { command, seq } => out.commands.push((command, seq)),
+            Decoded::Other(Message::ControllerStatus(s)) => out.status.push(s),
+            Decoded::Other(Message::ControllerHeartbeat(h)) => out.heartbeats.push(h),
+            other => panic!("unexpected frame from the board: {other:?}"),
+        }
+    }
+    out
+}
+
+fn drain_mavlink(board: &mut Board) -> Vec<salvage::MavMessage> {
+    let mut bytes = Vec::new();
+    while let Some(f) = board.poll_mavlink() {
+        bytes.extend_from_slice(f.as_bytes());
+    }
+    let mut scanner = Scanner::new();
+    scanner.push(&bytes);
+    let mut msgs = Vec::new();
+    while let Some(f) = scanner.next_frame() {
+        msgs.push(dialect::decode_salvage(f).expect("the board's frames decode"));
+    }
+    assert!(!scanner.counts().dropped_any(), "{:?}", scanner.counts());
+    msgs
+}
+
+/// Plant and board in lockstep over the codecs. `route` decides, per reading, whether it goes
+/// on CAN (true) or is lost; `backup` gives NMEA bytes to send with the step.
+struct Loop {
+    plant: Plant,
+    board: Board,
+    inputs: PlantInputs,
+    k: u32,
+    seq: u8,
+    sensor_seq: u8,
+}
+
+impl Loop {
+    fn new(file: &ScenarioFile) -> Loop {
+        let mut board = board(file, Timing::Lockstep);
+        // The Sync before step 0 (time 0) fetches the command for step 0.
+        board.handle_can(SimTime::ZERO, &sync_frame(0, SimTime::ZERO, 15));
+        let out = drain_can(&mut board);
+        assert_eq!(out.commands.len(), 1);
+        let inputs = PlantInputs {
+            valve: out.commands[0].0,
+            ..PlantInputs::default()
+        };
+        Loop {
+            plant: Plant::new(file),
+            board,
+            inputs,
+            k: 0,
+            seq: 0,
+            sensor_seq: 0,
+        }
+    }
+
+    /// One plant step; returns the true depth after it and what the board sent.
+    fn step(
+        &mut self,
+        mut route: impl FnMut(&Measurement) -> (bool, Option<Vec<u8>>),
+    ) -> (f64, CanOut) {
+        let out = self.plant.step(&self.inputs);
+        let now = out.time;
+        let board_clock = now; // the board's clock does not matter in lockstep
+        let readings: Vec<_> = out.readings.to_vec();
+        for r in &readings {
+            let (on_can, nmea) = route(&r.value);
+            if on_can {
+                let m = catalog::measurement_message(&r.value, self.sensor_seq).unwrap();
+                self.sensor_seq = self.sensor_seq.wrapping_add(1);
+                self.board.handle_can(board_clock, &m.encode().frame);
+            }
+            if let Some(bytes) = nmea {
+                self.board.handle_nmea(board_clock, &bytes);
+            }
+        }
+        self.board
+            .handle_can(board_clock, &sync_frame(self.k, now, self.seq));
+        let sent = drain_can(&mut self.board);
+        assert_eq!(sent.commands.len(), 1, "exactly one ValveCommand per Sync");
+        assert_eq!(sent.commands[0].1, self.seq, "its Seq echoes the Sync's");
+        self.inputs.valve = sent.commands[0].0;
+        self.k += 1;
+        self.seq = (self.seq + 1) & 0x0F;
+        (self.plant.truth().depth, sent)
+    }
+}
+
+#[test]
+fn lockstep_answers_every_sync_once_and_follows_bench_sim() {
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 160.0;
+    // The reference: the in-process loop of `bench sim`.
+    let mut reference = Vec::new();
+    struct Depths<'a>(&'a mut Vec<f64>);
+    impl bench::sim::Sink for Depths<'_> {
+        fn truth(&mut self, t: &plant_sim::Truth) {
+            self.0.push(t.depth);
+        }
+    }
+    let opts = bench::sim::RunOptions { truth_rate: 1000.0 };
+    let summary = bench::sim::run(&file, &opts, &mut Depths(&mut reference), |_| {});
+    assert!(
+        summary.detection_time.is_some(),
+        "breakout in the reference run"
+    );
+
+    let mut lp = Loop::new(&file);
+    let steps = (file.scenario.duration * 1000.0).round() as usize;
+    let mut worst: f64 = 0.0;
+    let mut status = 0;
+    let mut heartbeats = 0;
+    for k in 0..steps {
+        let (depth, sent) = lp.step(|_| (true, None));
+        status += sent.status.len();
+        heartbeats += sent.heartbeats.len();
+        // reference[0] is the state at t = 0; reference[k + 1] after step k.
+        worst = worst.max((depth - reference[k + 1]).abs());
+    }
+    // The CAN frames quantise the readings (1 Pa, 0.01 deg, 1 mm/s2): the trajectories agree
+    // to well within the 1 cm the issue asks of lockstep runs.
+    eprintln!("lockstep over the codecs vs bench sim: worst depth difference {worst:.2e} m");
+    assert!(worst < 0.01, "depth differs from bench sim by {worst} m");
+    let stats = lp.board.stats().clone();
+    assert_eq!(stats.syncs as usize, steps + 1);
+    assert_eq!(stats.valve_commands as usize, steps + 1);
+    assert_eq!(stats.can_undecodable, 0);
+    // Status and heartbeat at 10 Hz of the Sync time.
+    assert!((1590..=1610).contains(&status), "{status} status frames");
+    assert!(
+        (1590..=1610).contains(&heartbeats),
+        "{heartbeats} heartbeats"
+    );
+    assert_ne!(
+        lp.board.last_output().phase,
+        Phase::Inflate,
+        "breakout seen"
+    );
+}
+
+#[test]
+fn hull_pressure_falls_back_to_the_serial_backup_and_back() {
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 400.0;
+    let mut lp = Loop::new(&file);
+    let (off, on) = (150_000usize, 250_000usize);
+    let mut events = Vec::new();
+    let mut stale_status = 0;
+    let mut worst_after: f64 = 0.0;
+    let mut last_depth = 0.0;
+    for k in 0..400_000usize {
+        let can_hull = !(off..on).contains(&k);
+        let (depth, sent) = lp.step(|m| match m {
+            // The backup device reads the same transducer over the serial line, always.
+            Measurement::HullPressure { pressure } => (can_hull, Some(hull_sentence(*pressure))),
+            _ => (true, None),
+        });
+        stale_status += sent.status.iter().filter(|s| s.alarm_sensor_stale).count();
+        while let Some(e) = lp.board.poll_event() {
+            if let BoardEvent::Controller(t, ev @ ControllerEvent::SensorFallback { .. }) = e {
+                events.push((t, ev));
+            }
+        }
+        if k > off {
+            let est = lp.board.last_output().estimate.depth;
+            worst_after = worst_after.max((est - depth).abs());
+        }
+        last_depth = depth;
+    }
+    assert_eq!(
+        events.len(),
+        2,
+        "one switch to the backup and one back: {events:?}"
+    );
+    let (t0, e0) = events[0];
+    assert_eq!(
+        e0,
+        ControllerEvent::SensorFallback {
+            sensor: SensorId::HullPressure,
+            to_backup: true
+        }
+    );
+    // Stale after 0.25 s without a primary reading: the first backup reading after that.
+    let t0 = t0.as_secs_f64();
+    assert!(t0 > 150.25 && t0 < 150.5, "switched at {t0}");
+    assert_eq!(
+        events[1].1,
+        ControllerEvent::SensorFallback {
+            sensor: SensorId::HullPressure,
+            to_backup: false
+        }
+    );
+    assert!((events[1].0.as_secs_f64() - 250.0).abs() < 0.1);
+    // The alarm was on the status frames while the primary was quiet: about 10 Hz for 100 s.
+    assert!(stale_status > 900 && stale_status < 1010, "{stale_status}");
+    // The estimate kept tracking the true depth on the backup.
+    assert!(worst_after < 0.2, "estimate off by {worst_after} m");
+    assert!(
+        last_depth < 20.0,
+        "still ascending toward 10 m: {last_depth}"
+    );
+    assert!(lp.board.stats().backup_readings > 1000);
+}
+
+#[test]
+fn backup_readings_change_nothing_while_the_primary_is_fresh() {
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 130.0;
+    let mut plain = Loop::new(&file);
+    let mut with_backup = Loop::new(&file);
+    for _ in 0..130_000 {
+        let (a, sa) = plain.step(|_| (true, None));
+        // A wildly wrong backup: were it used, the trajectories would part at once.
+        let (b, sb) = with_backup.step(|m| match m {
+            Measurement::HullPressure { .. } => (true, Some(hull_sentence(5.0e5))),
+            _ => (true, None),
+        });
+        assert_eq!(a, b);
+        assert_eq!(sa.commands, sb.commands);
+    }
+    assert!(with_backup.board.stats().backup_readings > 2000);
+}
+
+fn inclination_sentence(pitch: f64, roll: f64) -> Vec<u8> {
+    let angle = |v: f64, name: &str| XdrMeasurement {
+        transducer: Transducer::AngleDegrees,
+        value: Some((v.to_degrees() * 100.0).round() / 100.0),
+        name: name.into(),
+    };
+    let mut out = Vec::new();
+    Xdr {
+        talker: Talker::YX,
+        measurements: vec![angle(pitch, "PITCH"), angle(roll, "ROLL")],
+    }
+    .emit(&mut out)
+    .unwrap();
+    out
+}
+
+#[test]
+fn attitude_falls_back_to_the_inclinometer_and_back() {
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 260.0;
+    let mut lp = Loop::new(&file);
+    let (off, on) = (150_000usize, 200_000usize);
+    let mut events = Vec::new();
+    let mut worst: f64 = 0.0;
+    let mut worst_pitch: f64 = 0.0;
+    for k in 0..260_000usize {
+        let can_attitude = !(off..on).contains(&k);
+        let (depth, _) = lp.step(|m| match m {
+            Measurement::Attitude { pitch, roll, .. } => {
+                (can_attitude, Some(inclination_sentence(*pitch, *roll)))
+            }
+            _ => (true, None),
+        });
+        while let Some(e) = lp.board.poll_event() {
+            if let BoardEvent::Controller(t, ev @ ControllerEvent::SensorFallback { .. }) = e {
+                events.push((t.as_secs_f64(), ev));
+            }
+        }
+        if k > off {
+            let o = lp.board.last_output();
+            worst = worst.max((o.estimate.depth - depth).abs());
+            worst_pitch = worst_pitch.max((o.estimate.pitch - lp.plant.truth().pitch).abs());
+        }
+    }
+    let sensor = SensorId::Attitude;
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert_eq!(
+        events[0].1,
+        ControllerEvent::SensorFallback {
+            sensor,
+            to_backup: true
+        }
+    );
+    assert!(events[0].0 > 150.2 && events[0].0 < 150.3, "{events:?}");
+    assert_eq!(
+        events[1].1,
+        ControllerEvent::SensorFallback {
+            sensor,
+            to_backup: false
+        }
+    );
+    // Without the heave acceleration the depth filter predicts at constant speed; the
+    // inclinometer keeps the pitch.
+    assert!(worst < 0.2, "depth estimate off by {worst} m");
+    assert!(
+        worst_pitch < 0.01,
+        "pitch estimate off by {worst_pitch} rad"
+    );
+    assert_ne!(lp.board.last_output().phase, Phase::Inflate);
+}
+
+fn command_long(seq: u8, sysid: u8, command: salvage::MavCmd, p1: f32, p2: f32) -> RawFrame {
+    dialect::encode(
+        Version::V2,
+        Header {
+            seq,
+            sysid: 255,
+            compid: 190,
+        },
+        &salvage::MavMessage::COMMAND_LONG(salvage::COMMAND_LONG_DATA {
+            param1: p1,
+            param2: p2,
+            param3: 0.0,
+            param4: 0.0,
+            param5: 0.0,
+            param6: 0.0,
+            param7: 0.0,
+            command,
+            target_system: sysid,
+            target_component: 1,
+            confirmation: 0,
+        }),
+    )
+    .unwrap()
+}
+
+fn acks(msgs: &[salvage::MavMessage]) -> Vec<(salvage::MavCmd, salvage::MavResult, u8, u8)> {
+    msgs.iter()
+        .filter_map(|m| match m {
+            salvage::MavMessage::COMMAND_ACK(a) => {
+                Some((a.command, a.result, a.target_system, a.target_component))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn salvage_commands_are_answered_with_the_right_result() {
+    use salvage::MavCmd::*;
+    use salvage::MavResult::*;
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t = SimTime::from_nanos(1_000_000);
+    let send = |b: &mut Board, f: RawFrame| {
+        b.handle_mavlink(t, f.as_bytes());
+        acks(&drain_mavlink(b))
+    };
+    // Before breakout: HOLD cannot hold yet; START re-targets the lift; bad depth is denied.
+    assert_eq!(
+        send(&mut b, command_long(0, 1, MAV_CMD_SALVAGE_HOLD, 0.0, 0.0)),
+        vec![(
+            MAV_CMD_SALVAGE_HOLD,
+            MAV_RESULT_TEMPORARILY_REJECTED,
+            255,
+            190
+        )]
+    );
+    assert_eq!(
+        send(&mut b, command_long(1, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0)),
+        vec![(MAV_CMD_SALVAGE_START, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    assert_eq!(b.controller().target_depth(), Some(12.0));
+    assert_eq!(
+        send(&mut b, command_long(2, 1, MAV_CMD_SALVAGE_START, -3.0, 0.0)),
+        vec![(MAV_CMD_SALVAGE_START, MAV_RESULT_DENIED, 255, 190)]
+    );
+    // Another system's command is not ours: no answer.
+    assert_eq!(
+        send(&mut b, command_long(3, 7, MAV_CMD_SALVAGE_START, 12.0, 0.0)),
+        vec![]
+    );
+    // A command the board does not do.
+    assert_eq!(
+        send(
+            &mut b,
+            command_long(4, 1, MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        ),
+        vec![(
+            MAV_CMD_COMPONENT_ARM_DISARM,
+            MAV_RESULT_UNSUPPORTED,
+            255,
+            190
+        )]
+    );
+    // ABORT: the dump fraction must be within 0..1; then fill shut and dump at half.
+    assert_eq!(
+        send(&mut b, command_long(5, 0, MAV_CMD_SALVAGE_ABORT, 2.0, 0.0)),
+        vec![(MAV_CMD_SALVAGE_ABORT, MAV_RESULT_DENIED, 255, 190)]
+    );
+    assert_eq!(
+        send(&mut b, command_long(6, 0, MAV_CMD_SALVAGE_ABORT, 0.5, 0.0)),
+        vec![(MAV_CMD_SALVAGE_ABORT, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    let dump_max = b.config().dump_max;
+    assert_eq!(
+        b.command(),
+        ValveCommand {
+            fill: 0.0,
+            dump: 0.5 * dump_max
+        }
+    );
+    b.handle_can(t, &sync_frame(0, t, 3));
+    let sent = drain_can(&mut b).commands;
+    assert_eq!(sent.len(), 1);
+    let (c, seq) = sent[0];
+    assert_eq!(seq, 3);
+    assert!(
+        c.fill == 0.0 && (c.dump - 0.5 * dump_max).abs() < 1e-5,
+        "{c:?}"
+    );
+    // After an abort the lift commands are denied.
+    assert_eq!(
+        send(&mut b, command_long(7, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0)),
+        vec![(MAV_CMD_SALVAGE_START, MAV_RESULT_DENIED, 255, 190)]
+    );
+    assert_eq!(b.stats().commands, 7);
+    assert_eq!(b.stats().acks, 7);
+}
+
+#[test]
+fn a_command_no_dialect_knows_gets_unsupported() {
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    // COMMAND_LONG with command 12345, built from raw bytes (the enum cannot hold it).
+    let mut payload = [0u8; 33];
+    payload[28..30].copy_from_slice(&12345u16.to_le_bytes());
+    payload[30] = 1;
+    payload[31] = 1;
+    let crc_extra = protocols::mavlink::known::lookup(76).unwrap().crc_extra;
+    let frame = RawFrame::build(
+        Version::V2,
+        Header {
+            seq: 0,
+            sysid: 255,
+            compid: 190,
+        },
+        76,
+        &payload[..32],
+        crc_extra,
+    )
+    .unwrap();
+    b.handle_mavlink(SimTime::ZERO, frame.as_bytes());
+    let mut bytes = Vec::new();
+    while let Some(f) = b.poll_mavlink() {
+        bytes.extend_from_slice(f.as_bytes());
+    }
+    let mut scanner = Scanner::new();
+    scanner.push(&bytes);
+    let f = scanner.next_frame().expect("an answer");
+    assert_eq!(f.msgid(), 77);
+    let p = f.payload();
+    assert_eq!(u16::from_le_bytes([p[0], p[1]]), 12345);
+    assert_eq!(p[2], salvage::MavResult::MAV_RESULT_UNSUPPORTED as u8);
+}
+
+#[test]
+fn mavlink_streams_at_their_rates_within_the_radio_budget() {
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Realtime);
+    let mut count = std::collections::BTreeMap::<u32, usize>::new();
+    let mut bytes = 0usize;
+    let mut last_tel_ms = None;
+    // Ten seconds of board time in 1 ms steps, with hull pressure and attitude readings.
+    for ms in 0..10_000u64 {
+        let now = SimTime::from_nanos(ms * 1_000_000);
+        if ms % 50 == 0 {
+            let m = Measurement::HullPressure {
+                pressure: 405_000.0,
+            };
+            b.handle_can(
+                now,
+                &catalog::measurement_message(&m, 0).unwrap().encode().frame,
+            );
+        }
+        if ms % 20 == 0 {
+            let m = Measurement::Attitude {
+                pitch: 0.05,
+                roll: -0.02,
+                pitch_rate: 0.0,
+                heave_accel: 0.0,
+            };
+            b.handle_can(
+                now,
+                &catalog::measurement_message(&m, 0).unwrap().encode().frame,
+            );
+        }
+        if b.poll_timeout() <= now {
+            b.handle_timeout(now);
+        }
+        while let Some(f) = b.poll_mavlink() {
+            bytes += f.as_bytes().len();
+            let fr = f.as_frame();
+            *count.entry(fr.msgid()).or_default() += 1;
+            if fr.msgid() == SALVAGE_TELEMETRY_ID {
+                if let Ok(salvage::MavMessage::SALVAGE_TELEMETRY(t)) = dialect::decode_salvage(fr) {
+                    // After the first ticks with readings: the depth from the hull pressure.
+                    if t.time_boot_ms > 100 {
+                        assert!((t.depth - 29.9).abs() < 0.5, "depth {}", t.depth);
+                    }
+                    assert_eq!(t.phase, salvage::SalvagePhase::SALVAGE_PHASE_INFLATE);
+                    assert!(last_tel_ms.is_none_or(|l| t.time_boot_ms > l));
+                    last_tel_ms = Some(t.time_boot_ms);
+                }
+            }
+            if let Ok(salvage::MavMessage::ATTITUDE(a)) = dialect::decode_salvage(fr) {
+                if a.time_boot_ms > 100 {
+                    assert!((a.pitch - 0.05).abs() < 1e-3 && (a.roll + 0.02).abs() < 1e-3);
+                }
+            }
+        }
+        // Real time: a ValveCommand per control tick (50 Hz), with the board's own Seq.
+    }
+    let can = drain_can(&mut b);
+    assert_eq!(can.commands.len(), 500);
+    assert!(
+        can.commands
+            .windows(2)
+            .all(|w| w[1].1 == (w[0].1 + 1) & 0x0F)
+    );
+    assert_eq!(count[&0], 10, "HEARTBEAT at 1 Hz");
+    assert_eq!(count[&SALVAGE_TELEMETRY_ID], 100, "telemetry at 10 Hz");
+    assert_eq!(count[&30], 100, "ATTITUDE at 10 Hz");
+    assert_eq!(count[&29], 50, "SCALED_PRESSURE at 5 Hz");
+    let line = telemetry::line_bytes_per_second(telemetry::BAUD);
+    let (unsigned, signed) = telemetry::periodic_bytes_per_second(&b.config().mavlink);
+    assert!(signed < 0.3 * line, "{signed} of {line} bytes/s");
+    let measured = bytes as f64 / 10.0;
+    assert!(measured <= unsigned, "{measured} > budget {unsigned}");
+    assert!(
+        measured > 0.5 * unsigned,
+        "{measured} far under the budget {unsigned}"
+    );
+}
+
+#[test]
+fn events_reach_the_surface_as_statustext() {
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 110.0;
+    let mut lp = Loop::new(&file);
+    let mut texts = Vec::new();
+    for _ in 0..110_000 {
+        lp.step(|_| (true, None));
+        for m in drain_mavlink(&mut lp.board) {
+            if let salvage::MavMessage::STATUSTEXT(s) = m {
+                texts.push(s.text.to_str().unwrap().trim_end_matches('\0').to_string());
+            }
+        }
+    }
+    assert!(
+        texts.iter().any(|t| t.starts_with("breakout at")),
+        "{texts:?}"
+    );
+}
+
+#[test]
+fn outgoing_frames_are_signed_with_the_key() {
+    let file = scenario("case1-30.toml");
+    let key = SigningKey(*b"salvage-bench-shared-signing-key");
+    let mut cfg = BoardConfig::from_scenario(&file, Timing::Realtime);
+    cfg.mavlink.signing = Some((key.clone(), 3));
+    cfg.mavlink.unix_boot_us = 1_765_000_000_000_000;
+    let mut b = Board::new(cfg, make_controller(&file));
+    let mut verifier = Verifier::new(key);
+    let mut n = 0;
+    for ms in (0..3000u64).step_by(10) {
+        let now = SimTime::from_nanos(ms * 1_000_000);
+        b.handle_timeout(now);
+        while let Some(f) = b.poll_mavlink() {
+            assert!(f.as_frame().is_signed());
+            assert_eq!(verifier.verify(f.as_frame()), Verdict::Accepted);
+            n += 1;
+        }
+    }
+    assert!(n > 50);
+    // And a signer with another key is refused by the same verifier.
+    let mut other = Signer::new(SigningKey([7; 32]), 3);
+    let unsigned = command_long(0, 1, salvage::MavCmd::MAV_CMD_SALVAGE_HOLD, 0.0, 0.0);
+    let forged = other
+        .sign(
+            unsigned.as_frame(),
+            protocols::mavlink::Timestamp::from_raw(1 << 40),
+        )
+        .unwrap();
+    assert_ne!(verifier.verify(forged.as_frame()), Verdict::Accepted);
+}
+
+#[test]
+fn garbled_input_is_counted_and_skipped() {
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t = SimTime::from_nanos(5_000_000);
+    // CAN: an id the catalogue does not have, and a HullPressure frame cut short.
+    b.handle_can(
+        t,
+        &CanFrame::new_data(protocols::can::CanId::standard(0x555).unwrap(), &[1, 2]).unwrap(),
+    );
+    b.handle_can(
+        t,
+        &CanFrame::new_data(protocols::can::CanId::standard(272).unwrap(), &[1]).unwrap(),
+    );
+    // NMEA: noise, a bad checksum, an XDR of something else, then a good sentence.
+    let mut nmea =
+        b"\x00\xffgarbage\r\n$YXXDR,P,101325,P,HULL*00\r\n$YXXDR,C,12.5,C,WATER*".to_vec();
+    let mut s = Vec::new();
+    Xdr {
+        talker: Talker::YX,
+        measurements: vec![XdrMeasurement {
+            transducer: Transducer::TemperatureCelsius,
+            value: Some(12.5),
+            name: "WATER".into(),
+        }],
+    }
+    .emit(&mut s)
+    .unwrap();
+    nmea.clear();
+    nmea.extend_from_slice(b"\x00\xffgarbage\r\n$YXXDR,P,101325,P,HULL*00\r\n");
+    nmea.extend_from_slice(&s);
+    nmea.extend_from_slice(&hull_sentence(401_000.0));
+    b.handle_nmea(t, &nmea);
+    // MAVLink: noise, then a valid HOLD command split across two calls.
+    let cmd = command_long(0, 1, salvage::MavCmd::MAV_CMD_SALVAGE_HOLD, 0.0, 0.0);
+    let (head, tail) = cmd.as_bytes().split_at(7);
+    let mut bytes = vec![0xfd, 0x03, 0x00, 0x42, 0x42];
+    bytes.extend_from_slice(head);
+    b.handle_mavlink(t, &bytes);
+    b.handle_mavlink(t, tail);
+    let st = b.stats().clone();
+    assert_eq!(st.can_undecodable, 2);
+    assert_eq!(st.nmea.bad_checksum, 1);
+    assert_eq!(st.nmea_unrecognised, 1);
+    assert_eq!(st.backup_readings, 1);
+    assert!(st.nmea.noise_bytes > 0);
+    assert_eq!(st.commands, 1, "{st:?}");
+    assert_eq!(acks(&drain_mavlink(&mut b)).len(), 1);
+    // The board still answers its Sync.
+    b.handle_can(t, &sync_frame(4, t, 9));
+    assert_eq!(drain_can(&mut b).commands.len(), 1);
+}
