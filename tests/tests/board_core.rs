@@ -558,8 +558,8 @@ fn mavlink_streams_at_their_rates_within_the_radio_budget() {
             bytes += f.as_bytes().len();
             let fr = f.as_frame();
             *count.entry(fr.msgid()).or_default() += 1;
-            if fr.msgid() == SALVAGE_TELEMETRY_ID {
-                if let Ok(salvage::MavMessage::SALVAGE_TELEMETRY(t)) = dialect::decode_salvage(fr) {
+            match dialect::decode_salvage(fr) {
+                Ok(salvage::MavMessage::SALVAGE_TELEMETRY(t)) => {
                     // After the first ticks with readings: the depth from the hull pressure.
                     if t.time_boot_ms > 100 {
                         assert!((t.depth - 29.9).abs() < 0.5, "depth {}", t.depth);
@@ -568,11 +568,11 @@ fn mavlink_streams_at_their_rates_within_the_radio_budget() {
                     assert!(last_tel_ms.is_none_or(|l| t.time_boot_ms > l));
                     last_tel_ms = Some(t.time_boot_ms);
                 }
-            }
-            if let Ok(salvage::MavMessage::ATTITUDE(a)) = dialect::decode_salvage(fr) {
-                if a.time_boot_ms > 100 {
+                Ok(salvage::MavMessage::ATTITUDE(a)) if a.time_boot_ms > 100 => {
                     assert!((a.pitch - 0.05).abs() < 1e-3 && (a.roll + 0.02).abs() < 1e-3);
                 }
+                Ok(_) => {}
+                Err(e) => panic!("{e}"),
             }
         }
         // Real time: a ValveCommand per control tick (50 Hz), with the board's own Seq.

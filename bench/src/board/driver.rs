@@ -77,10 +77,10 @@ impl std::fmt::Display for DriverStats {
 /// Reads a MAVLink 2 signing key: 32 raw bytes, or 64 hexadecimal digits (whitespace around
 /// them ignored).
 pub fn read_signing_key(bytes: &[u8]) -> Result<SigningKey, String> {
-    if let Ok(raw) = <[u8; 32]>::try_from(bytes) {
-        if !raw.iter().all(|b| b.is_ascii_hexdigit()) {
-            return Ok(SigningKey(raw));
-        }
+    if let Ok(raw) = <[u8; 32]>::try_from(bytes)
+        && !raw.iter().all(|b| b.is_ascii_hexdigit())
+    {
+        return Ok(SigningKey(raw));
     }
     let text = std::str::from_utf8(bytes)
         .map_err(|_| "not 32 bytes and not hexadecimal text".to_string())?
@@ -247,10 +247,10 @@ fn flush(
     while let Some(f) = board.poll_mavlink() {
         bytes.extend_from_slice(f.as_bytes());
     }
-    if let (false, Some(tx)) = (bytes.is_empty(), mav_tx) {
-        if tx.try_send(bytes).is_err() {
-            shared.dropped_out.fetch_add(1, Ordering::Relaxed);
-        }
+    if let (false, Some(tx)) = (bytes.is_empty(), mav_tx)
+        && tx.try_send(bytes).is_err()
+    {
+        shared.dropped_out.fetch_add(1, Ordering::Relaxed);
     }
 }
 

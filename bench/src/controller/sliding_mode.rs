@@ -369,11 +369,9 @@ impl Controller for SlidingMode {
         }
         let at = r.sampled_at;
         match r.value {
-            Measurement::HullPressure { pressure } => {
-                if self.is_stale(HULL, at) {
-                    self.switch(at, HULL, true);
-                    self.hull_pressure(at, pressure);
-                }
+            Measurement::HullPressure { pressure } if self.is_stale(HULL, at) => {
+                self.switch(at, HULL, true);
+                self.hull_pressure(at, pressure);
             }
             Measurement::Inclination { pitch, .. } => {
                 let t = at.as_secs_f64();
