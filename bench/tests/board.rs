@@ -428,3 +428,130 @@ async fn realtime_board_reopens_lost_links_and_stops_on_sigterm() {
     drop(received);
     let _ = reader.await;
 }
+
+fn python() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
+        return Some(PathBuf::from(p));
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    venv.is_file().then_some(venv)
+}
+
+/// Copies bytes both ways between two pty masters: the board's port and the one pymavlink
+/// opens, so each side has a serial port of its own.
+fn relay(a: Pty, b: Pty) {
+    let (mut ar, mut aw) = tokio::io::split(a);
+    let (mut br, mut bw) = tokio::io::split(b);
+    tokio::spawn(async move { tokio::io::copy(&mut ar, &mut bw).await });
+    tokio::spawn(async move { tokio::io::copy(&mut br, &mut aw).await });
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_reads_the_signed_radio_link_and_gets_its_ack() {
+    let python = python().expect(
+        "set SALVAGE_PYTHON or run ./scripts/setup-python (pymavlink and pyserial are needed)",
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let key_hex = "73616c766167652d62656e63682d7368617265642d7369676e696e672d6b6579";
+    let key_file = dir.path().join("key.hex");
+    std::fs::write(&key_file, format!("{key_hex}\n")).unwrap();
+    let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+    let bus = hub.join("can0", false).unwrap();
+    let nmea = Pty::open().unwrap();
+    let board_side = Pty::open().unwrap();
+    let surface_side = Pty::open().unwrap();
+    let board_port = board_side.path().to_path_buf();
+    let surface_port = surface_side.path().to_path_buf();
+    relay(board_side, surface_side);
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
+    cmd.arg("controller")
+        .arg("--scenario")
+        .arg(scenario_path())
+        .args(["--can", &hub.address("can0")])
+        .arg("--nmea")
+        .arg(nmea.path())
+        .arg("--mavlink")
+        .arg(&board_port)
+        .arg("--realtime")
+        .arg("--signing-key")
+        .arg(&key_file)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    let child = cmd.spawn().expect("start bench controller");
+    // A little plant: hull pressure and attitude frames, so the board has readings.
+    let feeder = tokio::spawn(async move {
+        for k in 0u32.. {
+            let m = if k % 2 == 0 {
+                Measurement::HullPressure {
+                    pressure: 405_000.0,
+                }
+            } else {
+                Measurement::Attitude {
+                    pitch: 0.05,
+                    roll: 0.01,
+                    pitch_rate: 0.0,
+                    heave_accel: 0.0,
+                }
+            };
+            let f = catalog::measurement_message(&m, k as u8)
+                .unwrap()
+                .encode()
+                .frame;
+            if bus.send(&f).await.is_err() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/board_surface.py");
+    let xml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../protocols/mavlink/salvage.xml");
+    let out = timeout(
+        Duration::from_secs(60),
+        Command::new(&python)
+            .arg(&script)
+            .arg(dir.path().join("gen"))
+            .arg(&xml)
+            .arg(&surface_port)
+            .arg(key_hex)
+            .output(),
+    )
+    .await
+    .expect("pymavlink finishes")
+    .expect("run python");
+    assert!(
+        out.status.success(),
+        "board_surface.py failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    eprintln!("{text}");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("JSON");
+    for name in [
+        "HEARTBEAT",
+        "SALVAGE_TELEMETRY",
+        "ATTITUDE",
+        "SCALED_PRESSURE",
+        "COMMAND_ACK",
+    ] {
+        assert!(v["counts"][name].as_u64().unwrap_or(0) >= 1, "{name}: {v}");
+    }
+    assert_eq!(v["bad"], 0, "{v}");
+    assert_eq!(v["ack"]["command"], 47100, "{v}");
+    assert_eq!(v["ack"]["result"], v["result_accepted"], "{v}");
+    assert_eq!(v["ack"]["target_system"], 255, "{v}");
+    let tel = &v["telemetry"];
+    assert!((tel["depth"].as_f64().unwrap() - 29.9).abs() < 0.5, "{v}");
+    assert_eq!(v["badsig"], 0, "{v}");
+    assert!(v["goodsig"].as_u64().unwrap() >= 5, "{v}");
+
+    let pid = child.id().expect("running");
+    std::process::Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+    let (status, stderr) = finish(child).await;
+    assert!(status.success(), "{status}: {stderr}");
+    assert!(stderr.contains("1 commands, 1 acks"), "{stderr}");
+    feeder.abort();
+}
