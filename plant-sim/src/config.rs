@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 use protocols::sensor::SensorId;
 use serde::{Deserialize, Serialize};
 
+use crate::faults::{FaultError, FaultSchedule, FaultSpec};
+use crate::sensors::SensorDevice;
+
 /// A whole scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -27,6 +30,47 @@ pub struct ScenarioFile {
     /// Figures a published source reports for this scenario, printed beside ours (never used
     /// by the simulation).
     pub reference: Option<Reference>,
+    /// The fault schedule, `[[faults]]` (see [`crate::faults`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultSpec>,
+    /// The outcome the scenario should have, checked by the tests (never used by the
+    /// simulation).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expect: Option<Expect>,
+}
+
+/// The `[expect]` section: the outcome a scenario (typically one of `scenarios/faults/`) should
+/// have. Every key is optional; each given one is checked against the run's verdict
+/// (`bench::judge::check_expectations`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Expect {
+    /// What should happen, in words.
+    pub outcome: String,
+    /// The judge's verdict: `true` pass, `false` fail.
+    pub pass: Option<bool>,
+    /// Only the HIL bench (`bench run`, separate processes) can check this scenario; `bench sim`
+    /// runs it but its in-process test skips the expectations.
+    pub hil_only: bool,
+    /// Upper bound on the largest ascent speed, m/s.
+    pub max_ascent_speed: Option<f64>,
+    /// Upper bound on the largest |pitch|, deg.
+    pub max_pitch_deg: Option<f64>,
+    /// Upper bound on the largest depth error over the judge's hold window, m.
+    pub max_hold_error: Option<f64>,
+    /// Upper bound on |final depth - target|, m.
+    pub max_final_depth_error: Option<f64>,
+    /// Lower bound on |final depth - target|, m (a fault that should leave the vessel off target).
+    pub min_final_depth_error: Option<f64>,
+    /// Lower bound on the largest dump command, Nm3/s.
+    pub min_peak_dump_command: Option<f64>,
+    /// Plant events (snake_case, e.g. `relief_opened`) that must occur while a fault is watched
+    /// (its window and the minute after).
+    pub plant_events: Vec<String>,
+    /// Controller events (e.g. `hold_started`) that must occur while a fault is watched.
+    pub controller_events: Vec<String>,
+    /// Plant events that must not occur while a fault is watched (e.g. `breached`).
+    pub no_plant_events: Vec<String>,
 }
 
 /// The `[reference]` section: what the paper (or another tool) reports for this scenario.
@@ -365,6 +409,26 @@ sensor_section!(
     } rate 1.0, latency 0.1
 );
 
+sensor_section!(
+    /// `[sensors.backup_hull_pressure]`: the serial backup pressure transducer (Pa), sent as
+    /// NMEA 0183 `XDR` at 38400 baud (the sentence's resolution is 0.0001 bar = 10 Pa).
+    BackupHullPressureSensor {
+        /// Pressure channel, Pa.
+        pressure: Channel::new(80.0, 10.0),
+    } rate 10.0, latency 0.02
+);
+
+sensor_section!(
+    /// `[sensors.backup_attitude]`: the serial backup inclinometer (deg), sent as NMEA 0183
+    /// `XDR`; angles only, no rates or acceleration.
+    BackupAttitudeSensor {
+        /// Pitch channel, deg.
+        pitch: Channel::new(0.1, 0.01),
+        /// Roll channel, deg.
+        roll: Channel::new(0.1, 0.01),
+    } rate 10.0, latency 0.02
+);
+
 /// The `[sensors]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -379,6 +443,10 @@ pub struct Sensors {
     pub gas_line: GasLineSensor,
     /// Water temperature.
     pub water_temperature: WaterTemperatureSensor,
+    /// Serial backup hull pressure transducer.
+    pub backup_hull_pressure: BackupHullPressureSensor,
+    /// Serial backup inclinometer.
+    pub backup_attitude: BackupAttitudeSensor,
 }
 
 /// When a sensor samples and reports, from its section of `[sensors]`.
@@ -394,8 +462,53 @@ pub struct SensorTiming {
     pub enabled: bool,
 }
 
+/// When a sensor device (CAN primary or serial backup) samples and reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeviceTiming {
+    /// Which device.
+    pub device: SensorDevice,
+    /// Sample rate, Hz.
+    pub rate: f64,
+    /// Latency from sampling to delivery, s.
+    pub latency: f64,
+    /// Whether it reports at all.
+    pub enabled: bool,
+}
+
 impl Sensors {
-    /// Every sensor's timing, in the order of [`SensorId::ALL`].
+    /// Every device's timing, in the order of [`SensorDevice::ALL`]: the CAN sensors of
+    /// [`Sensors::timing`], then the serial backups.
+    pub fn device_timing(&self) -> [DeviceTiming; 7] {
+        let p = self.timing();
+        let t = |device, rate, latency, enabled| DeviceTiming {
+            device,
+            rate,
+            latency,
+            enabled,
+        };
+        let from = |i: usize| t(SensorDevice::ALL[i], p[i].rate, p[i].latency, p[i].enabled);
+        [
+            from(0),
+            from(1),
+            from(2),
+            from(3),
+            from(4),
+            t(
+                SensorDevice::BackupHullPressure,
+                self.backup_hull_pressure.rate,
+                self.backup_hull_pressure.latency,
+                self.backup_hull_pressure.enabled,
+            ),
+            t(
+                SensorDevice::BackupAttitude,
+                self.backup_attitude.rate,
+                self.backup_attitude.latency,
+                self.backup_attitude.enabled,
+            ),
+        ]
+    }
+
+    /// Every CAN sensor's timing, in the order of [`SensorId::ALL`].
     pub fn timing(&self) -> [SensorTiming; 5] {
         let t = |id, rate, latency, enabled| SensorTiming {
             id,
@@ -689,8 +802,8 @@ impl ScenarioFile {
         }
 
         let sn = &self.sensors;
-        for t in sn.timing() {
-            let k = format!("sensors.{}", t.id.name());
+        for t in sn.device_timing() {
+            let k = format!("sensors.{}", t.device.name());
             c.range(&format!("{k}.rate"), t.rate, 0.01, 10_000.0);
             c.range(&format!("{k}.latency"), t.latency, 0.0, 10.0);
         }
@@ -711,6 +824,12 @@ impl ScenarioFile {
                 "sensors.water_temperature.temperature",
                 sn.water_temperature.temperature,
             ),
+            (
+                "sensors.backup_hull_pressure.pressure",
+                sn.backup_hull_pressure.pressure,
+            ),
+            ("sensors.backup_attitude.pitch", sn.backup_attitude.pitch),
+            ("sensors.backup_attitude.roll", sn.backup_attitude.roll),
         ];
         for (k, ch) in channels {
             c.non_negative(&format!("{k}.noise"), ch.noise);
@@ -762,10 +881,20 @@ impl ScenarioFile {
             );
         }
 
+        if c.first.is_none()
+            && let Err(e) = self.fault_schedule()
+        {
+            c.fail(&e.key, e.reason);
+        }
         if c.first.is_none() {
             self.check_bag_capacity(&mut c);
         }
         c.first.map_or(Ok(()), Err)
+    }
+
+    /// The validated fault schedule of `[[faults]]` (always `Ok` for a loaded file).
+    pub fn fault_schedule(&self) -> Result<FaultSchedule, FaultError> {
+        FaultSchedule::from_specs(&self.faults)
     }
 
     /// The bags must be able to hold the vessel neutral at the seabed, or it can never rise.

@@ -4,15 +4,20 @@
 //! - [`config`]: scenario files (TOML), defaults and validation.
 //! - [`model`]: the equations as pure functions and one RK4 step.
 //! - [`plant`]: the plant as a state machine with explicit discrete events.
-//! - [`sensors`]: seeded, quantised, delayed sensor readings.
+//! - [`sensors`]: seeded, quantised, delayed sensor readings, the CAN sensors and the serial
+//!   backups, with the sensor faults applied.
+//! - [`faults`]: the fault schedule of a scenario (`[[faults]]`): types, validation, queries.
 //!
 //! Nothing here reads a clock or does I/O; the same scenario and seed give bit-identical runs.
 
 pub mod config;
+pub mod faults;
 pub mod model;
 pub mod plant;
 pub mod sensors;
 
 pub use config::{ConfigError, ScenarioFile};
+pub use faults::{FaultSchedule, FaultSpec};
 pub use model::Model;
 pub use plant::{Event, EventKind, Plant, PlantInputs, StepOutput, Truth};
+pub use sensors::SensorDevice;

@@ -12,6 +12,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BreakoutMode, ScenarioFile};
+use crate::faults::{FaultSchedule, Valve, ValveFault};
 use crate::model::{Forces, Model, NX, StateVector, StepConstants, StepInputs, ix, rotate};
 use crate::sensors::{Measurand, SensorSuite};
 
@@ -116,8 +117,11 @@ pub struct StepOutput<'a> {
     pub time: SimTime,
     /// The state vector at the end of the step (see [`crate::model::ix`]).
     pub state: &'a StateVector,
-    /// Readings whose latency elapsed during this step, in sensor order.
+    /// Readings of the CAN sensors whose latency elapsed during this step, in sensor order.
     pub readings: &'a [Reading],
+    /// Readings of the serial backup devices (`backup_hull_pressure`, `backup_attitude`) whose
+    /// latency elapsed during this step.
+    pub backup_readings: &'a [Reading],
     /// Events during this step, in time order.
     pub events: &'a [Event],
 }
@@ -157,12 +161,46 @@ pub struct Plant {
     inputs: PlantInputs,
     sensors: SensorSuite,
     readings: Vec<Reading>,
+    backup_readings: Vec<Reading>,
     events: Vec<Event>,
+    faults: FaultSchedule,
+    /// The valve and force faults in effect, re-read from `faults` at each window boundary.
+    active: ActiveFaults,
+}
+
+/// The plant-side faults in effect over a step.
+#[derive(Debug, Clone, Copy, Default)]
+struct ActiveFaults {
+    /// The fill valve's forced set-point, Nm3/s.
+    fill: Option<f64>,
+    /// The dump valve's forced set-point, Nm3/s.
+    dump: Option<f64>,
+    /// External heave force, N, positive down.
+    heave: f64,
+    /// External pitch moment, N m.
+    pitch: f64,
+    /// When to re-read them (a window boundary).
+    next_change: SimTime,
 }
 
 impl Plant {
-    /// A plant at rest on the seabed with empty bags, as the scenario describes.
+    /// A plant at rest on the seabed with empty bags, as the scenario describes, with its
+    /// `[[faults]]`.
+    ///
+    /// # Panics
+    /// If the fault schedule is invalid; [`ScenarioFile::load`] and [`ScenarioFile::parse`]
+    /// refuse such files, so only a hand-built `ScenarioFile` can get here
+    /// (check it with [`ScenarioFile::validate`]).
     pub fn new(file: &ScenarioFile) -> Plant {
+        let faults = match file.fault_schedule() {
+            Ok(f) => f,
+            Err(e) => panic!("invalid fault schedule: {e}"),
+        };
+        Self::with_faults(file, faults)
+    }
+
+    /// A plant for `file` with the fault schedule `faults` in place of the file's.
+    pub fn with_faults(file: &ScenarioFile, faults: FaultSchedule) -> Plant {
         let s = &file.scenario;
         let step_ns = ((s.plant_step * 1e9).round() as u64).max(1);
         let mut x = [0.0; NX];
@@ -195,10 +233,47 @@ impl Plant {
             supply0: file.vessel.gas.supply,
             spilled: 0.0,
             inputs: PlantInputs::default(),
-            sensors: SensorSuite::new(&file.sensors, s.seed),
+            sensors: SensorSuite::with_faults(&file.sensors, s.seed, &faults),
             readings: Vec::with_capacity(8),
+            backup_readings: Vec::with_capacity(2),
             events: Vec::with_capacity(4),
+            active: ActiveFaults {
+                next_change: if faults.is_empty() {
+                    SimTime(u64::MAX)
+                } else {
+                    SimTime::ZERO
+                },
+                ..ActiveFaults::default()
+            },
+            faults,
         }
+    }
+
+    /// The run's fault schedule.
+    pub fn faults(&self) -> &FaultSchedule {
+        &self.faults
+    }
+
+    /// Re-reads the valve and force faults in effect from `t` on.
+    #[cold]
+    fn update_faults(&mut self, t: SimTime) {
+        let valve = |v: Valve, max: f64| {
+            self.faults.valve_fault(v, t).map(|f| match f {
+                ValveFault::StuckOpen { flow } => flow.unwrap_or(max),
+                ValveFault::StuckShut => 0.0,
+            })
+        };
+        let force = self.faults.external_force(t);
+        self.active = ActiveFaults {
+            fill: valve(Valve::Fill, self.model.fill_max),
+            dump: valve(Valve::Dump, self.model.dump_max),
+            heave: force.heave,
+            pitch: force.pitch,
+            next_change: self
+                .faults
+                .next_change_after(t)
+                .unwrap_or(SimTime(u64::MAX)),
+        };
     }
 
     /// The model constants.
@@ -243,13 +318,18 @@ impl Plant {
     #[inline]
     fn step_inputs(&self, held: bool) -> StepInputs {
         let clamp = |v: f64, max: f64| if v.is_nan() { 0.0 } else { v.clamp(0.0, max) };
+        let a = &self.active;
         StepInputs {
-            fill_cmd: clamp(self.inputs.valve.fill, self.model.fill_max),
-            dump_cmd: clamp(self.inputs.valve.dump, self.model.dump_max),
+            fill_cmd: a
+                .fill
+                .unwrap_or_else(|| clamp(self.inputs.valve.fill, self.model.fill_max)),
+            dump_cmd: a
+                .dump
+                .unwrap_or_else(|| clamp(self.inputs.valve.dump, self.model.dump_max)),
             held,
             purging: self.breached,
-            ext_heave: self.inputs.external_heave,
-            ext_pitch: self.inputs.external_pitch,
+            ext_heave: self.inputs.external_heave + a.heave,
+            ext_pitch: self.inputs.external_pitch + a.pitch,
         }
     }
 
@@ -269,8 +349,12 @@ impl Plant {
     pub fn step(&mut self, inputs: &PlantInputs) -> StepOutput<'_> {
         self.inputs = *inputs;
         self.readings.clear();
+        self.backup_readings.clear();
         self.events.clear();
         let t0 = self.time();
+        if t0 >= self.active.next_change {
+            self.update_faults(t0);
+        }
         let t1 = t0.plus_nanos(self.step_ns);
         let h = self.h;
         // The state stays in locals for the whole step and is stored once: going through
@@ -314,11 +398,13 @@ impl Plant {
             let m = self.measurand();
             self.sensors.sample(t1, &m);
         }
-        self.sensors.deliver(t1, &mut self.readings);
+        self.sensors
+            .deliver(t1, &mut self.readings, &mut self.backup_readings);
         StepOutput {
             time: t1,
             state: &self.x,
             readings: &self.readings,
+            backup_readings: &self.backup_readings,
             events: &self.events,
         }
     }

@@ -3,7 +3,12 @@
 //!
 //! Every sensor draws from its own ChaCha8 stream (the run's seed, one stream per sensor), so a
 //! run is bit-for-bit repeatable and changing one sensor's settings leaves the others' noise as
-//! it was.
+//! it was. The serial backup devices (`backup_hull_pressure`, `backup_attitude`) have streams of
+//! their own after the CAN sensors' five, and are delivered apart from them.
+//!
+//! The sensor faults of the run's [`FaultSchedule`] act on each sample taken in their window,
+//! after the sensor's own noise (which is drawn whatever the fault, so the stream stays aligned);
+//! the faults' random effects draw from streams of their own ([`crate::faults::fault_rng`]).
 
 use std::collections::VecDeque;
 
@@ -12,8 +17,71 @@ use protocols::time::SimTime;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Channel, Sensors};
+use crate::faults::{FaultSchedule, SensorFault, Window, fault_rng};
+
+/// A sensor device of the vessel: the five CAN sensors and the two serial backups.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorDevice {
+    /// Hull pressure transducer (CAN).
+    HullPressure,
+    /// Inclinometer / IMU (CAN).
+    Attitude,
+    /// Bag pressure sensor (CAN).
+    BagStatus,
+    /// Gas line flow meters (CAN).
+    GasLine,
+    /// Water temperature probe (CAN).
+    WaterTemperature,
+    /// Backup hull pressure transducer (serial NMEA).
+    BackupHullPressure,
+    /// Backup inclinometer (serial NMEA).
+    BackupAttitude,
+}
+
+impl SensorDevice {
+    /// Every device: the CAN sensors in the order of [`SensorId::ALL`], then the backups.
+    pub const ALL: [SensorDevice; 7] = [
+        SensorDevice::HullPressure,
+        SensorDevice::Attitude,
+        SensorDevice::BagStatus,
+        SensorDevice::GasLine,
+        SensorDevice::WaterTemperature,
+        SensorDevice::BackupHullPressure,
+        SensorDevice::BackupAttitude,
+    ];
+
+    /// The snake_case name of its `[sensors.*]` section.
+    pub const fn name(self) -> &'static str {
+        match self {
+            SensorDevice::BackupHullPressure => "backup_hull_pressure",
+            SensorDevice::BackupAttitude => "backup_attitude",
+            _ => self.kind().name(),
+        }
+    }
+
+    /// The kind of sensor it is (a backup is of its primary's kind).
+    pub const fn kind(self) -> SensorId {
+        match self {
+            SensorDevice::HullPressure | SensorDevice::BackupHullPressure => SensorId::HullPressure,
+            SensorDevice::Attitude | SensorDevice::BackupAttitude => SensorId::Attitude,
+            SensorDevice::BagStatus => SensorId::BagStatus,
+            SensorDevice::GasLine => SensorId::GasLine,
+            SensorDevice::WaterTemperature => SensorId::WaterTemperature,
+        }
+    }
+
+    /// Whether it is one of the serial backup devices.
+    pub const fn is_backup(self) -> bool {
+        matches!(
+            self,
+            SensorDevice::BackupHullPressure | SensorDevice::BackupAttitude
+        )
+    }
+}
 
 /// The true quantities the sensors measure at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,29 +110,51 @@ pub struct Measurand {
     pub water_temperature: f64,
 }
 
+/// A sensor fault of the schedule with its own state.
+struct ActiveFault {
+    window: Window,
+    channel: Option<String>,
+    fault: SensorFault,
+    rng: ChaCha8Rng,
+    /// `stuck`: the value held since the window began.
+    frozen: Option<Measurement>,
+}
+
 struct Sensor {
-    id: SensorId,
+    device: SensorDevice,
     enabled: bool,
     period_ns: u64,
     latency_ns: u64,
     next_sample: SimTime,
     rng: ChaCha8Rng,
     in_flight: VecDeque<(SimTime, Reading)>,
+    faults: Vec<ActiveFault>,
+    /// The last value sent on its way, and when it was sampled (for `stuck` and `slow`).
+    last_sent: Option<(SimTime, Measurement)>,
 }
 
 impl Sensor {
-    fn new(id: SensorId, index: u64, seed: u64, rate: f64, latency: f64, enabled: bool) -> Sensor {
+    fn new(
+        device: SensorDevice,
+        index: u64,
+        seed: u64,
+        rate: f64,
+        latency: f64,
+        enabled: bool,
+    ) -> Sensor {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(index);
         let period_ns = ((1e9 / rate).round() as u64).max(1);
         Sensor {
-            id,
+            device,
             enabled,
             period_ns,
             latency_ns: (latency * 1e9).round() as u64,
             next_sample: SimTime::ZERO,
             rng,
             in_flight: VecDeque::new(),
+            faults: Vec::new(),
+            last_sent: None,
         }
     }
 
@@ -75,6 +165,125 @@ impl Sensor {
             0.0
         };
         quantise(truth + ch.bias + noise, ch.resolution)
+    }
+
+    /// The faults' verdict on the sample `m` taken at `now`: the value to send and its extra
+    /// latency, or `None` to send nothing.
+    fn apply_faults(&mut self, now: SimTime, mut m: Measurement) -> Option<(Measurement, u64)> {
+        let mut drop = false;
+        let mut extra_ns = 0u64;
+        let last_sent = self.last_sent;
+        let period_ns = self.period_ns;
+        for f in &mut self.faults {
+            if !f.window.contains(now) {
+                f.frozen = None;
+                continue;
+            }
+            let since = (now.as_nanos() - f.window.start.as_nanos()) as f64 * 1e-9;
+            let ch = f.channel.as_deref();
+            let rng = &mut f.rng;
+            match f.fault {
+                SensorFault::Off => drop = true,
+                SensorFault::Stuck => {
+                    m = *f.frozen.get_or_insert(last_sent.map_or(m, |l| l.1));
+                }
+                SensorFault::Garbage { non_finite } => map_channels(&mut m, ch, |x| {
+                    if rng.random::<f64>() < non_finite {
+                        [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][rng.random_range(0..3usize)]
+                    } else {
+                        let span = (10.0 * x.abs()).max(1000.0);
+                        rng.random_range(-span..span)
+                    }
+                }),
+                SensorFault::Wrong { offset, scale } => {
+                    map_channels(&mut m, ch, |x| x * scale + offset)
+                }
+                SensorFault::Slow { factor } => {
+                    if let Some((at, _)) = last_sent {
+                        let gap = (now.as_nanos() - at.as_nanos()) as f64;
+                        if gap < (factor - 0.5) * period_ns as f64 {
+                            drop = true;
+                        }
+                    }
+                }
+                SensorFault::Delayed { delay } => extra_ns += (delay * 1e9).round() as u64,
+                SensorFault::Intermittent {
+                    probability,
+                    period,
+                    duty,
+                } => {
+                    let off = if period > 0.0 {
+                        (since / period).fract() >= duty
+                    } else {
+                        rng.random::<f64>() < probability
+                    };
+                    drop |= off;
+                }
+                SensorFault::Noise { std } => map_channels(&mut m, ch, |x| {
+                    x + std * rng.sample::<f64, _>(StandardNormal)
+                }),
+                SensorFault::Bias { offset } => map_channels(&mut m, ch, |x| x + offset),
+                SensorFault::Drift { rate } => map_channels(&mut m, ch, |x| x + rate * since),
+            }
+        }
+        if drop {
+            None
+        } else {
+            self.last_sent = Some((now, m));
+            Some((m, extra_ns))
+        }
+    }
+}
+
+/// Applies `f` to the channels of `m` (only `only` when given), in the units of the scenario's
+/// `[sensors.*]` sections: angles in degrees, rates in deg/s.
+fn map_channels(m: &mut Measurement, only: Option<&str>, mut f: impl FnMut(f64) -> f64) {
+    fn on(only: Option<&str>, name: &str, x: &mut f64, f: &mut impl FnMut(f64) -> f64) {
+        if only.is_none_or(|c| c == name) {
+            *x = f(*x);
+        }
+    }
+    fn deg(only: Option<&str>, name: &str, x: &mut f64, f: &mut impl FnMut(f64) -> f64) {
+        if only.is_none_or(|c| c == name) {
+            *x = f(x.to_degrees()).to_radians();
+        }
+    }
+    let f = &mut f;
+    match m {
+        Measurement::HullPressure { pressure } => on(only, "pressure", pressure, f),
+        Measurement::Attitude {
+            pitch,
+            roll,
+            pitch_rate,
+            heave_accel,
+        } => {
+            deg(only, "pitch", pitch, f);
+            deg(only, "roll", roll, f);
+            deg(only, "pitch_rate", pitch_rate, f);
+            on(only, "heave_accel", heave_accel, f);
+        }
+        Measurement::Inclination { pitch, roll } => {
+            deg(only, "pitch", pitch, f);
+            deg(only, "roll", roll, f);
+        }
+        Measurement::BagStatus {
+            pressure,
+            fill_fraction,
+            ..
+        } => {
+            on(only, "pressure", pressure, f);
+            on(only, "fill_fraction", fill_fraction, f);
+        }
+        Measurement::GasLine {
+            fill_flow,
+            dump_flow,
+            supply_left,
+        } => {
+            on(only, "fill_flow", fill_flow, f);
+            on(only, "dump_flow", dump_flow, f);
+            on(only, "supply_left", supply_left, f);
+        }
+        Measurement::WaterTemperature { celsius } => on(only, "celsius", celsius, f),
     }
 }
 
@@ -100,13 +309,31 @@ pub struct SensorSuite {
 }
 
 impl SensorSuite {
-    /// The sensors of a scenario, seeded.
+    /// The sensors of a scenario, seeded, without faults.
     pub fn new(cfg: &Sensors, seed: u64) -> SensorSuite {
+        Self::with_faults(cfg, seed, &FaultSchedule::default())
+    }
+
+    /// The sensors of a scenario, seeded, with the sensor faults of `faults`.
+    pub fn with_faults(cfg: &Sensors, seed: u64, faults: &FaultSchedule) -> SensorSuite {
         let sensors = cfg
-            .timing()
+            .device_timing()
             .iter()
             .enumerate()
-            .map(|(i, t)| Sensor::new(t.id, i as u64, seed, t.rate, t.latency, t.enabled))
+            .map(|(i, t)| {
+                let mut s = Sensor::new(t.device, i as u64, seed, t.rate, t.latency, t.enabled);
+                s.faults = faults
+                    .sensor_faults(t.device)
+                    .map(|(f, channel, fault)| ActiveFault {
+                        window: f.window,
+                        channel: channel.map(str::to_owned),
+                        fault,
+                        rng: fault_rng(seed, f.index),
+                        frozen: None,
+                    })
+                    .collect();
+                s
+            })
             .collect();
         let mut suite = SensorSuite {
             cfg: cfg.clone(),
@@ -152,11 +379,11 @@ impl SensorSuite {
             while s.next_sample <= now {
                 s.next_sample = s.next_sample.plus_nanos(s.period_ns);
             }
-            let value = match s.id {
-                SensorId::HullPressure => Measurement::HullPressure {
+            let value = match s.device {
+                SensorDevice::HullPressure => Measurement::HullPressure {
                     pressure: s.read(&cfg.hull_pressure.pressure, truth.hull_pressure),
                 },
-                SensorId::Attitude => {
+                SensorDevice::Attitude => {
                     let a = &cfg.attitude;
                     Measurement::Attitude {
                         pitch: s.read(&a.pitch, truth.pitch.to_degrees()).to_radians(),
@@ -167,7 +394,7 @@ impl SensorSuite {
                         heave_accel: s.read(&a.heave_accel, truth.heave_accel),
                     }
                 }
-                SensorId::BagStatus => {
+                SensorDevice::BagStatus => {
                     let b = &cfg.bag_status;
                     Measurement::BagStatus {
                         pressure: s.read(&b.pressure, truth.bag_pressure),
@@ -177,7 +404,7 @@ impl SensorSuite {
                         relief_open: truth.relief_open,
                     }
                 }
-                SensorId::GasLine => {
+                SensorDevice::GasLine => {
                     let gl = &cfg.gas_line;
                     let rel = |s: &mut Sensor, x: f64| {
                         let ch = Channel {
@@ -192,39 +419,63 @@ impl SensorSuite {
                         supply_left: s.read(&gl.supply, truth.supply_left).max(0.0),
                     }
                 }
-                SensorId::WaterTemperature => Measurement::WaterTemperature {
+                SensorDevice::WaterTemperature => Measurement::WaterTemperature {
                     celsius: s.read(&cfg.water_temperature.temperature, truth.water_temperature),
                 },
+                SensorDevice::BackupHullPressure => Measurement::HullPressure {
+                    pressure: s.read(&cfg.backup_hull_pressure.pressure, truth.hull_pressure),
+                },
+                SensorDevice::BackupAttitude => {
+                    let a = &cfg.backup_attitude;
+                    Measurement::Inclination {
+                        pitch: s.read(&a.pitch, truth.pitch.to_degrees()).to_radians(),
+                        roll: s.read(&a.roll, 0.0).to_radians(),
+                    }
+                }
+            };
+            let (value, extra_ns) = if s.faults.is_empty() {
+                (value, 0)
+            } else {
+                match s.apply_faults(now, value) {
+                    Some(v) => v,
+                    None => continue,
+                }
             };
             let reading = Reading {
                 sampled_at: now,
                 value,
             };
             s.in_flight
-                .push_back((now.plus_nanos(s.latency_ns), reading));
+                .push_back((now.plus_nanos(s.latency_ns + extra_ns), reading));
         }
         self.next_sample = self.earliest_sample();
         self.next_delivery = self.earliest_delivery();
     }
 
-    /// Moves every reading whose latency has elapsed by `now` into `out`.
+    /// Moves every reading whose latency has elapsed by `now` into `out` (the CAN sensors) and
+    /// `backup` (the serial backup devices). A device delivers in the order it sampled.
     #[inline]
-    pub fn deliver(&mut self, now: SimTime, out: &mut Vec<Reading>) {
+    pub fn deliver(&mut self, now: SimTime, out: &mut Vec<Reading>, backup: &mut Vec<Reading>) {
         if now < self.next_delivery {
             return;
         }
-        self.deliver_all(now, out);
+        self.deliver_all(now, out, backup);
     }
 
     #[inline(never)]
-    fn deliver_all(&mut self, now: SimTime, out: &mut Vec<Reading>) {
+    fn deliver_all(&mut self, now: SimTime, out: &mut Vec<Reading>, backup: &mut Vec<Reading>) {
         for s in &mut self.sensors {
+            let to = if s.device.is_backup() {
+                &mut *backup
+            } else {
+                &mut *out
+            };
             while let Some(&(at, r)) = s.in_flight.front() {
                 if at > now {
                     break;
                 }
                 s.in_flight.pop_front();
-                out.push(r);
+                to.push(r);
             }
         }
         self.next_delivery = self.earliest_delivery();
@@ -259,7 +510,7 @@ mod tests {
             if suite.due(now) {
                 suite.sample(now, &truth());
             }
-            suite.deliver(now, &mut out);
+            suite.deliver(now, &mut out, &mut Vec::new());
         }
         out
     }
@@ -293,7 +544,7 @@ mod tests {
         for k in 0..20_000u64 {
             let now = SimTime::from_nanos(k * 50_000_000);
             suite.sample(now, &truth());
-            suite.deliver(now.plus_nanos(1_000_000_000), &mut out);
+            suite.deliver(now.plus_nanos(1_000_000_000), &mut out, &mut Vec::new());
         }
         let p: Vec<f64> = out
             .iter()
@@ -322,5 +573,290 @@ mod tests {
             out.iter()
                 .any(|r| r.value.sensor() == SensorId::HullPressure)
         );
+    }
+}
+
+#[cfg(test)]
+mod fault_tests {
+    use super::*;
+    use crate::faults::FaultSpec;
+
+    fn truth() -> Measurand {
+        Measurand {
+            hull_pressure: 400_000.0,
+            pitch: 0.01,
+            pitch_rate: 0.0,
+            heave_accel: 0.0,
+            bag_pressure: 390_000.0,
+            fill_fraction: 0.2,
+            relief_open: false,
+            fill_flow: 0.15,
+            dump_flow: 0.0,
+            supply_left: 50.0,
+            water_temperature: 10.0,
+        }
+    }
+
+    /// 0 .. 20 s at 1 kHz; (CAN readings, backup readings).
+    fn run_with(specs: &[FaultSpec], seed: u64) -> (Vec<Reading>, Vec<Reading>) {
+        let schedule = FaultSchedule::from_specs(specs).unwrap();
+        let mut suite = SensorSuite::with_faults(&Sensors::default(), seed, &schedule);
+        let (mut out, mut backup) = (Vec::new(), Vec::new());
+        for ms in 0..=20_000u64 {
+            let now = SimTime::from_nanos(ms * 1_000_000);
+            if suite.due(now) {
+                suite.sample(now, &truth());
+            }
+            suite.deliver(now, &mut out, &mut backup);
+        }
+        (out, backup)
+    }
+
+    fn spec(device: SensorDevice, mode: &str) -> FaultSpec {
+        FaultSpec {
+            start: 5.0,
+            end: Some(10.0),
+            sensor: Some(device),
+            mode: mode.into(),
+            ..FaultSpec::default()
+        }
+    }
+
+    fn pressures(r: &[Reading]) -> Vec<(f64, f64)> {
+        r.iter()
+            .filter_map(|r| match r.value {
+                Measurement::HullPressure { pressure } => {
+                    Some((r.sampled_at.as_secs_f64(), pressure))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn within(p: &[(f64, f64)], a: f64, b: f64) -> Vec<(f64, f64)> {
+        p.iter().copied().filter(|x| x.0 >= a && x.0 < b).collect()
+    }
+
+    #[test]
+    fn without_faults_the_streams_are_those_of_the_plain_suite() {
+        let mut plain = SensorSuite::new(&Sensors::default(), 9);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for ms in 0..=20_000u64 {
+            let now = SimTime::from_nanos(ms * 1_000_000);
+            if plain.due(now) {
+                plain.sample(now, &truth());
+            }
+            plain.deliver(now, &mut a, &mut b);
+        }
+        assert_eq!(run_with(&[], 9), (a, b));
+    }
+
+    #[test]
+    fn backups_report_at_10_hz_apart_from_the_can_sensors() {
+        let (out, backup) = run_with(&[], 1);
+        assert!(
+            out.iter()
+                .all(|r| !matches!(r.value, Measurement::Inclination { .. }))
+        );
+        let incl = backup
+            .iter()
+            .filter(|r| matches!(r.value, Measurement::Inclination { .. }))
+            .count();
+        let hp = pressures(&backup).len();
+        // 0 .. 20 s, 10 Hz, 20 ms latency: 200 each (the sample at 20.000 s is in flight).
+        assert_eq!((incl, hp), (200, 200));
+        let p = pressures(&backup);
+        let mean = p.iter().map(|x| x.1).sum::<f64>() / p.len() as f64;
+        assert!((mean - 400_000.0).abs() < 20.0, "mean {mean}");
+    }
+
+    #[test]
+    fn a_fault_changes_only_its_window_and_its_sensor() {
+        let mut f = spec(SensorDevice::HullPressure, "noise");
+        f.std = Some(500.0);
+        let (plain, plain_b) = run_with(&[], 4);
+        let (faulty, faulty_b) = run_with(&[f], 4);
+        let (p, q) = (pressures(&plain), pressures(&faulty));
+        assert_eq!(within(&p, 0.0, 5.0), within(&q, 0.0, 5.0));
+        assert_eq!(within(&p, 10.0, 30.0), within(&q, 10.0, 30.0));
+        assert_ne!(within(&p, 5.0, 10.0), within(&q, 5.0, 10.0));
+        let others = |r: &[Reading]| {
+            r.iter()
+                .filter(|r| r.value.sensor() != SensorId::HullPressure)
+                .copied()
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(others(&plain), others(&faulty));
+        assert_eq!(plain_b, faulty_b);
+        // The extra noise has about the given spread.
+        let w = within(&q, 5.0, 10.0);
+        let m = w.iter().map(|x| x.1).sum::<f64>() / w.len() as f64;
+        let sd = (w.iter().map(|x| (x.1 - m).powi(2)).sum::<f64>() / w.len() as f64).sqrt();
+        assert!(
+            (sd - (500.0f64.powi(2) + 50.0f64.powi(2)).sqrt()).abs() < 80.0,
+            "sd {sd}"
+        );
+    }
+
+    #[test]
+    fn off_silences_the_window() {
+        let (out, _) = run_with(&[spec(SensorDevice::HullPressure, "off")], 2);
+        let p = pressures(&out);
+        assert!(within(&p, 5.0, 10.0).is_empty());
+        assert_eq!(within(&p, 0.0, 5.0).len(), 100);
+        assert_eq!(within(&p, 10.0, 15.0).len(), 100);
+    }
+
+    #[test]
+    fn stuck_repeats_the_last_value_before_the_window() {
+        let (out, _) = run_with(&[spec(SensorDevice::HullPressure, "stuck")], 2);
+        let p = pressures(&out);
+        let last = within(&p, 0.0, 5.0).last().unwrap().1;
+        let w = within(&p, 5.0, 10.0);
+        assert_eq!(w.len(), 100);
+        assert!(w.iter().all(|x| x.1 == last));
+        let after = within(&p, 10.0, 15.0);
+        assert!(after.iter().any(|x| x.1 != last));
+    }
+
+    #[test]
+    fn garbage_gives_wild_and_non_finite_values() {
+        let mut f = spec(SensorDevice::HullPressure, "garbage");
+        f.probability = Some(0.3);
+        let (out, _) = run_with(&[f], 2);
+        let w = within(&pressures(&out), 5.0, 10.0);
+        let nonfinite = w.iter().filter(|x| !x.1.is_finite()).count();
+        assert!((15..=45).contains(&nonfinite), "{nonfinite} of {}", w.len());
+        // Uniform within ten times the value's magnitude.
+        assert!(
+            w.iter()
+                .filter(|x| x.1.is_finite())
+                .all(|x| x.1.abs() <= 4.1e6)
+        );
+        assert!(
+            w.iter()
+                .any(|x| x.1.is_finite() && (x.1 - 400_000.0).abs() > 100_000.0)
+        );
+    }
+
+    #[test]
+    fn wrong_bias_and_drift_offset_the_value() {
+        let mean = |w: &[(f64, f64)]| w.iter().map(|x| x.1).sum::<f64>() / w.len() as f64;
+        let mut wrong = spec(SensorDevice::HullPressure, "wrong");
+        wrong.scale = Some(1.1);
+        wrong.offset = Some(-1000.0);
+        let (out, _) = run_with(&[wrong], 3);
+        let m = mean(&within(&pressures(&out), 5.0, 10.0));
+        assert!((m - (440_000.0 - 1000.0)).abs() < 30.0, "wrong: {m}");
+
+        let mut bias = spec(SensorDevice::HullPressure, "bias");
+        bias.offset = Some(2000.0);
+        let (out, _) = run_with(&[bias], 3);
+        let m = mean(&within(&pressures(&out), 5.0, 10.0));
+        assert!((m - 402_000.0).abs() < 30.0, "bias: {m}");
+
+        let mut drift = spec(SensorDevice::HullPressure, "drift");
+        drift.rate = Some(1000.0); // Pa/s: 5000 Pa by the end of the window
+        let (out, _) = run_with(&[drift], 3);
+        let p = pressures(&out);
+        let early = mean(&within(&p, 5.0, 6.0));
+        let late = mean(&within(&p, 9.0, 10.0));
+        // Samples every 50 ms: the mean offset over [5, 6) s is 475 Pa, over [9, 10) s 4475 Pa.
+        assert!((early - 400_475.0).abs() < 40.0, "drift early {early}");
+        assert!((late - 404_475.0).abs() < 40.0, "drift late {late}");
+    }
+
+    #[test]
+    fn a_channel_fault_leaves_the_other_channels_and_works_in_degrees() {
+        let mut f = spec(SensorDevice::Attitude, "bias");
+        f.channel = Some("pitch".into());
+        f.offset = Some(2.0); // deg
+        let (plain, _) = run_with(&[], 5);
+        let (faulty, _) = run_with(&[f], 5);
+        let att = |r: &[Reading]| {
+            r.iter()
+                .filter_map(|r| match r.value {
+                    Measurement::Attitude {
+                        pitch, pitch_rate, ..
+                    } if (5.0..10.0).contains(&r.sampled_at.as_secs_f64()) => {
+                        Some((pitch, pitch_rate))
+                    }
+                    _ => None,
+                })
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (att(&plain), att(&faulty));
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.1, y.1);
+            assert!((y.0 - x.0 - 2f64.to_radians()).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn slow_divides_the_rate_and_delayed_adds_latency() {
+        let mut slow = spec(SensorDevice::HullPressure, "slow");
+        slow.factor = Some(4.0);
+        let (out, _) = run_with(&[slow], 6);
+        assert_eq!(within(&pressures(&out), 5.0, 10.0).len(), 25);
+
+        let mut delayed = spec(SensorDevice::BackupHullPressure, "delayed");
+        delayed.delay = Some(0.5);
+        let schedule = FaultSchedule::from_specs(&[delayed]).unwrap();
+        let mut suite = SensorSuite::with_faults(&Sensors::default(), 6, &schedule);
+        let (mut out, mut backup) = (Vec::new(), Vec::new());
+        let mut lag = Vec::new();
+        for ms in 0..=20_000u64 {
+            let now = SimTime::from_nanos(ms * 1_000_000);
+            if suite.due(now) {
+                suite.sample(now, &truth());
+            }
+            backup.clear();
+            suite.deliver(now, &mut out, &mut backup);
+            for r in &backup {
+                if matches!(r.value, Measurement::HullPressure { .. }) {
+                    lag.push((
+                        r.sampled_at.as_secs_f64(),
+                        now.as_secs_f64() - r.sampled_at.as_secs_f64(),
+                    ));
+                }
+            }
+        }
+        for (t, l) in lag {
+            let want = if (5.0..10.0).contains(&t) { 0.52 } else { 0.02 };
+            // A reading sampled just after the window waits behind the delayed ones.
+            if !(10.0..10.6).contains(&t) {
+                assert!((l - want).abs() < 1e-9, "at {t}: {l}");
+            }
+        }
+    }
+
+    #[test]
+    fn intermittent_drops_at_random_or_periodically() {
+        let mut random = spec(SensorDevice::HullPressure, "intermittent");
+        random.probability = Some(0.5);
+        let (out, _) = run_with(&[random], 8);
+        let n = within(&pressures(&out), 5.0, 10.0).len();
+        assert!((30..=70).contains(&n), "{n} of 100 kept");
+
+        let mut periodic = spec(SensorDevice::HullPressure, "intermittent");
+        periodic.period = Some(1.0);
+        periodic.duty = Some(0.25);
+        let (out, _) = run_with(&[periodic], 8);
+        let w = within(&pressures(&out), 5.0, 10.0);
+        assert_eq!(w.len(), 25);
+        assert!(w.iter().all(|x| (x.0 - 5.0).fract() < 0.25));
+    }
+
+    #[test]
+    fn faults_are_deterministic_per_seed() {
+        let mut f = spec(SensorDevice::BackupAttitude, "garbage");
+        f.probability = Some(0.1);
+        // Garbage holds NaNs, which are never equal: compare the printed readings.
+        let text = |seed| format!("{:?}", run_with(std::slice::from_ref(&f), seed));
+        let a = text(1);
+        assert!(a.contains("NaN") || a.contains("inf"));
+        assert_eq!(a, text(1));
+        assert_ne!(a, text(2));
     }
 }

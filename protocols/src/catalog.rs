@@ -58,10 +58,11 @@ impl Decoded {
     }
 }
 
-/// The catalogue message that carries a measurement.
-pub fn measurement_message(m: &Measurement, seq: u8) -> Message {
+/// The catalogue message that carries a measurement; `None` for a measurement that has no CAN
+/// frame (the backup inclinometer's [`Measurement::Inclination`] travels on the serial line only).
+pub fn measurement_message(m: &Measurement, seq: u8) -> Option<Message> {
     let seq = seq & 0x0F;
-    match *m {
+    Some(match *m {
         Measurement::HullPressure { pressure } => {
             Message::HullPressure(messages::HullPressure { pressure, seq })
         }
@@ -103,16 +104,19 @@ pub fn measurement_message(m: &Measurement, seq: u8) -> Message {
                 seq,
             })
         }
-    }
+        Measurement::Inclination { .. } => return None,
+    })
 }
 
-/// The frame that carries a measurement, with sequence counter `seq` (modulo 16).
-pub fn measurement_to_frame(m: &Measurement, seq: u8) -> Encoded {
-    measurement_message(m, seq).encode()
+/// The frame that carries a measurement, with sequence counter `seq` (modulo 16); `None` when
+/// the measurement has no CAN frame.
+pub fn measurement_to_frame(m: &Measurement, seq: u8) -> Option<Encoded> {
+    measurement_message(m, seq).map(|msg| msg.encode())
 }
 
-/// The frame that carries a reading (its `sampled_at` is not sent).
-pub fn reading_to_frame(r: &Reading, seq: u8) -> Encoded {
+/// The frame that carries a reading (its `sampled_at` is not sent); `None` when the reading has
+/// no CAN frame.
+pub fn reading_to_frame(r: &Reading, seq: u8) -> Option<Encoded> {
     measurement_to_frame(&r.value, seq)
 }
 

@@ -60,6 +60,13 @@ pub enum Measurement {
         /// Degrees Celsius.
         celsius: f64,
     },
+    /// Backup inclinometer on the serial line (NMEA 0183 `XDR`): angles only.
+    Inclination {
+        /// Pitch, rad, positive bow up.
+        pitch: f64,
+        /// Roll, rad.
+        roll: f64,
+    },
 }
 
 /// The sensors of the vessel, as an index for per-sensor configuration and statistics.
@@ -103,7 +110,9 @@ impl SensorId {
 }
 
 impl Measurement {
-    /// The sensor that produces this kind of measurement.
+    /// The sensor that produces this kind of measurement. A backup inclinometer's
+    /// [`Measurement::Inclination`] is of the kind [`SensorId::Attitude`]; a backup hull pressure
+    /// reading is a [`Measurement::HullPressure`] like the primary's.
     pub const fn sensor(&self) -> SensorId {
         match self {
             Measurement::HullPressure { .. } => SensorId::HullPressure,
@@ -111,6 +120,7 @@ impl Measurement {
             Measurement::BagStatus { .. } => SensorId::BagStatus,
             Measurement::GasLine { .. } => SensorId::GasLine,
             Measurement::WaterTemperature { .. } => SensorId::WaterTemperature,
+            Measurement::Inclination { .. } => SensorId::Attitude,
         }
     }
 }

@@ -112,7 +112,8 @@ fn generated_code_matches_the_parsed_dbc() {
 
 #[test]
 fn encoding_saturates_out_of_range_values_and_says_so() {
-    let e = catalog::measurement_to_frame(&Measurement::HullPressure { pressure: 1e12 }, 0);
+    let e =
+        catalog::measurement_to_frame(&Measurement::HullPressure { pressure: 1e12 }, 0).unwrap();
     assert_eq!(e.saturated, 1);
     let Ok(Decoded::Measurement {
         measurement: Measurement::HullPressure { pressure },
@@ -147,7 +148,8 @@ fn encoding_saturates_out_of_range_values_and_says_so() {
             heave_accel: 0.0,
         },
         17, // sent modulo 16
-    );
+    )
+    .unwrap();
     assert_eq!(e.saturated, 0b101);
     let Ok(Message::Attitude(a)) = Message::decode(&e.frame) else {
         panic!()
@@ -348,7 +350,7 @@ proptest! {
 
     #[test]
     fn measurements_round_trip_within_half_a_step(m in measurement(), seq in any::<u8>()) {
-        let e = catalog::measurement_to_frame(&m, seq);
+        let e = catalog::measurement_to_frame(&m, seq).unwrap();
         prop_assert_eq!(e.saturated, 0);
         let Ok(Decoded::Measurement { measurement: back, seq: s }) = catalog::from_frame(&e.frame)
         else {
@@ -456,6 +458,7 @@ proptest! {
                 }
                 Measurement::GasLine { supply_left, .. } => prop_assert_eq!(supply_left, v("SupplyLeft")),
                 Measurement::WaterTemperature { celsius } => prop_assert_eq!(celsius, v("Temperature")),
+                Measurement::Inclination { .. } => panic!("no CAN frame carries an inclination"),
             }
         }
     }
@@ -467,7 +470,7 @@ proptest! {
         Just(f64::INFINITY),
         Just(f64::NEG_INFINITY),
     ]) {
-        let e = catalog::measurement_to_frame(&Measurement::WaterTemperature { celsius: v }, 0);
+        let e = catalog::measurement_to_frame(&Measurement::WaterTemperature { celsius: v }, 0).unwrap();
         let Ok(Message::WaterTemperature(t)) = Message::decode(&e.frame) else { panic!() };
         if v.is_nan() {
             prop_assert_eq!(e.saturated, 1);

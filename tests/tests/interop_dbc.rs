@@ -245,7 +245,7 @@ fn our_frames(rng: &mut Rng) -> Vec<CanFrame> {
             },
         ];
         for m in ms {
-            frames.push(catalog::measurement_to_frame(&m, seq).frame);
+            frames.push(catalog::measurement_to_frame(&m, seq).unwrap().frame);
         }
         let c = ValveCommand::from_net_flow(rng.range(-3.0, 0.3));
         frames.push(catalog::command_to_frame(&c, seq).frame);

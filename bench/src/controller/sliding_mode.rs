@@ -201,6 +201,7 @@ impl Controller for SlidingMode {
                 .iter()
                 .all(|v| v.is_finite()),
             Measurement::WaterTemperature { celsius } => celsius.is_finite(),
+            Measurement::Inclination { pitch, roll } => pitch.is_finite() && roll.is_finite(),
         };
         if !finite {
             self.rejected += 1;
@@ -256,7 +257,8 @@ impl Controller for SlidingMode {
                 dump_flow,
                 ..
             } => self.gas.flow_reading(t, fill_flow - dump_flow),
-            Measurement::WaterTemperature { .. } => {}
+            // The serial backup inclinometer: not used here (yet).
+            Measurement::WaterTemperature { .. } | Measurement::Inclination { .. } => {}
         }
     }
 
