@@ -104,6 +104,8 @@ struct Loop {
     k: u32,
     seq: u8,
     sensor_seq: u8,
+    /// Send the plant's serial backup devices' readings as NMEA sentences.
+    backup_line: bool,
 }
 
 impl Loop {
@@ -124,6 +126,7 @@ impl Loop {
             k: 0,
             seq: 0,
             sensor_seq: 0,
+            backup_line: false,
         }
     }
 
@@ -136,6 +139,15 @@ impl Loop {
         let now = out.time;
         let board_clock = now; // the board's clock does not matter in lockstep
         let readings: Vec<_> = out.readings.to_vec();
+        let backups: Vec<_> = out.backup_readings.to_vec();
+        for r in backups.iter().filter(|_| self.backup_line) {
+            let bytes = match r.value {
+                Measurement::HullPressure { pressure } => hull_sentence(pressure),
+                Measurement::Inclination { pitch, roll } => inclination_sentence(pitch, roll),
+                other => panic!("not a backup device: {other:?}"),
+            };
+            self.board.handle_nmea(board_clock, &bytes);
+        }
         for r in &readings {
             let (on_can, nmea) = route(&r.value);
             if on_can {
@@ -363,6 +375,56 @@ fn attitude_falls_back_to_the_inclinometer_and_back() {
         "pitch estimate off by {worst_pitch} rad"
     );
     assert_ne!(lp.board.last_output().phase, Phase::Inflate);
+}
+
+#[test]
+fn can_depth_sensor_off_mid_ascent_the_board_holds_on_the_serial_backup() {
+    let file = scenario("case1-30.toml");
+    let mut lp = Loop::new(&file);
+    lp.backup_line = true;
+    let steps = (file.scenario.duration * 1000.0).round() as usize;
+    let off = 200_000usize;
+    let mut fallback = Vec::new();
+    let mut hold = None;
+    let mut depth = 0.0;
+    for k in 0..steps {
+        let can_hull = k < off;
+        (depth, _) = lp.step(|m| match m {
+            Measurement::HullPressure { .. } => (can_hull, None),
+            _ => (true, None),
+        });
+        while let Some(e) = lp.board.poll_event() {
+            match e {
+                BoardEvent::Controller(t, ev @ ControllerEvent::SensorFallback { .. }) => {
+                    fallback.push((t.as_secs_f64(), ev))
+                }
+                BoardEvent::Controller(t, ControllerEvent::HoldStarted { .. }) => {
+                    hold = Some(t.as_secs_f64())
+                }
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(fallback.len(), 1, "{fallback:?}");
+    assert_eq!(
+        fallback[0].1,
+        ControllerEvent::SensorFallback {
+            sensor: SensorId::HullPressure,
+            to_backup: true
+        }
+    );
+    assert!(fallback[0].0 > 200.2 && fallback[0].0 < 200.5, "{fallback:?}");
+    let hold = hold.expect("the target was reached on the backup");
+    assert!(hold > 200.0);
+    let target = file.scenario.target_depth;
+    assert!(
+        (depth - target).abs() < 0.5,
+        "held {depth} m for a {target} m target"
+    );
+    assert!(lp.board.controller().alarms().sensor_stale);
+    eprintln!(
+        "hull pressure on the serial backup from 200 s: hold at {hold:.1} s, final depth {depth:.3} m"
+    );
 }
 
 fn command_long(seq: u8, sysid: u8, command: salvage::MavCmd, p1: f32, p2: f32) -> RawFrame {
