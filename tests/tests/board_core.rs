@@ -413,7 +413,10 @@ fn can_depth_sensor_off_mid_ascent_the_board_holds_on_the_serial_backup() {
             to_backup: true
         }
     );
-    assert!(fallback[0].0 > 200.2 && fallback[0].0 < 200.5, "{fallback:?}");
+    assert!(
+        fallback[0].0 > 200.2 && fallback[0].0 < 200.5,
+        "{fallback:?}"
+    );
     let hold = hold.expect("the target was reached on the backup");
     assert!(hold > 200.0);
     let target = file.scenario.target_depth;
@@ -764,4 +767,76 @@ fn garbled_input_is_counted_and_skipped() {
     // The board still answers its Sync.
     b.handle_can(t, &sync_frame(4, t, 9));
     assert_eq!(drain_can(&mut b).commands.len(), 1);
+}
+
+#[test]
+fn telemetry_line_corruption_loses_only_the_frames_it_touches() {
+    use bench::board::link_faults::SerialFaults;
+    use plant_sim::faults::{FaultSchedule, FaultSpec, Link};
+    let spec = |mode: &str, start: f64, end: f64| FaultSpec {
+        start,
+        end: Some(end),
+        link: Some(Link::Mavlink),
+        mode: mode.into(),
+        probability: Some(0.01),
+        ..FaultSpec::default()
+    };
+    let schedule = FaultSchedule::from_specs(&[spec("corruption", 1.0, 9.0)]).unwrap();
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Realtime);
+    let mut faults = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    let mut line = Vec::new();
+    let (mut intact, mut touched) = (0usize, 0usize);
+    // Ten seconds of the board's streams; each frame crosses the faulty line on its own so the
+    // test knows which ones were hit.
+    for ms in 0..10_000u64 {
+        let now = SimTime::from_nanos(ms * 1_000_000);
+        if b.poll_timeout() <= now {
+            b.handle_timeout(now);
+        }
+        while let Some(f) = b.poll_mavlink() {
+            let mut bytes = f.as_bytes().to_vec();
+            faults.apply(b.control_time(), &mut bytes);
+            if bytes == f.as_bytes() {
+                intact += 1;
+            } else {
+                touched += 1;
+            }
+            line.extend_from_slice(&bytes);
+        }
+    }
+    let counts = faults.counts();
+    assert!(counts.corrupted > 50, "{counts:?}");
+    assert_eq!(counts.lost, 0);
+    assert!(touched > 20, "{touched} frames hit");
+    let mut scanner = Scanner::new();
+    scanner.push(&line);
+    // A damaged id or flags byte can make a frame the scanner cannot check (an unknown
+    // message), which it keeps unchecked for a router; every checked frame must be intact.
+    while scanner.next_frame().is_some() {}
+    let c = scanner.counts();
+    assert_eq!(
+        c.known as usize, intact,
+        "every intact frame arrives, no damaged one: {c:?}"
+    );
+    assert!(c.bad_crc > 0);
+    // The same seed corrupts the same bytes.
+    let mut again = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    let mut x = vec![0u8; 10_000];
+    let mut y = vec![0u8; 10_000];
+    faults = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    faults.apply(SimTime::from_nanos(2_000_000_000), &mut x);
+    again.apply(SimTime::from_nanos(2_000_000_000), &mut y);
+    assert_eq!(x, y);
+    // Outside the window nothing happens.
+    let mut z = vec![0u8; 10_000];
+    again.apply(SimTime::from_nanos(9_500_000_000), &mut z);
+    assert!(z.iter().all(|&v| v == 0));
+    // Byte loss drops about its probability of bytes.
+    let lossy = FaultSchedule::from_specs(&[spec("byte_loss", 0.0, 1.0)]).unwrap();
+    let mut l = SerialFaults::new(&lossy, Link::Mavlink, 3);
+    let mut w = vec![1u8; 100_000];
+    l.apply(SimTime::ZERO, &mut w);
+    let lost = 100_000 - w.len();
+    assert!((700..1300).contains(&lost), "{lost}");
 }

@@ -355,6 +355,12 @@ impl Board {
         self.command
     }
 
+    /// The control clock: the last Sync's time (lockstep) or the board's clock (real time),
+    /// the plant time the scenario's fault windows are in.
+    pub fn control_time(&self) -> SimTime {
+        self.control_now
+    }
+
     /// The last control tick's output.
     pub fn last_output(&self) -> &ControlOutput {
         &self.last_output
@@ -468,6 +474,7 @@ impl Board {
     /// control tick and the CAN status frames.
     pub fn handle_timeout(&mut self, now: SimTime) {
         if self.cfg.timing == Timing::Realtime {
+            self.control_now = self.control_now.max(now);
             if now >= self.next_ctrl {
                 self.control_now = now;
                 self.tick(now);

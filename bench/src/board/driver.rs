@@ -27,6 +27,7 @@ use tokio::time::Instant;
 use transport::{Backoff, CanAddress, CanInterface, Reconnecting, SerialAddress};
 
 use super::core::{Board, BoardEvent, BoardStats};
+use super::link_faults::{SerialFaultCounts, SerialFaults};
 
 /// Where the board's links are.
 #[derive(Debug, Clone)]
@@ -39,6 +40,8 @@ pub struct Links {
     pub mavlink: Option<SerialAddress>,
     /// Delays between attempts to reopen a lost link.
     pub backoff: Backoff,
+    /// The scenario's faults on the telemetry line, applied both ways.
+    pub mavlink_faults: Option<SerialFaults>,
 }
 
 /// Counters of the driver itself.
@@ -56,6 +59,8 @@ pub struct DriverStats {
     pub serial_losses: u64,
     /// Frames or byte chunks dropped because a writer was behind or its link down.
     pub dropped_out: u64,
+    /// Bytes the scenario's telemetry-line faults lost and corrupted.
+    pub mavlink_faults: SerialFaultCounts,
 }
 
 impl std::fmt::Display for DriverStats {
@@ -70,7 +75,16 @@ impl std::fmt::Display for DriverStats {
             self.serial_opens.1,
             self.serial_losses,
             self.dropped_out
-        )
+        )?;
+        let m = self.mavlink_faults;
+        if m != SerialFaultCounts::default() {
+            write!(
+                f,
+                "\nmavlink link faults: {} bytes lost, {} corrupted",
+                m.lost, m.corrupted
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -117,12 +131,13 @@ struct Shared {
 /// events and surface commands are printed to stderr as they happen.
 pub async fn run(
     mut board: Board,
-    links: Links,
+    mut links: Links,
     shutdown: impl Future<Output = ()>,
 ) -> DriverStats {
     let boot = Instant::now();
     let clock = move || SimTime::from_nanos(boot.elapsed().as_nanos() as u64);
     let shared = Arc::new(Shared::default());
+    let mut faults = links.mavlink_faults.take().filter(|f| !f.is_empty());
     let (in_tx, mut in_rx) = mpsc::channel::<Input>(4096);
 
     let can = Arc::new(Reconnecting::new(links.can.clone(), links.backoff));
@@ -195,19 +210,36 @@ pub async fn run(
             input = in_rx.recv() => match input {
                 Some(Input::Can(f)) => board.handle_can(clock(), &f),
                 Some(Input::Nmea(b)) => board.handle_nmea(clock(), &b),
-                Some(Input::Mavlink(b)) => board.handle_mavlink(clock(), &b),
+                Some(Input::Mavlink(mut b)) => {
+                    if let Some(f) = faults.as_mut() {
+                        f.apply(board.control_time(), &mut b);
+                    }
+                    board.handle_mavlink(clock(), &b)
+                }
                 None => break,
             },
             () = tokio::time::sleep_until(deadline) => board.handle_timeout(clock()),
         }
-        flush(&mut board, &can_tx, mav_tx.as_ref(), &shared);
+        flush(
+            &mut board,
+            &can_tx,
+            mav_tx.as_ref(),
+            &shared,
+            faults.as_mut(),
+        );
         report_events(&mut board);
         if board.plant_stopping() {
             break;
         }
     }
     board.shutdown(clock());
-    flush(&mut board, &can_tx, mav_tx.as_ref(), &shared);
+    flush(
+        &mut board,
+        &can_tx,
+        mav_tx.as_ref(),
+        &shared,
+        faults.as_mut(),
+    );
     report_events(&mut board);
     drop(can_tx);
     drop(mav_tx);
@@ -229,6 +261,7 @@ pub async fn run(
         ),
         serial_losses: shared.serial_losses.load(Ordering::Relaxed),
         dropped_out: shared.dropped_out.load(Ordering::Relaxed),
+        mavlink_faults: faults.map(|f| f.counts()).unwrap_or_default(),
     }
 }
 
@@ -237,6 +270,7 @@ fn flush(
     can_tx: &mpsc::Sender<CanFrame>,
     mav_tx: Option<&mpsc::Sender<Vec<u8>>>,
     shared: &Shared,
+    faults: Option<&mut SerialFaults>,
 ) {
     while let Some(f) = board.poll_can() {
         if can_tx.try_send(f).is_err() {
@@ -246,6 +280,9 @@ fn flush(
     let mut bytes = Vec::new();
     while let Some(f) = board.poll_mavlink() {
         bytes.extend_from_slice(f.as_bytes());
+    }
+    if let Some(f) = faults {
+        f.apply(board.control_time(), &mut bytes);
     }
     if let (false, Some(tx)) = (bytes.is_empty(), mav_tx)
         && tx.try_send(bytes).is_err()
@@ -412,6 +449,11 @@ pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
             .transpose()
             .context("--mavlink")?,
         backoff: Backoff::default(),
+        mavlink_faults: Some(SerialFaults::new(
+            &file.fault_schedule()?,
+            plant_sim::faults::Link::Mavlink,
+            file.scenario.seed,
+        )),
     };
     let mut cfg = super::BoardConfig::from_scenario(&file, timing);
     cfg.mavlink.sysid = args.sysid;

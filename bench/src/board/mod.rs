@@ -6,6 +6,7 @@
 //! * [`nmea`]: the serial backup sensors' `XDR` sentences (the names both ends use).
 //! * [`telemetry`]: the MAVLink side: what goes to the surface, the salvage commands, and the
 //!   link budget at 57600 baud.
+//! * [`link_faults`]: the scenario's byte loss and corruption on the telemetry serial line.
 //! * [`driver`]: the tokio process `bench controller` around the core: CAN through
 //!   `transport::Reconnecting`, the two serial lines through `transport::serial`, reopened with
 //!   backoff when lost, clean shutdown on SIGINT/SIGTERM or when the plant says it stops.
@@ -33,6 +34,7 @@
 
 pub mod core;
 pub mod driver;
+pub mod link_faults;
 pub mod nmea;
 pub mod telemetry;
 
