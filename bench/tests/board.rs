@@ -242,6 +242,7 @@ async fn lockstep_board_answers_every_sync_and_talks_mavlink() {
     let mut sensor_seq = 0u8;
     let steps = 2000u32;
     let mut sentences = 0;
+    let started = std::time::Instant::now();
     for k in 0..steps {
         let out = plant.step(&inputs);
         let now = out.time;
@@ -284,6 +285,13 @@ async fn lockstep_board_answers_every_sync_and_talks_mavlink() {
         assert_eq!(got_frame, twin_frame, "step {k}");
         inputs.valve = got.0;
     }
+    let wall = started.elapsed().as_secs_f64();
+    // A figure, not a check: the test's own plant side sends one frame at a time.
+    eprintln!(
+        "lockstep: {steps} steps in {:.0} ms over the virtual bus ({:.0} x real time)",
+        wall * 1e3,
+        f64::from(steps) * 1e-3 / wall
+    );
     assert!(
         next_command(&bus, Duration::from_millis(200))
             .await

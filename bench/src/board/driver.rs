@@ -467,8 +467,9 @@ pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
         cfg.mavlink.signing = Some((key, 0));
     }
     let board = Board::new(cfg, crate::sim::make_controller(&file));
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread: the lockstep round trip is a chain of wake-ups, cheaper without hops between
+    // worker threads.
+    let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;
