@@ -31,10 +31,14 @@ fn scenario_path() -> PathBuf {
 }
 
 fn spawn_board(can: &str, nmea: &Path, mavlink: &Path, mode: &str) -> Child {
+    spawn_board_with(&scenario_path(), can, nmea, mavlink, mode)
+}
+
+fn spawn_board_with(scenario: &Path, can: &str, nmea: &Path, mavlink: &Path, mode: &str) -> Child {
     Command::new(env!("CARGO_BIN_EXE_bench"))
         .arg("controller")
         .arg("--scenario")
-        .arg(scenario_path())
+        .arg(scenario)
         .args(["--can", can])
         .arg("--nmea")
         .arg(nmea)
@@ -117,8 +121,11 @@ fn read_mavlink<R: tokio::io::AsyncRead + Unpin + Send + 'static>(
                 Ok(Ok(n)) if n > 0 => {
                     scanner.push(&buf[..n]);
                     while let Some(f) = scanner.next_frame() {
-                        let m = dialect::decode_salvage(f).expect("board frames decode");
-                        out.lock().unwrap().push(m);
+                        // A frame the line corrupted into an unknown id is kept by the
+                        // scanner unchecked; it does not decode and is left out.
+                        if let Ok(m) = dialect::decode_salvage(f) {
+                            out.lock().unwrap().push(m);
+                        }
                     }
                 }
                 Ok(_) => return pty,
@@ -382,7 +389,20 @@ async fn realtime_board_reopens_lost_links_and_stops_on_sigterm() {
     let bus = hub.join("can0", false).unwrap();
     let nmea = Pty::open_linked(&nmea_link).unwrap();
     let mav = Pty::open_linked(&mav_link).unwrap();
-    let child = spawn_board(&hub.address("can0"), &nmea_link, &mav_link, "--realtime");
+    // The scenario with a telemetry line that corrupts 1 % of its bytes from the start.
+    let scenario = dir.path().join("noisy-radio.toml");
+    let mut text = std::fs::read_to_string(scenario_path()).unwrap();
+    text.push_str(
+        "\n[[faults]]\nstart = 0.0\nlink = \"mavlink\"\nmode = \"corruption\"\nprobability = 0.01\n",
+    );
+    std::fs::write(&scenario, text).unwrap();
+    let child = spawn_board_with(
+        &scenario,
+        &hub.address("can0"),
+        &nmea_link,
+        &mav_link,
+        "--realtime",
+    );
 
     // Real time: valve commands at the control rate without any Sync, Seq counting up.
     let a = next_command(&bus, Duration::from_secs(10))
@@ -432,6 +452,10 @@ async fn realtime_board_reopens_lost_links_and_stops_on_sigterm() {
     assert!(stderr.contains("can opened 2 times"), "{stderr}");
     assert!(stderr.contains("mavlink opened 2"), "{stderr}");
     assert!(stderr.contains("nmea opened 1"), "{stderr}");
+    assert!(
+        stderr.contains("mavlink link faults: 0 bytes lost"),
+        "{stderr}"
+    );
     drop(nmea);
     drop(received);
     let _ = reader.await;
@@ -562,4 +586,45 @@ async fn pymavlink_reads_the_signed_radio_link_and_gets_its_ack() {
     assert!(status.success(), "{status}: {stderr}");
     assert!(stderr.contains("1 commands, 1 acks"), "{stderr}");
     feeder.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_arguments_are_refused_with_exit_code_2() {
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_bench"))
+            .arg("controller")
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let scenario = scenario_path();
+    let scenario = scenario.to_str().unwrap();
+    let out = run(&["--scenario", "/nonexistent.toml", "--can", "socketcan:can0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nonexistent.toml"));
+    let out = run(&["--scenario", scenario, "--can", "carrier-pigeon:1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--can"));
+    let out = run(&[
+        "--scenario",
+        scenario,
+        "--can",
+        "socketcan:can0",
+        "--lockstep",
+        "--realtime",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "clap refuses both timing modes");
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("short.key");
+    std::fs::write(&key, b"too short").unwrap();
+    let out = run(&[
+        "--scenario",
+        scenario,
+        "--can",
+        "socketcan:can0",
+        "--signing-key",
+        key.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--signing-key"));
 }
