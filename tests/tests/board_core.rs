@@ -655,8 +655,11 @@ fn mavlink_streams_at_their_rates_within_the_radio_budget() {
     assert_eq!(count[&29], 50, "SCALED_PRESSURE at 5 Hz");
     let line = telemetry::line_bytes_per_second(telemetry::BAUD);
     let (unsigned, signed) = telemetry::periodic_bytes_per_second(&b.config().mavlink);
+    // The figures of the budget table in bench::board::telemetry.
+    assert_eq!((line, unsigned, signed), (5760.0, 1111.0, 1449.0));
     assert!(signed < 0.3 * line, "{signed} of {line} bytes/s");
     let measured = bytes as f64 / 10.0;
+    eprintln!("telemetry line: {measured:.0} bytes/s measured, budget {unsigned} of {line}");
     assert!(measured <= unsigned, "{measured} > budget {unsigned}");
     assert!(
         measured > 0.5 * unsigned,
