@@ -293,7 +293,8 @@ fn backup_readings_change_nothing_while_the_primary_is_fresh() {
     file.scenario.duration = 130.0;
     let mut plain = Loop::new(&file);
     let mut with_backup = Loop::new(&file);
-    for _ in 0..130_000 {
+    let mut pressures = 0;
+    for k in 0..130_000u64 {
         let (a, sa) = plain.step(|_| (true, None));
         // A wildly wrong backup: were it used, the trajectories would part at once.
         let (b, sb) = with_backup.step(|m| match m {
@@ -302,7 +303,18 @@ fn backup_readings_change_nothing_while_the_primary_is_fresh() {
         });
         assert_eq!(a, b);
         assert_eq!(sa.commands, sb.commands);
+        // Nor does the surface see the backup's value.
+        with_backup
+            .board
+            .handle_timeout(SimTime::from_nanos(k * 1_000_000));
+        for m in drain_mavlink(&mut with_backup.board) {
+            if let salvage::MavMessage::SCALED_PRESSURE(p) = m {
+                assert!(p.press_abs < 4500.0, "{} hPa", p.press_abs);
+                pressures += 1;
+            }
+        }
     }
+    assert!(pressures > 600, "{pressures}");
     assert!(with_backup.board.stats().backup_readings > 2000);
 }
 

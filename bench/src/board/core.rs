@@ -14,7 +14,7 @@ use protocols::mavlink::{
     self as mav, FrameRef, Header, RawFrame, ScanCounts, Scanner, Signer, Timestamp,
 };
 use protocols::nmea;
-use protocols::sensor::{Measurement, Reading};
+use protocols::sensor::{Measurement, Reading, SensorId};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 
@@ -533,7 +533,6 @@ impl Board {
             Pending::Primary(m) => (m, false),
             Pending::Backup(m) => (m, true),
         };
-        self.note_latest(&m, backup);
         let r = Reading {
             sampled_at: at,
             value: m,
@@ -543,18 +542,18 @@ impl Board {
         } else {
             self.ctrl.on_reading(&r);
         }
+        self.note_latest(&m, backup);
     }
 
     /// Keeps the latest values for the surface; a backup value only while the controller
-    /// uses the backup of that kind.
+    /// uses the backup of that kind (asked after the reading was fed).
     fn note_latest(&mut self, m: &Measurement, backup: bool) {
+        let uses = |id| !backup || self.ctrl.using_backup(id);
+        let (hull, attitude) = (uses(SensorId::HullPressure), uses(SensorId::Attitude));
         let l = &mut self.latest;
         l.seen_reading = true;
-        let use_backup = backup && self.alarms.sensor_stale;
         match *m {
-            Measurement::HullPressure { pressure } if !backup || use_backup => {
-                l.hull_pressure = Some(pressure);
-            }
+            Measurement::HullPressure { pressure } if hull => l.hull_pressure = Some(pressure),
             Measurement::Attitude {
                 pitch,
                 roll,
@@ -565,7 +564,7 @@ impl Board {
                 l.roll = roll;
                 l.pitch_rate = pitch_rate;
             }
-            Measurement::Inclination { pitch, roll } if use_backup => {
+            Measurement::Inclination { pitch, roll } if attitude => {
                 l.pitch = pitch;
                 l.roll = roll;
             }

@@ -181,6 +181,10 @@ pub trait Controller {
     /// A reading from a backup (serial) sensor arrived. A controller uses it only while the
     /// primary sensor of its kind is stale; the default ignores it.
     fn on_backup_reading(&mut self, _reading: &Reading) {}
+    /// Whether the backup stands in for the primary sensor `sensor` now.
+    fn using_backup(&self, _sensor: SensorId) -> bool {
+        false
+    }
     /// The alarms now.
     fn alarms(&self) -> Alarms {
         Alarms::default()

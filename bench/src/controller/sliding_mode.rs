@@ -231,15 +231,6 @@ impl SlidingMode {
         watched_index(id).is_some_and(|i| self.is_stale(i, self.now))
     }
 
-    /// Whether the backup stands in for the primary hull pressure / attitude sensor now.
-    pub fn on_backup(&self, id: SensorId) -> bool {
-        match id {
-            SensorId::HullPressure => self.on_backup[HULL],
-            SensorId::Attitude => self.on_backup[ATTITUDE],
-            _ => false,
-        }
-    }
-
     fn switch(&mut self, at: SimTime, index: usize, to_backup: bool) {
         if self.on_backup[index] != to_backup {
             self.on_backup[index] = to_backup;
@@ -387,6 +378,14 @@ impl Controller for SlidingMode {
                 }
             }
             _ => {}
+        }
+    }
+
+    fn using_backup(&self, id: SensorId) -> bool {
+        match id {
+            SensorId::HullPressure => self.on_backup[HULL],
+            SensorId::Attitude => self.on_backup[ATTITUDE],
+            _ => false,
         }
     }
 
