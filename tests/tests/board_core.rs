@@ -855,3 +855,60 @@ fn telemetry_line_corruption_loses_only_the_frames_it_touches() {
     let lost = 100_000 - w.len();
     assert!((700..1300).contains(&lost), "{lost}");
 }
+
+#[test]
+fn hold_and_a_new_target_from_the_surface_during_the_ascent() {
+    use salvage::MavCmd::*;
+    use salvage::MavResult::*;
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 1000.0;
+    let mut lp = Loop::new(&file);
+    let mut depth = 0.0;
+    let mut run = |lp: &mut Loop, steps: usize| {
+        for _ in 0..steps {
+            (depth, _) = lp.step(|_| (true, None));
+        }
+        depth
+    };
+    // Ascending at 0.05 m/s from breakout at 100 s: at 150 s about 2.5 m up.
+    run(&mut lp, 150_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Ascend);
+    let now = lp.plant.truth().time;
+    lp.board.handle_mavlink(
+        now,
+        command_long(0, 1, MAV_CMD_SALVAGE_HOLD, 0.0, 0.0).as_bytes(),
+    );
+    assert_eq!(
+        acks(&drain_mavlink(&mut lp.board)),
+        vec![(MAV_CMD_SALVAGE_HOLD, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    let held = lp.board.controller().target_depth().unwrap();
+    assert!((held - lp.plant.truth().depth).abs() < 0.2, "{held}");
+    let d = run(&mut lp, 100_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Hold);
+    assert!((d - held).abs() < 0.3, "holding {held} m, at {d} m");
+    // A new target 2 m up: ascend to it and hold there.
+    let now = lp.plant.truth().time;
+    let target = (held - 2.0) as f32;
+    lp.board.handle_mavlink(
+        now,
+        command_long(1, 1, MAV_CMD_SALVAGE_SET_TARGET_DEPTH, target, 0.0).as_bytes(),
+    );
+    assert_eq!(
+        acks(&drain_mavlink(&mut lp.board)),
+        vec![(
+            MAV_CMD_SALVAGE_SET_TARGET_DEPTH,
+            MAV_RESULT_ACCEPTED,
+            255,
+            190
+        )]
+    );
+    run(&mut lp, 20);
+    assert_eq!(lp.board.last_output().phase, Phase::Ascend);
+    let d = run(&mut lp, 150_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Hold);
+    assert!(
+        (d - f64::from(target)).abs() < 0.3,
+        "target {target} m, at {d} m"
+    );
+}
