@@ -62,8 +62,9 @@ pub struct Expect {
     pub max_final_depth_error: Option<f64>,
     /// Lower bound on |final depth - target|, m (a fault that should leave the vessel off target).
     pub min_final_depth_error: Option<f64>,
-    /// Lower bound on the largest dump command, Nm3/s.
-    pub min_peak_dump_command: Option<f64>,
+    /// Lower bound on the largest dump command while a fault is watched (its window and the
+    /// minute after), Nm3/s.
+    pub min_fault_dump_command: Option<f64>,
     /// Plant events (snake_case, e.g. `relief_opened`) that must occur while a fault is watched
     /// (its window and the minute after).
     pub plant_events: Vec<String>,
@@ -881,6 +882,20 @@ impl ScenarioFile {
             );
         }
 
+        if let Some(e) = &self.expect {
+            for (k, v) in [
+                ("expect.max_ascent_speed", e.max_ascent_speed),
+                ("expect.max_pitch_deg", e.max_pitch_deg),
+                ("expect.max_hold_error", e.max_hold_error),
+                ("expect.max_final_depth_error", e.max_final_depth_error),
+                ("expect.min_final_depth_error", e.min_final_depth_error),
+                ("expect.min_fault_dump_command", e.min_fault_dump_command),
+            ] {
+                if let Some(v) = v {
+                    c.non_negative(k, v);
+                }
+            }
+        }
         if c.first.is_none()
             && let Err(e) = self.fault_schedule()
         {

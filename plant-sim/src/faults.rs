@@ -558,13 +558,10 @@ impl FaultSchedule {
 
     /// The fault of `valve` active at `t` (the last listed wins when several overlap).
     pub fn valve_fault(&self, valve: Valve, t: SimTime) -> Option<ValveFault> {
-        self.faults
-            .iter()
-            .filter_map(|f| match &f.kind {
-                FaultKind::Valve { valve: v, fault } if *v == valve && f.active(t) => Some(*fault),
-                _ => None,
-            })
-            .last()
+        self.faults.iter().rev().find_map(|f| match &f.kind {
+            FaultKind::Valve { valve: v, fault } if *v == valve && f.active(t) => Some(*fault),
+            _ => None,
+        })
     }
 
     /// The sum of the external forces active at `t`.
