@@ -2,7 +2,7 @@
 //! MODEL.md section 7 (ascent speed below 0.6 m/s, pitch below 15 deg, holding within 0.5 m of
 //! the commanded depth at the end, never breaching).
 
-use plant_sim::config::Reference;
+use plant_sim::config::{Expect, Reference};
 use plant_sim::model::{StateVector, ix};
 use plant_sim::{Event, EventKind, ScenarioFile, Truth};
 use protocols::time::SimTime;
@@ -22,6 +22,99 @@ pub const HOLD_TOLERANCE: f64 = 0.5;
 pub const HOLD_WINDOW: f64 = 10.0;
 /// Post-breakout flow: averaged over this many seconds after breakout detection.
 pub const POST_BREAKOUT_WINDOW: f64 = 10.0;
+/// What followed a fault is watched over its window and this many seconds after it.
+pub const FAULT_AFTERMATH: f64 = 60.0;
+
+/// An event inside a fault's watch (its window and [`FAULT_AFTERMATH`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultEvent {
+    /// When, s.
+    pub time: f64,
+    /// `plant` or `controller`.
+    pub source: String,
+    /// The event's snake_case name (`breakout`, `hold_started`, ...).
+    pub kind: String,
+    /// As a sentence.
+    pub text: String,
+}
+
+/// One injected fault and what followed it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultOutcome {
+    /// Its position in `[[faults]]`.
+    pub index: usize,
+    /// Start of the window, s.
+    pub start: f64,
+    /// End of the window, s (`None`: to the end of the run).
+    pub end: Option<f64>,
+    /// What it hit: `sensor hull_pressure`, `valve fill`, ...
+    pub target: String,
+    /// The mode and its parameters.
+    pub mode: String,
+    /// Whether the run reached the window's start.
+    pub reached: bool,
+    /// Depth at the start of the window, m.
+    pub depth_at_start: f64,
+    /// Depth at the end of the window (or of the run), m.
+    pub depth_at_end: f64,
+    /// Depth at the end of the watch (window and aftermath, or the run's end), m.
+    pub depth_after: f64,
+    /// Largest ascent speed over the watch, m/s.
+    pub max_ascent_speed: f64,
+    /// Largest |pitch| over the watch, deg.
+    pub max_pitch_deg: f64,
+    /// Shallowest and deepest depth over the watch, m.
+    pub depth_range: (f64, f64),
+    /// Largest fill and dump commands over the watch, Nm3/s.
+    pub max_command: (f64, f64),
+    /// The plant's and the controller's events over the watch.
+    pub events: Vec<FaultEvent>,
+}
+
+impl FaultOutcome {
+    /// One line: the fault and what followed.
+    pub fn line(&self) -> String {
+        let end = self.end.map_or("end".into(), |e| format!("{e:.1} s"));
+        if !self.reached {
+            return format!(
+                "faults[{}] {:.1} s .. {end}: {} {}: never reached (the run ended first)",
+                self.index, self.start, self.target, self.mode
+            );
+        }
+        let events = if self.events.is_empty() {
+            "no events".to_string()
+        } else {
+            self.events
+                .iter()
+                .map(|e| format!("{:.1} s {}", e.time, e.text))
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
+        format!(
+            "faults[{}] {:.1} s .. {end}: {} {}: depth {:.2} m -> {:.2} m ({:.2} m {FAULT_AFTERMATH} s after; range {:.2} .. {:.2} m), peak ascent {:.3} m/s, peak pitch {:.2} deg, largest command fill {:.3} / dump {:.3} Nm3/s; {events}",
+            self.index,
+            self.start,
+            self.target,
+            self.mode,
+            self.depth_at_start,
+            self.depth_at_end,
+            self.depth_after,
+            self.depth_range.0,
+            self.depth_range.1,
+            self.max_ascent_speed,
+            self.max_pitch_deg,
+            self.max_command.0,
+            self.max_command.1,
+        )
+    }
+}
+
+/// A fault being watched.
+struct Watch {
+    start: SimTime,
+    end: SimTime,
+    until: SimTime,
+}
 
 /// The judged figures of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,6 +179,9 @@ pub struct Summary {
     pub failures: Vec<String>,
     /// The published figures for this scenario, if the file gives them.
     pub reference: Option<Reference>,
+    /// Each injected fault and what followed, in scenario order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultOutcome>,
 }
 
 /// Watches a run.
@@ -98,6 +194,7 @@ pub struct Judge {
     flow_sum: f64,
     flow_n: u32,
     max_window_err: f64,
+    watches: Vec<Watch>,
 }
 
 impl Judge {
@@ -136,6 +233,7 @@ impl Judge {
                 pass: false,
                 failures: Vec::new(),
                 reference: file.reference.clone(),
+                faults: Vec::new(),
             },
             target: s.target_depth,
             last_outside: Some(SimTime::ZERO),
@@ -144,6 +242,77 @@ impl Judge {
             flow_sum: 0.0,
             flow_n: 0,
             max_window_err: 0.0,
+            watches: Vec::new(),
+        }
+        .with_faults(file)
+    }
+
+    fn with_faults(mut self, file: &ScenarioFile) -> Judge {
+        // An invalid schedule cannot reach a run (the plant refuses it); nothing to watch then.
+        let schedule = file.fault_schedule().unwrap_or_default();
+        let run_end = SimTime::from_secs_f64(file.scenario.duration);
+        let after = (FAULT_AFTERMATH * 1e9) as u64;
+        for f in schedule.faults() {
+            let end = f.window.end.unwrap_or(run_end).min(run_end);
+            self.watches.push(Watch {
+                start: f.window.start,
+                end,
+                until: end.plus_nanos(after).min(run_end),
+            });
+            self.summary.faults.push(FaultOutcome {
+                index: f.index,
+                start: f.window.start.as_secs_f64(),
+                end: f.window.end.map(|e| e.as_secs_f64()),
+                target: f.target(),
+                mode: f.mode(),
+                reached: false,
+                // Finite placeholders (the summary goes to JSON, which has no NaN); they are
+                // set at the first step in the window, and `reached` says whether there was one.
+                depth_at_start: 0.0,
+                depth_at_end: 0.0,
+                depth_after: 0.0,
+                max_ascent_speed: 0.0,
+                max_pitch_deg: 0.0,
+                depth_range: (0.0, 0.0),
+                max_command: (0.0, 0.0),
+                events: Vec::new(),
+            });
+        }
+        self
+    }
+
+    #[cold]
+    fn watch_step(&mut self, now: SimTime, x: &StateVector) {
+        for (w, o) in self.watches.iter().zip(&mut self.summary.faults) {
+            if now < w.start || now > w.until {
+                continue;
+            }
+            let z = x[ix::Z];
+            if !o.reached {
+                o.reached = true;
+                o.depth_at_start = z;
+                o.depth_range = (z, z);
+            }
+            if now <= w.end {
+                o.depth_at_end = z;
+            }
+            o.depth_after = z;
+            o.max_ascent_speed = o.max_ascent_speed.max(-x[ix::W]);
+            o.max_pitch_deg = o.max_pitch_deg.max(x[ix::THETA].abs().to_degrees());
+            o.depth_range = (o.depth_range.0.min(z), o.depth_range.1.max(z));
+        }
+    }
+
+    fn watch_event(&mut self, t: SimTime, source: &str, kind: String, text: String) {
+        for (w, o) in self.watches.iter().zip(&mut self.summary.faults) {
+            if t >= w.start && t <= w.until {
+                o.events.push(FaultEvent {
+                    time: t.as_secs_f64(),
+                    source: source.into(),
+                    kind: kind.clone(),
+                    text: text.clone(),
+                });
+            }
         }
     }
 
@@ -174,11 +343,22 @@ impl Judge {
         if err > self.max_window_err && now.as_secs_f64() >= self.window_start {
             self.max_window_err = err;
         }
+        if !self.watches.is_empty() {
+            self.watch_step(now, x);
+        }
     }
 
     /// Every control tick.
     pub fn control(&mut self, c: &ControlOutput) {
         self.phase = c.phase;
+        for (w, o) in self.watches.iter().zip(&mut self.summary.faults) {
+            if c.time >= w.start && c.time <= w.until {
+                o.max_command = (
+                    o.max_command.0.max(c.command.fill),
+                    o.max_command.1.max(c.command.dump),
+                );
+            }
+        }
         let s = &mut self.summary;
         s.peak_dump_command = s.peak_dump_command.max(c.command.dump);
         if let Some(t0) = s.detection_time {
@@ -192,6 +372,10 @@ impl Judge {
 
     /// Every plant event.
     pub fn plant_event(&mut self, e: &Event) {
+        if !self.watches.is_empty() {
+            let (_, text) = crate::record::describe_plant_event(&e.kind);
+            self.watch_event(e.time, "plant", event_name(&e.kind), text);
+        }
         let s = &mut self.summary;
         match e.kind {
             EventKind::Breakout { lift_ratio, .. } if s.breakout_time.is_none() => {
@@ -208,6 +392,11 @@ impl Judge {
 
     /// Every controller event.
     pub fn controller_event(&mut self, t: SimTime, e: &ControllerEvent) {
+        // Redesigns come every quarter metre of depth: not news.
+        if !self.watches.is_empty() && !matches!(e, ControllerEvent::Redesign { .. }) {
+            let (_, text) = crate::record::describe_controller_event(e);
+            self.watch_event(t, "controller", event_name(e), text);
+        }
         let s = &mut self.summary;
         match *e {
             ControllerEvent::BreakoutDetected { by, .. } if s.detection_time.is_none() => {
@@ -265,4 +454,104 @@ impl Judge {
         s.pass = s.failures.is_empty();
         self.summary
     }
+}
+
+/// The snake_case name of a plant or controller event (its serde tag `event`).
+pub fn event_name<T: Serialize>(e: &T) -> String {
+    serde_json::to_value(e)
+        .ok()
+        .and_then(|v| v.get("event").and_then(|n| n.as_str().map(str::to_owned)))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// `x <= max`, false when either is NaN (a NaN figure never meets a bound).
+fn at_most(x: f64, max: f64) -> bool {
+    x <= max
+}
+
+/// Checks a run's summary against a scenario's `[expect]` table; returns what did not hold
+/// (empty when everything did).
+pub fn check_expectations(s: &Summary, e: &Expect) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Some(pass) = e.pass
+        && s.pass != pass
+    {
+        out.push(format!(
+            "expected the run to {}, it {}: {}",
+            if pass { "pass" } else { "fail" },
+            if s.pass { "passed" } else { "failed" },
+            s.failures.join("; ")
+        ));
+    }
+    let bound = |out: &mut Vec<String>, name: &str, got: f64, max: Option<f64>| {
+        if let Some(m) = max
+            && !at_most(got, m)
+        {
+            out.push(format!("{name} {got:.3} is above the expected {m}"));
+        }
+    };
+    bound(
+        &mut out,
+        "max ascent speed (m/s)",
+        s.max_ascent_speed,
+        e.max_ascent_speed,
+    );
+    bound(
+        &mut out,
+        "max pitch (deg)",
+        s.max_pitch_deg,
+        e.max_pitch_deg,
+    );
+    bound(
+        &mut out,
+        "hold-window depth error (m)",
+        s.hold_window_error,
+        e.max_hold_error,
+    );
+    bound(
+        &mut out,
+        "|final depth error| (m)",
+        s.final_depth_error.abs(),
+        e.max_final_depth_error,
+    );
+    if let Some(m) = e.min_final_depth_error
+        && !at_most(m, s.final_depth_error.abs())
+    {
+        out.push(format!(
+            "|final depth error| {:.3} m is below the expected {m} m",
+            s.final_depth_error.abs()
+        ));
+    }
+    if let Some(m) = e.min_fault_dump_command {
+        let got = s.faults.iter().map(|f| f.max_command.1).fold(0.0, f64::max);
+        if !at_most(m, got) {
+            out.push(format!(
+                "largest dump command while a fault was watched {got:.3} Nm3/s is below the expected {m} Nm3/s"
+            ));
+        }
+    }
+    let seen = |source: &str, kind: &str| {
+        s.faults
+            .iter()
+            .flat_map(|f| &f.events)
+            .any(|ev| ev.source == source && ev.kind == kind)
+    };
+    for k in &e.plant_events {
+        if !seen("plant", k) {
+            out.push(format!("no plant event `{k}` while a fault was watched"));
+        }
+    }
+    for k in &e.controller_events {
+        if !seen("controller", k) {
+            out.push(format!(
+                "no controller event `{k}` while a fault was watched"
+            ));
+        }
+    }
+    for k in &e.no_plant_events {
+        if seen("plant", k) {
+            out.push(format!("plant event `{k}` while a fault was watched"));
+        }
+    }
+    out
 }

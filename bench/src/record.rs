@@ -1,12 +1,12 @@
-//! Recording a run to MCAP: ground truth, every sensor reading, every controller output and the
-//! events, on JSON channels with generated schemas, plus the scenario and the verdict as
-//! metadata. [`topics`] names every channel; the report reads the same names back.
+//! Recording a run to MCAP: ground truth, every sensor reading, every controller output, the
+//! events and each injected fault's begin and end, on JSON channels with generated schemas, plus
+//! the scenario, the fault schedule and the verdict (with what followed each fault) as metadata. [`topics`] names every channel; the report reads the same names back.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use logbook::{Channel, JsonLog, LogError};
-use plant_sim::{Event, EventKind, ScenarioFile, Truth};
+use plant_sim::{Event, EventKind, FaultSchedule, ScenarioFile, Truth};
 use protocols::sensor::{Reading, SensorId};
 use protocols::time::SimTime;
 use schemars::JsonSchema;
@@ -28,6 +28,10 @@ pub mod topics {
     pub const CONTROLLER_EVENTS: &str = "/controller/events";
     /// Every event as a human-readable line, in Foxglove's log schema.
     pub const LOG: &str = "/log";
+    /// Injected faults: one message as each fault's window begins and one as it ends.
+    pub const FAULTS: &str = "/faults";
+    /// Metadata record with the fault schedule (JSON).
+    pub const META_FAULTS: &str = "faults";
     /// Prefix of the sensor topics: `/sensors/<sensor name>`.
     pub const SENSORS: &str = "/sensors/";
     /// Metadata record with the scenario.
@@ -81,6 +85,47 @@ pub struct TimedControllerEvent {
     pub event: ControllerEvent,
 }
 
+/// A fault's window beginning or ending, as logged on [`topics::FAULTS`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FaultTransition {
+    /// When.
+    pub time: SimTime,
+    /// The fault's position in the scenario's `[[faults]]`.
+    pub index: usize,
+    /// `true` as the window begins, `false` as it ends.
+    pub active: bool,
+    /// What it hits (`sensor hull_pressure`, `valve fill`, ...).
+    pub target: String,
+    /// The mode and its parameters.
+    pub mode: String,
+    /// The window's start, s.
+    pub start: f64,
+    /// The window's end, s (`None`: to the end of the run).
+    pub end: Option<f64>,
+}
+
+/// Every begin and end of the faults of `schedule`, latest first (so the next is `pop`ped).
+pub fn fault_transitions(schedule: &FaultSchedule) -> Vec<FaultTransition> {
+    let mut all = Vec::new();
+    for f in schedule.faults() {
+        let t = |time, active| FaultTransition {
+            time,
+            index: f.index,
+            active,
+            target: f.target(),
+            mode: f.mode(),
+            start: f.window.start.as_secs_f64(),
+            end: f.window.end.map(|e| e.as_secs_f64()),
+        };
+        all.push(t(f.window.start, true));
+        if let Some(e) = f.window.end {
+            all.push(t(e, false));
+        }
+    }
+    all.sort_by_key(|t| std::cmp::Reverse((t.time, t.active, t.index)));
+    all
+}
+
 /// A [`Sink`] that writes an MCAP file as the run goes. Errors are kept and reported by
 /// [`McapSink::finish`]; after the first one nothing more is written.
 pub struct McapSink {
@@ -91,6 +136,9 @@ pub struct McapSink {
     controller_events: Channel,
     text: Channel,
     sensors: [Channel; 5],
+    faults: Channel,
+    /// Fault transitions not yet logged, latest first.
+    pending_faults: Vec<FaultTransition>,
     error: Option<LogError>,
     last_flush: u64,
 }
@@ -107,6 +155,7 @@ impl McapSink {
             "salvage.ControllerEvent",
         )?;
         let text = log.channel::<FoxgloveLog>(topics::LOG, "foxglove.Log")?;
+        let faults = log.channel::<FaultTransition>(topics::FAULTS, "salvage.FaultTransition")?;
         let mut sensors = [text; 5];
         for (slot, id) in sensors.iter_mut().zip(SensorId::ALL) {
             *slot = log.channel::<Reading>(
@@ -124,6 +173,17 @@ impl McapSink {
                 ("toml".into(), scenario_toml),
             ]),
         )?;
+        // A file that passed validation always has a schedule; a hand-built one may not.
+        let schedule = file.fault_schedule().unwrap_or_default();
+        if !schedule.is_empty() {
+            log.metadata(
+                topics::META_FAULTS,
+                BTreeMap::from([(
+                    "json".into(),
+                    serde_json::to_string(&schedule).unwrap_or_default(),
+                )]),
+            )?;
+        }
         Ok(McapSink {
             log: Some(log),
             truth,
@@ -132,9 +192,25 @@ impl McapSink {
             controller_events,
             text,
             sensors,
+            faults,
+            pending_faults: fault_transitions(&schedule),
             error: None,
             last_flush: 0,
         })
+    }
+
+    /// Logs the fault transitions due by `t` (the run's records come in time order).
+    #[inline]
+    fn faults_until(&mut self, t: SimTime) {
+        while self.pending_faults.last().is_some_and(|f| f.time <= t) {
+            let Some(f) = self.pending_faults.pop() else {
+                break;
+            };
+            self.put(self.faults, f.time, f.time, &f);
+            let what = if f.active { "begins" } else { "ends" };
+            let msg = format!("fault faults[{}] {what}: {} {}", f.index, f.target, f.mode);
+            self.text(f.time, if f.active { 3 } else { 2 }, "faults", msg);
+        }
     }
 
     fn put<T: Serialize>(&mut self, ch: Channel, log_time: SimTime, publish: SimTime, msg: &T) {
@@ -181,6 +257,7 @@ impl McapSink {
 
 impl Sink for McapSink {
     fn truth(&mut self, truth: &Truth) {
+        self.faults_until(truth.time);
         self.put(self.truth, truth.time, truth.time, truth);
         // A simulated run is written in one go; a flush every simulated minute bounds what a
         // crash could cost without making chunks tiny.
@@ -194,6 +271,7 @@ impl Sink for McapSink {
     }
 
     fn reading(&mut self, delivered: SimTime, reading: &Reading) {
+        self.faults_until(delivered);
         let idx = SensorId::ALL
             .iter()
             .position(|&s| s == reading.value.sensor())
@@ -202,36 +280,19 @@ impl Sink for McapSink {
     }
 
     fn control(&mut self, output: &ControlOutput) {
+        self.faults_until(output.time);
         self.put(self.control, output.time, output.time, output);
     }
 
     fn plant_event(&mut self, event: &Event) {
+        self.faults_until(event.time);
         self.put(self.plant_events, event.time, event.time, event);
-        let (level, msg) = match event.kind {
-            EventKind::Breakout {
-                lift_ratio,
-                suction,
-            } => (
-                2,
-                format!(
-                    "breakout: lift {lift_ratio:.3} G{}",
-                    if suction {
-                        ""
-                    } else {
-                        " (resting, no suction)"
-                    }
-                ),
-            ),
-            EventKind::Landed { speed } => (3, format!("landed on the seabed at {speed:.3} m/s")),
-            EventKind::ReliefOpened => (2, "relief valves open".into()),
-            EventKind::ReliefClosed => (2, "relief valves closed".into()),
-            EventKind::SupplyExhausted => (4, "gas supply exhausted".into()),
-            EventKind::Breached => (5, "breached the surface: bags purging".into()),
-        };
+        let (level, msg) = describe_plant_event(&event.kind);
         self.text(event.time, level, "plant", msg);
     }
 
     fn controller_event(&mut self, time: SimTime, event: &ControllerEvent) {
+        self.faults_until(time);
         self.put(
             self.controller_events,
             time,
@@ -241,19 +302,47 @@ impl Sink for McapSink {
                 event: *event,
             },
         );
-        let (level, msg) = match *event {
-            ControllerEvent::BreakoutDetected { by, depth } => {
-                (2, format!("breakout detected by {by:?} at {depth:.2} m"))
-            }
-            ControllerEvent::HoldStarted { depth } => (2, format!("holding {depth:.2} m")),
-            ControllerEvent::Redesign { depth } => {
-                (1, format!("design recomputed at {depth:.2} m"))
-            }
-            ControllerEvent::DesignFailed { depth } => (
-                3,
-                format!("design failed at {depth:.2} m; keeping the last"),
-            ),
-        };
+        let (level, msg) = describe_controller_event(event);
         self.text(time, level, "controller", msg);
+    }
+}
+
+/// A plant event as a log level (Foxglove's: 1 debug .. 5 fatal) and a sentence.
+pub fn describe_plant_event(kind: &EventKind) -> (u8, String) {
+    match *kind {
+        EventKind::Breakout {
+            lift_ratio,
+            suction,
+        } => (
+            2,
+            format!(
+                "breakout: lift {lift_ratio:.3} G{}",
+                if suction {
+                    ""
+                } else {
+                    " (resting, no suction)"
+                }
+            ),
+        ),
+        EventKind::Landed { speed } => (3, format!("landed on the seabed at {speed:.3} m/s")),
+        EventKind::ReliefOpened => (2, "relief valves open".into()),
+        EventKind::ReliefClosed => (2, "relief valves closed".into()),
+        EventKind::SupplyExhausted => (4, "gas supply exhausted".into()),
+        EventKind::Breached => (5, "breached the surface: bags purging".into()),
+    }
+}
+
+/// A controller event as a log level and a sentence.
+pub fn describe_controller_event(event: &ControllerEvent) -> (u8, String) {
+    match *event {
+        ControllerEvent::BreakoutDetected { by, depth } => {
+            (2, format!("breakout detected by {by:?} at {depth:.2} m"))
+        }
+        ControllerEvent::HoldStarted { depth } => (2, format!("holding {depth:.2} m")),
+        ControllerEvent::Redesign { depth } => (1, format!("design recomputed at {depth:.2} m")),
+        ControllerEvent::DesignFailed { depth } => (
+            3,
+            format!("design failed at {depth:.2} m; keeping the last"),
+        ),
     }
 }

@@ -334,8 +334,93 @@ pub fn summary_text(summaries: &[Summary]) -> String {
         for f in &s.failures {
             let _ = writeln!(out, "{}: FAIL: {f}", s.name);
         }
+        for f in &s.faults {
+            let _ = writeln!(out, "{}: FAULT {}", s.name, f.line());
+        }
     }
     out
+}
+
+/// The faults table: each injected fault of each run, its window and mode, and what followed
+/// over the window and the [`judge::FAULT_AFTERMATH`] after it. `None` when no run had faults.
+pub fn fault_table(summaries: &[Summary]) -> Option<Table> {
+    let mut rows = Vec::new();
+    for s in summaries {
+        for f in &s.faults {
+            let window = format!(
+                "{:.1} .. {}",
+                f.start,
+                f.end.map_or("end".into(), |e| format!("{e:.1}"))
+            );
+            let (depths, peaks, events) = if f.reached {
+                let events = f
+                    .events
+                    .iter()
+                    .map(|e| format!("{:.1} s {}: {}", e.time, e.source, e.text))
+                    .collect::<Vec<_>>();
+                (
+                    format!(
+                        "{:.2} -> {:.2} -> {:.2} (range {:.2} .. {:.2})",
+                        f.depth_at_start,
+                        f.depth_at_end,
+                        f.depth_after,
+                        f.depth_range.0,
+                        f.depth_range.1
+                    ),
+                    format!(
+                        "{:.3} m/s, {:.2} deg; fill {:.3} / dump {:.3} Nm3/s",
+                        f.max_ascent_speed, f.max_pitch_deg, f.max_command.0, f.max_command.1
+                    ),
+                    if events.is_empty() {
+                        "none".into()
+                    } else {
+                        events.join("; ")
+                    },
+                )
+            } else {
+                (
+                    "-".into(),
+                    "-".into(),
+                    "not reached: the run ended first".into(),
+                )
+            };
+            rows.push(vec![
+                s.name.clone(),
+                format!("faults[{}]", f.index),
+                window,
+                f.target.clone(),
+                f.mode.clone(),
+                depths,
+                peaks,
+                events,
+                if s.pass { "PASS".into() } else { "FAIL".into() },
+            ]);
+        }
+    }
+    if rows.is_empty() {
+        return None;
+    }
+    Some(Table {
+        caption: "Injected faults and what followed".into(),
+        headers: [
+            "run",
+            "fault",
+            "window (s)",
+            "target",
+            "mode",
+            "depth at start -> end -> after (m)",
+            "peak ascent, pitch; largest commands",
+            "events",
+            "run verdict",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+        notes: vec![format!(
+            "Each fault is watched over its window and the {} s after it: the depths are at the window's start, its end and the end of the watch; the peaks and events are over the watch (the controller's redesigns left out).",
+            judge::FAULT_AFTERMATH
+        )],
+    })
 }
 
 /// The tables of the HTML page.
@@ -369,12 +454,14 @@ pub fn tables(summaries: &[Summary]) -> Vec<Table> {
         judge::HOLD_WINDOW
     ));
     notes.push(format!("* {FLOW_NOTE}"));
-    vec![Table {
+    let mut out = vec![Table {
         caption: "Summary: our figures beside the paper's".into(),
         headers,
         rows: table_rows,
         notes,
-    }]
+    }];
+    out.extend(fault_table(summaries));
+    out
 }
 
 /// Writes the SVG figures and `report.html` into `dir`; returns the page's path.
