@@ -22,7 +22,8 @@
 //! (`pressure`; `pitch`, `roll`, `pitch_rate`, `heave_accel`; `pressure`, `fill_fraction`;
 //! `fill_flow`, `dump_flow`, `supply_left`; `celsius`); absent, the fault acts on every channel.
 //! Values are in the units of the sensor's `[sensors.*]` section: Pa, deg, deg/s, m/s2, Nm3/s,
-//! Nm3, deg C.
+//! Nm3, deg C. A faulted value is not quantised again; the bag sensor's relief flag is never
+//! faulted.
 //!
 //! | mode | parameters | effect |
 //! |---|---|---|
