@@ -416,10 +416,13 @@ pub fn fault_table(summaries: &[Summary]) -> Option<Table> {
         .map(String::from)
         .to_vec(),
         rows,
-        notes: vec![format!(
-            "Each fault is watched over its window and the {} s after it: the depths are at the window's start, its end and the end of the watch; the peaks and events are over the watch (the controller's redesigns left out).",
-            judge::FAULT_AFTERMATH
-        )],
+        notes: vec![
+            format!(
+                "Each fault is watched over its window and the {} s after it: the depths are at the window's start, its end and the end of the watch; the peaks and events are over the watch (the controller's redesigns left out).",
+                judge::FAULT_AFTERMATH
+            ),
+            "Link faults (target `link`) act only where a link exists, in the HIL bench (`bench run`); `bench sim` lists them but has no link to disturb.".into(),
+        ],
     })
 }
 
