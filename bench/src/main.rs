@@ -15,6 +15,8 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use plant_sim::{ScenarioFile, Truth};
 
+mod run;
+
 /// The paper's case 1 at its three depths: the built-in default of `bench sim`.
 const DEFAULT_SCENARIOS: [(&str, &str); 3] = [
     (
@@ -69,6 +71,51 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    // -- bench run (hardware in the loop) --
+    /// One hardware-in-the-loop run: the plant (`plant-sim`) and the controller board as separate
+    /// processes over CAN and serial; judged as `bench sim` judges, one MCAP log plus the report.
+    /// With no hardware flags: a virtual CAN bus on loopback, ptys, and the virtual board
+    /// (`bench controller`). With --can (and --mavlink, --nmea): the board is the device under
+    /// test and no virtual controller starts.
+    Run(RunArgs),
+}
+
+// -- bench run (hardware in the loop) --
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Scenario file (TOML) [default: case1-30].
+    scenario: Option<PathBuf>,
+    /// Output folder for the MCAP log and the report [default: logs/run-<UTC time>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Lockstep: the plant waits for the board's command each step (the default with the
+    /// virtual board).
+    #[arg(long, conflicts_with = "realtime")]
+    lockstep: bool,
+    /// Real time: the plant steps at 1 kHz on the wall clock (the default with a real board).
+    #[arg(long)]
+    realtime: bool,
+    /// The real board's CAN interface, e.g. socketcan:can0 (no virtual board is started).
+    #[arg(long)]
+    can: Option<String>,
+    /// The real board's telemetry serial port, PATH[@BAUD] (57600 by default).
+    #[arg(long, requires = "can")]
+    mavlink: Option<String>,
+    /// The serial port of the backup sensors wired to the real board, PATH[@BAUD] (38400).
+    #[arg(long, requires = "can")]
+    nmea: Option<String>,
+    /// Also start the telemetry gateway: not implemented yet (refused).
+    #[arg(long)]
+    gateway: bool,
+    /// Ground-truth recording rate, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    truth_rate: f64,
+    /// Lockstep: wall-clock wait for one step's command before the plant goes on, ms.
+    #[arg(long, default_value_t = 1000)]
+    answer_timeout_ms: u64,
 }
 
 /// A failure that is the user's input, not the run's verdict.
@@ -90,6 +137,7 @@ fn main() -> ExitCode {
             truth_rate,
         } => sim_cmd(&scenarios, out, seed, truth_rate),
         Command::Report { logs, out } => report_cmd(&logs, out),
+        Command::Run(args) => run_cmd(args),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,
@@ -272,4 +320,74 @@ fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> 
     let page = report::write_report(&dir, &traces)?;
     println!("report: {}", page.display());
     Ok(true)
+}
+
+// -- bench run (hardware in the loop) --
+fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
+    if a.gateway {
+        return Err(anyhow::anyhow!("--gateway: starting the gateway is not implemented yet").into());
+    }
+    if !(a.truth_rate.is_finite() && a.truth_rate > 0.0 && a.truth_rate <= 1000.0) {
+        return Err(anyhow::anyhow!(
+            "--truth-rate must be between 0 and 1000 Hz (got {})",
+            a.truth_rate
+        )
+        .into());
+    }
+    let (path, mut file) = match &a.scenario {
+        Some(p) => (p.clone(), ScenarioFile::load(p)?),
+        None => {
+            let p = PathBuf::from("scenarios/case1-30.toml");
+            let f = ScenarioFile::load(&p).context("the default scenario (run from the repository)")?;
+            (p, f)
+        }
+    };
+    if let Some(seed) = a.seed {
+        file.scenario.seed = seed;
+    }
+    let hardware = a.can.clone().map(|can| run::Hardware {
+        can,
+        mavlink: a.mavlink.clone(),
+        nmea: a.nmea.clone(),
+    });
+    let mode = if a.realtime || (hardware.is_some() && !a.lockstep) {
+        run::Mode::Realtime
+    } else {
+        run::Mode::Lockstep
+    };
+    let setup = run::Setup {
+        scenario_path: path,
+        file,
+        mode,
+        hardware,
+        plant_exe: run::sibling_exe("plant-sim")?,
+        bench_exe: std::env::current_exe().context("locating the bench executable")?,
+        truth_rate: a.truth_rate,
+        answer_timeout_ms: a.answer_timeout_ms,
+    };
+    let dir = a.out.unwrap_or_else(|| default_out("run"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let name = setup.file.scenario.name.clone();
+    let log_path = dir.join(format!("{}.mcap", file_stem(&name)));
+    let mut mcap = McapSink::create(&log_path, &setup.file)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let outcome = rt.block_on(run::run(&setup, &mut mcap))?;
+    mcap.finish(&outcome.summary)
+        .with_context(|| format!("writing {}", log_path.display()))?;
+    let summary = &outcome.summary;
+    eprintln!(
+        "{name}: {} -> {}",
+        if summary.pass { "PASS" } else { "FAIL" },
+        log_path.display()
+    );
+    println!("{}", report::summary_text(std::slice::from_ref(summary)));
+    println!("{}", run::timing_text(&outcome));
+    let trace = RunTrace::from_truth(&name, &outcome.truth, Some(summary.clone()));
+    let page = report::write_report(&dir, &[trace])?;
+    println!("report: {}", page.display());
+    Ok(summary.pass)
 }

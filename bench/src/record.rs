@@ -147,6 +147,24 @@ impl McapSink {
         }
     }
 
+    /// Opens another JSON channel on the same log (`bench run` adds its bus and timing topics).
+    pub fn channel<T: JsonSchema>(&mut self, topic: &str, schema: &str) -> Result<Channel, LogError> {
+        let Some(log) = self.log.as_mut() else {
+            unreachable!("the log stays open until `finish`, which takes the sink")
+        };
+        log.channel::<T>(topic, schema)
+    }
+
+    /// Writes a message on a channel from [`McapSink::channel`], logged and published at `t`.
+    pub fn write<T: Serialize>(&mut self, ch: Channel, t: SimTime, msg: &T) {
+        self.put(ch, t, t, msg);
+    }
+
+    /// A line on the `/log` topic (1 debug ... 5 fatal).
+    pub fn log_line(&mut self, t: SimTime, level: u8, name: &str, message: String) {
+        self.text(t, level, name, message);
+    }
+
     fn text(&mut self, t: SimTime, level: u8, name: &str, message: String) {
         let msg = FoxgloveLog {
             timestamp: t.into(),

@@ -5,10 +5,13 @@
 //! - [`model`]: the equations as pure functions and one RK4 step.
 //! - [`plant`]: the plant as a state machine with explicit discrete events.
 //! - [`sensors`]: seeded, quantised, delayed sensor readings.
+//! - [`device`]: the plant as the vessel's CAN devices (frames out, valve commands in, the
+//!   fail-safe), sans-IO, for the `plant-sim` binary.
 //!
 //! Nothing here reads a clock or does I/O; the same scenario and seed give bit-identical runs.
 
 pub mod config;
+pub mod device;
 pub mod model;
 pub mod plant;
 pub mod sensors;

@@ -64,6 +64,22 @@ impl CanBus {
     }
 }
 
+impl CanBus {
+    /// Sends several frames in order; on the socketcand backend in one write (one system call
+    /// and, with `TCP_NODELAY`, one segment), on the others one after the other.
+    pub async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), TransportError> {
+        match self {
+            CanBus::Socketcand(b) => b.send_batch(frames).await,
+            _ => {
+                for f in frames {
+                    self.send(f).await?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
 impl CanInterface for CanBus {
     async fn send(&self, frame: &CanFrame) -> Result<(), TransportError> {
         match self {

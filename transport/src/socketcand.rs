@@ -29,7 +29,8 @@ const READ_CHUNK: usize = 16 * 1024;
 pub struct SocketcandBus {
     peer: String,
     reader: Mutex<(OwnedReadHalf, ServerDecoder)>,
-    writer: Mutex<OwnedWriteHalf>,
+    /// The write half and a buffer kept between sends, so a send allocates nothing.
+    writer: Mutex<(OwnedWriteHalf, Vec<u8>)>,
     server_errors: AtomicU64,
 }
 
@@ -135,7 +136,7 @@ impl SocketcandBus {
         Ok(SocketcandBus {
             peer: server.to_owned(),
             reader: Mutex::new((r, d)),
-            writer: Mutex::new(w),
+            writer: Mutex::new((w, Vec::with_capacity(1024))),
             server_errors: AtomicU64::new(0),
         })
     }
@@ -153,19 +154,18 @@ impl SocketcandBus {
     /// Sends several frames in one write (fewer system calls than one [`send`](CanInterface::send)
     /// each).
     pub async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), TransportError> {
-        let mut out = Vec::with_capacity(frames.len() * 40);
+        let mut guard = self.writer.lock().await;
+        let (w, out) = &mut *guard;
+        out.clear();
         for f in frames {
             ClientMessage::Send(*f)
-                .emit(&mut out)
+                .emit(out)
                 .map_err(|_| TransportError::Unsupported {
                     backend: "socketcand raw mode",
                     what: "remote or error frames",
                 })?;
         }
-        self.writer
-            .lock()
-            .await
-            .write_all(&out)
+        w.write_all(out)
             .await
             .map_err(|e| disconnected(&self.peer, Some(e)))
     }

@@ -1,0 +1,671 @@
+//! `bench run`: one hardware-in-the-loop run. The plant (`plant-sim`) and the controller board
+//! (`bench controller`, or a real board) are separate processes that talk only over CAN and
+//! serial; the bench makes the links, starts the processes, listens on the bus as one more
+//! member, takes the ground truth from the plant's truth link (plant_sim::device::link), judges
+//! it as `bench sim` does and writes one MCAP log.
+//!
+//! Links in virtual mode: a [`transport::VirtualBus`] on 127.0.0.1 (ephemeral port; kernel
+//! `vcan0` is used instead where it exists), and pty pairs for the board's serial lines (the
+//! NMEA backup line and the MAVLink radio). With `--can` (and `--mavlink`, `--nmea`) the board
+//! is real and no virtual controller starts.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use bench::controller::{ControlOutput, ControllerEvent, Detector, Estimate, Phase};
+use bench::judge::{Judge, Summary};
+use bench::record::McapSink;
+use bench::sim::Sink;
+use plant_sim::device::link::{Decoder, Record, Report, Timing};
+use plant_sim::device::{DeviceEvent, DeviceEventKind, DeviceStats};
+use plant_sim::{ScenarioFile, Truth};
+use protocols::can::CanFrame;
+use protocols::catalog::{self, Decoded, messages};
+use protocols::sensor::Reading;
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use tokio::io::AsyncReadExt;
+use tokio::net::TcpListener;
+use tokio::process::{Child, Command};
+use transport::{CanBus, CanInterface, LocalMember, Pty, VirtualBus};
+
+/// How plant and board keep time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// The plant waits for the board's command after every step.
+    Lockstep,
+    /// The plant steps at 1 kHz on the wall clock.
+    Realtime,
+}
+
+/// A real board's links.
+#[derive(Debug, Clone)]
+pub struct Hardware {
+    /// CAN interface address, e.g. `socketcan:can0`.
+    pub can: String,
+    /// The board's telemetry serial port, `PATH[@BAUD]`.
+    pub mavlink: Option<String>,
+    /// The serial port the backup sensors drive, `PATH[@BAUD]`.
+    pub nmea: Option<String>,
+}
+
+/// Everything one run needs.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The scenario file as given (the child processes read it).
+    pub scenario_path: PathBuf,
+    /// The scenario, seed applied.
+    pub file: ScenarioFile,
+    /// Timing mode.
+    pub mode: Mode,
+    /// A real board, or `None` for the virtual one.
+    pub hardware: Option<Hardware>,
+    /// The `plant-sim` executable.
+    pub plant_exe: PathBuf,
+    /// The `bench` executable (for `bench controller`).
+    pub bench_exe: PathBuf,
+    /// Ground-truth recording rate, Hz.
+    pub truth_rate: f64,
+    /// Lockstep: wall-clock wait for one step's command before the plant goes on, ms.
+    pub answer_timeout_ms: u64,
+}
+
+/// What the bench saw on the bus.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct BusCounts {
+    /// Frames received by the bench's member.
+    pub frames: u64,
+    /// Sensor frames.
+    pub sensor_frames: u64,
+    /// Sync frames.
+    pub syncs: u64,
+    /// Valve commands.
+    pub commands: u64,
+    /// Controller status frames.
+    pub statuses: u64,
+    /// Heartbeats (any node).
+    pub heartbeats: u64,
+    /// Frames that did not decode.
+    pub undecodable: u64,
+    /// Frames the virtual bus dropped for the bench's member (it did not keep up).
+    pub dropped_for_bench: u64,
+    /// Frames the virtual bus dropped for any member.
+    pub dropped_total: u64,
+    /// Gaps in the plant's sensor sequence counters (frames lost before the bench).
+    pub sensor_seq_gaps: u64,
+}
+
+/// The outcome of a run.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The verdict.
+    pub summary: Summary,
+    /// Ground truth at the recording rate.
+    pub truth: Vec<Truth>,
+    /// The plant's wall-clock figures.
+    pub timing: Timing,
+    /// The plant's counts.
+    pub device: DeviceStats,
+    /// The bus as the bench saw it.
+    pub bus: BusCounts,
+    /// Fail-safe events.
+    pub device_events: Vec<DeviceEvent>,
+    /// Steps the truth link carried (the judge saw each).
+    pub steps: u64,
+    /// Bytes the board sent on its MAVLink line (virtual mode).
+    pub mavlink_bytes: u64,
+}
+
+/// One CAN frame as logged on `/can/frames`.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct FrameRecord {
+    /// Bench time base: the plant time of the last Sync.
+    pub time: SimTime,
+    /// 11-bit identifier.
+    pub id: u32,
+    /// Payload, hex.
+    pub data: String,
+    /// The catalogue message's name and signals, when it decodes.
+    pub decoded: Option<String>,
+}
+
+/// A valve command as the bench saw it on the bus (`/hil/command`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, JsonSchema)]
+pub struct CommandRecord {
+    /// Plant time of the Sync it answered.
+    pub time: SimTime,
+    /// The set-points.
+    pub command: ValveCommand,
+    /// The board's phase from its last status frame.
+    pub phase: Phase,
+}
+
+/// Topics `bench run` adds to the `bench sim` ones.
+pub mod topics {
+    /// Every CAN frame the bench saw.
+    pub const CAN_FRAMES: &str = "/can/frames";
+    /// Valve commands seen on the bus.
+    pub const COMMAND: &str = "/hil/command";
+    /// The plant's device events (fail-safe).
+    pub const DEVICE_EVENTS: &str = "/plant/device";
+    /// The run's timing figures and counts, once at the end.
+    pub const TIMING: &str = "/hil/timing";
+}
+
+/// The end-of-run record on [`topics::TIMING`].
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct TimingRecord {
+    /// Timing mode.
+    pub mode: Mode,
+    /// The plant's wall-clock figures.
+    pub timing: Timing,
+    /// The plant's counts.
+    pub device: DeviceStats,
+    /// The bus as the bench saw it.
+    pub bus: BusCounts,
+}
+
+fn phase_of(p: messages::Phase) -> Option<Phase> {
+    Some(match p {
+        messages::Phase::Inflate => Phase::Inflate,
+        messages::Phase::Ascend => Phase::Ascend,
+        messages::Phase::Hold => Phase::Hold,
+        messages::Phase::Schedule => Phase::Schedule,
+        messages::Phase::Other(_) => return None,
+    })
+}
+
+/// The bus member of the bench: the hub's in-process member, or an interface of its own.
+enum Monitor {
+    Local(LocalMember),
+    Bus(CanBus),
+}
+
+impl Monitor {
+    async fn recv(&self) -> Result<CanFrame, transport::TransportError> {
+        match self {
+            Monitor::Local(m) => m.recv().await,
+            Monitor::Bus(b) => b.recv().await,
+        }
+    }
+}
+
+/// Follows the bus: stamps what it sees with the Sync time, feeds the judge the board's
+/// commands and phase, and logs every frame.
+struct BusView {
+    time: SimTime,
+    pending: Vec<Reading>,
+    phase: Phase,
+    command: ValveCommand,
+    ctrl_ns: u64,
+    counts: BusCounts,
+    seq: [catalog::SeqTracker; 8],
+    frames_ch: logbook::Channel,
+    command_ch: logbook::Channel,
+}
+
+impl BusView {
+    fn on_frame(&mut self, f: &CanFrame, judge: &mut Judge, sink: &mut McapSink) {
+        self.counts.frames += 1;
+        let decoded = catalog::from_frame(f);
+        let text = match &decoded {
+            Ok(Decoded::Other(m)) => Some(format!("{m:?}")),
+            Ok(Decoded::Measurement { measurement, seq }) => {
+                Some(format!("{measurement:?} seq {seq}"))
+            }
+            Ok(Decoded::ValveCommand { command, seq }) => Some(format!("{command:?} seq {seq}")),
+            Err(_) => None,
+        };
+        let record = FrameRecord {
+            time: self.time,
+            id: f.id().raw(),
+            data: f.data().iter().map(|b| format!("{b:02x}")).collect(),
+            decoded: text,
+        };
+        match decoded {
+            Ok(Decoded::Measurement { measurement, seq }) => {
+                self.counts.sensor_frames += 1;
+                let idx = (measurement.sensor() as usize).min(7);
+                self.counts.sensor_seq_gaps += u64::from(self.seq[idx].observe(seq));
+                self.pending.push(Reading {
+                    sampled_at: SimTime::ZERO,
+                    value: measurement,
+                });
+            }
+            Ok(Decoded::Other(messages::Message::Sync(s))) => {
+                self.counts.syncs += 1;
+                self.time = SimTime::from_nanos((s.sim_time * 1e3).round() as u64 * 1_000_000);
+                for mut r in self.pending.drain(..) {
+                    r.sampled_at = self.time;
+                    sink.reading(self.time, &r);
+                }
+            }
+            Ok(Decoded::ValveCommand { command, .. }) => {
+                self.counts.commands += 1;
+                let changed = command != self.command;
+                self.command = command;
+                // The judge sees the command at the control rate, as `bench sim` shows it each
+                // tick (a lockstep board answers every Sync; its ticks fall on this grid).
+                if changed || self.time.as_nanos().is_multiple_of(self.ctrl_ns) {
+                    judge.control(&ControlOutput {
+                        time: self.time,
+                        command,
+                        phase: self.phase,
+                        law_flow: command.net(),
+                        estimate: Estimate::default(),
+                        depth_ref: f64::NAN,
+                        velocity_ref: f64::NAN,
+                        sigma: f64::NAN,
+                    });
+                }
+                if changed {
+                    sink.write(
+                        self.command_ch,
+                        self.time,
+                        &CommandRecord {
+                            time: self.time,
+                            command,
+                            phase: self.phase,
+                        },
+                    );
+                }
+            }
+            Ok(Decoded::Other(messages::Message::ControllerStatus(st))) => {
+                self.counts.statuses += 1;
+                if let Some(p) = phase_of(st.phase)
+                    && p != self.phase
+                {
+                    // The board's events reach the bench as phase changes on its status frame
+                    // (the MAVLink STATUSTEXT carries them too); the detector is not on the bus.
+                    let ev = match (self.phase, p) {
+                        (Phase::Inflate, Phase::Ascend | Phase::Hold) => {
+                            Some(ControllerEvent::BreakoutDetected {
+                                by: Detector::HeaveAcceleration,
+                                depth: f64::NAN,
+                            })
+                        }
+                        (_, Phase::Hold) => Some(ControllerEvent::HoldStarted { depth: f64::NAN }),
+                        _ => None,
+                    };
+                    sink.log_line(
+                        self.time,
+                        2,
+                        "board",
+                        format!("phase {:?} -> {p:?}", self.phase),
+                    );
+                    self.phase = p;
+                    if let Some(e) = ev {
+                        judge.controller_event(self.time, &e);
+                        if matches!(e, ControllerEvent::HoldStarted { .. }) {
+                            sink.controller_event(self.time, &e);
+                        }
+                    }
+                }
+            }
+            Ok(Decoded::Other(
+                messages::Message::PlantHeartbeat(_)
+                | messages::Message::ControllerHeartbeat(_)
+                | messages::Message::GatewayHeartbeat(_),
+            )) => self.counts.heartbeats += 1,
+            Ok(Decoded::Other(_)) => {}
+            Err(_) => self.counts.undecodable += 1,
+        }
+        sink.write(self.frames_ch, record.time, &record);
+    }
+}
+
+/// The sibling executable `name` next to this one (cargo puts every binary of a workspace in
+/// one folder).
+pub fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
+    let me = std::env::current_exe().context("locating the bench executable")?;
+    let dir = me.parent().context("the bench executable has no folder")?;
+    // Test and bench binaries live one level down, in deps/.
+    for d in [dir, dir.parent().unwrap_or(dir)] {
+        let p = d.join(name);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "{name} not found next to {}: build it (cargo build -p plant-sim --release)",
+        me.display()
+    )
+}
+
+/// Kernel vcan where there is one, else `None` (then the userspace hub serves).
+fn kernel_vcan() -> Option<String> {
+    transport::SocketCanBus::open("vcan0")
+        .ok()
+        .map(|_| "socketcan:vcan0".to_string())
+}
+
+fn spawn(exe: &Path, args: &[String], what: &str) -> anyhow::Result<Child> {
+    Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("starting {what} ({})", exe.display()))
+}
+
+/// Copies the bytes of one pty master to another (the NMEA line: the plant's end to the
+/// board's end), counting them.
+async fn pipe(from: Pty, to: Pty) -> u64 {
+    let (mut a, mut b) = (from, to);
+    let mut buf = [0u8; 4096];
+    let mut n_total = 0u64;
+    loop {
+        match a.read(&mut buf).await {
+            Ok(0) | Err(_) => return n_total,
+            Ok(n) => {
+                n_total += n as u64;
+                if tokio::io::AsyncWriteExt::write_all(&mut b, &buf[..n])
+                    .await
+                    .is_err()
+                {
+                    return n_total;
+                }
+            }
+        }
+    }
+}
+
+/// Reads (and counts) what the board sends on its telemetry line until the pty closes.
+async fn drain_pty(mut pty: Pty) -> u64 {
+    let mut buf = [0u8; 4096];
+    let mut n_total = 0u64;
+    loop {
+        match pty.read(&mut buf).await {
+            Ok(0) | Err(_) => return n_total,
+            Ok(n) => n_total += n as u64,
+        }
+    }
+}
+
+/// Runs one scenario. `sink` gets the truth, readings and events, as in `bench sim`.
+pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> {
+    let file = &setup.file;
+    // The bus.
+    let (hub, can_address) = match &setup.hardware {
+        Some(hw) => (None, hw.can.clone()),
+        None => match kernel_vcan() {
+            Some(a) => (None, a),
+            None => {
+                let hub = VirtualBus::start("127.0.0.1:0")
+                    .await
+                    .context("starting the virtual CAN bus")?;
+                let a = hub.address("can0");
+                (Some(hub), a)
+            }
+        },
+    };
+    let monitor = match &hub {
+        Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
+        None => Monitor::Bus(
+            CanBus::open(&can_address)
+                .await
+                .with_context(|| format!("opening {can_address}"))?,
+        ),
+    };
+    let truth_listener = TcpListener::bind("127.0.0.1:0")
+        .await
+        .context("listening for the truth link")?;
+    let truth_addr = truth_listener.local_addr()?.to_string();
+
+    // The board: virtual (a process of ours on ptys) or real.
+    let mut controller = None;
+    let mut mavlink_task = None;
+    let mut nmea_task = None;
+    if setup.hardware.is_none() {
+        let plant_nmea = Pty::open().context("making the NMEA pty (plant end)")?;
+        let board_nmea = Pty::open().context("making the NMEA pty (board end)")?;
+        let board_mav = Pty::open().context("making the MAVLink pty")?;
+        let mut args = vec![
+            "controller".to_string(),
+            "--scenario".into(),
+            setup.scenario_path.display().to_string(),
+            "--can".into(),
+            can_address.clone(),
+            "--nmea".into(),
+            format!("{}@38400", board_nmea.path().display()),
+            "--mavlink".into(),
+            format!("{}@57600", board_mav.path().display()),
+        ];
+        args.push(match setup.mode {
+            Mode::Lockstep => "--lockstep".into(),
+            Mode::Realtime => "--realtime".into(),
+        });
+        let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
+        controller = Some(child);
+        mavlink_task = Some(tokio::spawn(drain_pty(board_mav)));
+        // The plant's NMEA writer is not there yet: the board's line stays open and quiet.
+        nmea_task = Some(tokio::spawn(pipe(plant_nmea, board_nmea)));
+        // Every member joins before traffic starts (see transport::hub).
+        if let Some(h) = &hub {
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+            while h.stats().members < 2 {
+                if tokio::time::Instant::now() > deadline {
+                    bail!("the virtual controller board did not join the bus within 20 s");
+                }
+                if let Some(c) = controller.as_mut()
+                    && let Some(st) = c.try_wait()?
+                {
+                    bail!("the virtual controller board exited at start ({st})");
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+        }
+    }
+    let mut plant_args = vec![
+        "--scenario".to_string(),
+        setup.scenario_path.display().to_string(),
+        "--can".into(),
+        can_address.clone(),
+        "--seed".into(),
+        file.scenario.seed.to_string(),
+        "--truth".into(),
+        truth_addr,
+        "--truth-rate".into(),
+        setup.truth_rate.to_string(),
+        "--answer-timeout-ms".into(),
+        setup.answer_timeout_ms.to_string(),
+    ];
+    plant_args.push(match setup.mode {
+        Mode::Lockstep => "--lockstep".into(),
+        Mode::Realtime => "--realtime".into(),
+    });
+    let mut plant = spawn(&setup.plant_exe, &plant_args, "plant-sim")?;
+    let (mut truth_stream, _) = tokio::select! {
+        a = truth_listener.accept() => a.context("accepting the truth link")?,
+        st = plant.wait() => bail!("plant-sim exited before connecting its truth link ({})", st?),
+        () = tokio::time::sleep(Duration::from_secs(30)) => bail!("plant-sim did not connect its truth link within 30 s"),
+    };
+
+    let mut judge = Judge::new(file);
+    let mut view = BusView {
+        time: SimTime::ZERO,
+        pending: Vec::new(),
+        phase: Phase::Inflate,
+        command: ValveCommand::CLOSED,
+        ctrl_ns: ((1e9 / file.controller.rate).round() as u64).max(1),
+        counts: BusCounts::default(),
+        seq: [catalog::SeqTracker::new(); 8],
+        frames_ch: sink.channel::<FrameRecord>(topics::CAN_FRAMES, "salvage.CanFrame")?,
+        command_ch: sink.channel::<CommandRecord>(topics::COMMAND, "salvage.HilCommand")?,
+    };
+    let device_ch = sink.channel::<DeviceEvent>(topics::DEVICE_EVENTS, "salvage.DeviceEvent")?;
+    let mut decoder = Decoder::new();
+    let mut buf = vec![0u8; 256 * 1024];
+    let mut truth = Vec::new();
+    let mut device_events = Vec::new();
+    let mut steps = 0u64;
+    let mut end = None;
+    let mut link_open = true;
+    let mut bus_open = true;
+    while link_open {
+        tokio::select! {
+            n = truth_stream.read(&mut buf) => {
+                let n = n.context("reading the truth link")?;
+                if n == 0 {
+                    link_open = false;
+                }
+                decoder.push(&buf[..n]);
+                while let Some(rec) = decoder.next_record()? {
+                    match rec {
+                        Record::Step(t, x) => {
+                            steps += 1;
+                            judge.step(t, &x);
+                        }
+                        Record::Report(r) => match *r {
+                            Report::Hello { .. } => {}
+                            Report::Truth(t) => {
+                                truth.push(t);
+                                sink.truth(&t);
+                            }
+                            Report::Event(e) => {
+                                judge.plant_event(&e);
+                                sink.plant_event(&e);
+                            }
+                            Report::Device(e) => {
+                                sink.write(device_ch, e.time, &e);
+                                let msg = match e.kind {
+                                    DeviceEventKind::FailSafeEngaged { .. } => "fail-safe: no valve command for 500 ms, both valves closed",
+                                    DeviceEventKind::FailSafeCleared => "fail-safe cleared: valve commands again",
+                                };
+                                sink.log_line(e.time, 4, "plant", msg.into());
+                                device_events.push(e);
+                            }
+                            Report::End { stats, timing, truth: last } => {
+                                end = Some((stats, timing, last));
+                            }
+                        },
+                    }
+                }
+            }
+            f = monitor.recv(), if bus_open => match f {
+                Ok(f) => view.on_frame(&f, &mut judge, sink),
+                Err(_) => bus_open = false,
+            },
+        }
+    }
+    // The frames still queued for the bench (the last commands and the plant's stop).
+    while let Ok(Ok(f)) = tokio::time::timeout(Duration::from_millis(50), monitor.recv()).await {
+        view.on_frame(&f, &mut judge, sink);
+    }
+    let plant_status = plant.wait().await?;
+    let Some((device, timing, last)) = end else {
+        bail!("plant-sim ended without its final record ({plant_status})");
+    };
+    if !plant_status.success() {
+        bail!("plant-sim failed ({plant_status})");
+    }
+    if let Some(mut c) = controller {
+        // The board stops on the plant's Stopping heartbeat; give it a moment, then end it.
+        match tokio::time::timeout(Duration::from_secs(5), c.wait()).await {
+            Ok(st) => {
+                let st = st?;
+                if !st.success() {
+                    eprintln!("warning: the virtual controller board exited with {st}");
+                }
+            }
+            Err(_) => {
+                eprintln!("warning: the virtual controller board did not stop; ending it");
+                c.kill().await.ok();
+            }
+        }
+    }
+    if let Monitor::Local(m) = &monitor {
+        view.counts.dropped_for_bench = m.dropped();
+    }
+    if let Some(h) = &hub {
+        view.counts.dropped_total = h.stats().dropped;
+    }
+    drop(monitor);
+    drop(hub);
+    if let Some(t) = nmea_task {
+        t.abort();
+    }
+    let mavlink_bytes = match mavlink_task {
+        Some(t) => {
+            t.abort();
+            t.await.unwrap_or(0)
+        }
+        None => 0,
+    };
+    let mut summary = judge.finish(&last);
+    // The detector is not on the bus: the breakout time is the board's phase change.
+    summary.detected_by = None;
+    truth.push(last);
+    sink.truth(&last);
+    let rec = TimingRecord {
+        mode: setup.mode,
+        timing,
+        device,
+        bus: view.counts,
+    };
+    let ch = sink.channel::<TimingRecord>(topics::TIMING, "salvage.HilTiming")?;
+    sink.write(ch, last.time, &rec);
+    Ok(Outcome {
+        summary,
+        truth,
+        timing,
+        device,
+        bus: view.counts,
+        device_events,
+        steps,
+        mavlink_bytes,
+    })
+}
+
+/// The timing figures as lines for the terminal.
+pub fn timing_text(o: &Outcome) -> String {
+    let t = &o.timing;
+    let ms = |ns: u64| ns as f64 * 1e-6;
+    let mut s = format!(
+        "{:.1} s simulated in {:.2} s wall: {:.1} x real time, {} steps judged\n",
+        o.summary.duration, t.wall_seconds, t.speed, o.steps
+    );
+    s += &format!(
+        "step execution p50/p99/max: {:.4}/{:.4}/{:.4} ms\n",
+        ms(t.step_exec.p50),
+        ms(t.step_exec.p99),
+        ms(t.step_exec.max)
+    );
+    if t.realtime {
+        s += &format!(
+            "sensor frame send jitter p50/p99/max: {:.4}/{:.4}/{:.4} ms, overruns {}\n",
+            ms(t.send_jitter.p50),
+            ms(t.send_jitter.p99),
+            ms(t.send_jitter.max),
+            t.overruns
+        );
+    } else {
+        s += &format!(
+            "lockstep round trip p50/p99/max: {:.4}/{:.4}/{:.4} ms, answer timeouts {}\n",
+            ms(t.round_trip.p50),
+            ms(t.round_trip.p99),
+            ms(t.round_trip.max),
+            t.answer_timeouts
+        );
+    }
+    s += &format!(
+        "bus: {} frames seen ({} sensor, {} sync, {} command, {} status), {} undecodable, {} dropped for the bench, {} dropped in all; fail-safe engaged {} times",
+        o.bus.frames,
+        o.bus.sensor_frames,
+        o.bus.syncs,
+        o.bus.commands,
+        o.bus.statuses,
+        o.bus.undecodable,
+        o.bus.dropped_for_bench,
+        o.bus.dropped_total,
+        o.device.failsafe_engaged
+    );
+    s
+}

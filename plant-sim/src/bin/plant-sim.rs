@@ -1,0 +1,295 @@
+//! `plant-sim`: the pontoon's sensor nodes on a CAN bus, driven by the plant of MODEL.md.
+//!
+//! Sends every delivered reading as its DBC frame, a heartbeat at 1 Hz and a `Sync` after each
+//! step; takes `ValveCommand`s from the bus; shuts both valves when commands stop for 500 ms
+//! (plant_sim::device). Ground truth, events and the timing figures go to the bench over the
+//! truth link (`--truth HOST:PORT`, plant_sim::device::link), or only the final figures to
+//! stdout as JSON without it.
+//!
+//! Modes: `--lockstep` (default) waits after each Sync for the command that echoes its Seq,
+//! with a wall-clock timeout per step (counted); `--realtime` steps at 1 kHz against absolute
+//! wall-clock deadlines and measures execution time, overruns and send jitter.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use plant_sim::ScenarioFile;
+use plant_sim::device::link::{self, Percentiles, Report, Timing};
+use plant_sim::device::{Device, DeviceEvent, DeviceEventKind};
+use protocols::can::CanFrame;
+use protocols::time::SimTime;
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpStream;
+use transport::{CanBus, CanInterface};
+
+#[derive(Parser)]
+#[command(
+    name = "plant-sim",
+    version,
+    about = "The pontoon's sensors on a CAN bus, stepped in lockstep with the controller board or in real time"
+)]
+struct Cli {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// CAN bus address: socketcand:HOST:PORT/BUS, slcan:PATH@BAUD or socketcan:IF.
+    #[arg(long)]
+    can: String,
+    /// Serial line for the NMEA 0183 backup sensors (PATH[@BAUD], 38400 by default): not yet
+    /// implemented, refused.
+    #[arg(long)]
+    nmea: Option<String>,
+    /// Wait for the board's command after every step (the default).
+    #[arg(long, conflicts_with = "realtime")]
+    lockstep: bool,
+    /// Step at 1 kHz on the wall clock.
+    #[arg(long)]
+    realtime: bool,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// The bench's truth-link listener, HOST:PORT (loopback).
+    #[arg(long)]
+    truth: Option<String>,
+    /// Ground-truth record rate on the truth link, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    truth_rate: f64,
+    /// Lockstep: wall-clock time to wait for a step's command before going on, ms.
+    #[arg(long, default_value_t = 1000)]
+    answer_timeout_ms: u64,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    rt.block_on(run(cli))
+}
+
+/// Where the truth records go.
+struct TruthOut {
+    stream: Option<TcpStream>,
+    buf: Vec<u8>,
+}
+
+impl TruthOut {
+    async fn flush_if(&mut self, limit: usize) -> anyhow::Result<()> {
+        if self.buf.len() >= limit {
+            if let Some(s) = self.stream.as_mut() {
+                s.write_all(&self.buf)
+                    .await
+                    .context("writing the truth link")?;
+            }
+            self.buf.clear();
+        }
+        Ok(())
+    }
+    fn enabled(&self) -> bool {
+        self.stream.is_some()
+    }
+}
+
+fn log_device_event(e: &DeviceEvent) {
+    match e.kind {
+        DeviceEventKind::FailSafeEngaged { last_command } => eprintln!(
+            "plant-sim: {}: FAIL-SAFE: no valve command since {}; both valves closed",
+            e.time,
+            last_command.map_or("the start".to_string(), |t| t.to_string())
+        ),
+        DeviceEventKind::FailSafeCleared => {
+            eprintln!("plant-sim: {}: fail-safe cleared: commands again", e.time)
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    if cli.nmea.is_some() {
+        bail!("--nmea: the serial backup sensors are not implemented yet");
+    }
+    if !(cli.truth_rate.is_finite() && cli.truth_rate > 0.0 && cli.truth_rate <= 1000.0) {
+        bail!("--truth-rate must be between 0 and 1000 Hz");
+    }
+    let mut file = ScenarioFile::load(&cli.scenario)?;
+    if let Some(seed) = cli.seed {
+        file.scenario.seed = seed;
+    }
+    let realtime = cli.realtime;
+    let bus = CanBus::open(&cli.can)
+        .await
+        .with_context(|| format!("opening the CAN bus {}", cli.can))?;
+    let stream = match &cli.truth {
+        Some(addr) => {
+            let s = TcpStream::connect(addr)
+                .await
+                .with_context(|| format!("connecting the truth link to {addr}"))?;
+            s.set_nodelay(true).ok();
+            Some(s)
+        }
+        None => None,
+    };
+    let mut out = TruthOut {
+        stream,
+        buf: Vec::with_capacity(128 * 1024),
+    };
+    let mut device = Device::new(&file);
+    if out.enabled() {
+        link::put_report(
+            &mut out.buf,
+            &Report::Hello {
+                scenario: file.scenario.name.clone(),
+                seed: file.scenario.seed,
+                realtime,
+            },
+        );
+        link::put_report(&mut out.buf, &Report::Truth(device.truth()));
+    }
+    let step_ns = device.plant().step_nanos();
+    let truth_ns = ((1e9 / cli.truth_rate).round() as u64).max(step_ns);
+    let mut next_truth = SimTime::ZERO.plus_nanos(truth_ns);
+    let answer_timeout = Duration::from_millis(cli.answer_timeout_ms.max(1));
+
+    let steps_total = (file.scenario.duration * 1e9 / step_ns as f64).ceil() as usize;
+    let mut exec = Vec::with_capacity(steps_total);
+    let mut jitter = Vec::with_capacity(if realtime { steps_total } else { 0 });
+    let mut round_trip = Vec::with_capacity(if realtime { 0 } else { steps_total });
+    let mut overruns = 0u64;
+    let mut timeouts = 0u64;
+    let mut dev_events = Vec::new();
+    let mut frames: Vec<CanFrame> = Vec::with_capacity(16);
+
+    let started = Instant::now();
+    let (first, mut seq) = device.start();
+    frames.extend_from_slice(first);
+    bus.send_batch(&frames).await.context("sending on the CAN bus")?;
+    let mut sent_at = Instant::now();
+    if !realtime {
+        if !await_answer(&bus, &mut device, answer_timeout).await? {
+            timeouts += 1;
+        }
+        round_trip.push(sent_at.elapsed().as_nanos() as u64);
+    }
+    let mut k: u64 = 0;
+    while !device.finished() {
+        k += 1;
+        if realtime {
+            let deadline = started + Duration::from_nanos(k * step_ns);
+            // Sleep to the deadline (absolute, so errors do not accumulate) and take the
+            // frames that came meanwhile.
+            let now = Instant::now();
+            if deadline > now {
+                std::thread::sleep(deadline - now);
+            }
+            // Lets the runtime's I/O driver see what arrived while this thread slept.
+            tokio::task::yield_now().await;
+            drain(&bus, &mut device).await?;
+        }
+        let t0 = Instant::now();
+        let s = device.step();
+        let now = s.time;
+        frames.clear();
+        frames.extend_from_slice(s.frames);
+        seq = s.sync_seq;
+        if out.enabled() {
+            link::put_step(&mut out.buf, now, s.state);
+            for e in s.events {
+                link::put_report(&mut out.buf, &Report::Event(*e));
+            }
+        }
+        exec.push(t0.elapsed().as_nanos() as u64);
+        bus.send_batch(&frames).await.context("sending on the CAN bus")?;
+        sent_at = Instant::now();
+        if realtime {
+            let ideal = started + Duration::from_nanos(k * step_ns);
+            jitter.push(sent_at.saturating_duration_since(ideal).as_nanos() as u64);
+            if sent_at > ideal + Duration::from_nanos(step_ns) {
+                overruns += 1;
+            }
+        } else {
+            if !await_answer(&bus, &mut device, answer_timeout).await? {
+                timeouts += 1;
+            }
+            round_trip.push(sent_at.elapsed().as_nanos() as u64);
+        }
+        device.drain_events(&mut dev_events);
+        for e in dev_events.drain(..) {
+            log_device_event(&e);
+            if out.enabled() {
+                link::put_report(&mut out.buf, &Report::Device(e));
+            }
+        }
+        if out.enabled() {
+            if now >= next_truth {
+                link::put_report(&mut out.buf, &Report::Truth(device.truth()));
+                next_truth = next_truth.plus_nanos(truth_ns);
+            }
+            out.flush_if(64 * 1024).await?;
+        }
+    }
+    let _ = seq;
+    let wall = started.elapsed().as_secs_f64();
+    let stop = device.stop_frame();
+    bus.send(&stop).await.context("sending on the CAN bus")?;
+    let timing = Timing {
+        realtime,
+        wall_seconds: wall,
+        speed: device.time().as_secs_f64() / wall.max(1e-9),
+        step_exec: Percentiles::of(&mut exec),
+        send_jitter: Percentiles::of(&mut jitter),
+        overruns,
+        round_trip: Percentiles::of(&mut round_trip),
+        answer_timeouts: timeouts,
+    };
+    let end = Report::End {
+        stats: device.stats(),
+        timing,
+        truth: device.truth(),
+    };
+    if out.enabled() {
+        link::put_report(&mut out.buf, &end);
+        out.flush_if(0).await?;
+        if let Some(s) = out.stream.as_mut() {
+            s.shutdown().await.ok();
+        }
+    }
+    println!("{}", serde_json::to_string(&end)?);
+    Ok(())
+}
+
+/// Lockstep: reads frames until the command answering the last Sync. `false` when the
+/// wall-clock timeout passed first.
+async fn await_answer(
+    bus: &CanBus,
+    device: &mut Device,
+    timeout: Duration,
+) -> anyhow::Result<bool> {
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        match tokio::time::timeout_at(deadline, bus.recv()).await {
+            Ok(Ok(f)) => {
+                if device.on_frame(&f) {
+                    return Ok(true);
+                }
+            }
+            Ok(Err(e)) => return Err(e).context("receiving from the CAN bus"),
+            Err(_) => return Ok(false),
+        }
+    }
+}
+
+/// Real time: takes every frame already received, without waiting.
+async fn drain(bus: &CanBus, device: &mut Device) -> anyhow::Result<()> {
+    loop {
+        tokio::select! {
+            biased;
+            r = bus.recv() => {
+                let f = r.context("receiving from the CAN bus")?;
+                device.on_frame(&f);
+            }
+            () = std::future::ready(()) => return Ok(()),
+        }
+    }
+}
