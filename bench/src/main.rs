@@ -71,6 +71,10 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    // -- bench controller (the virtual controller board) --
+    /// The virtual controller board: the scenario's controller in its own process, sensors in
+    /// and valve commands out over CAN, backup sensors over NMEA, MAVLink to the surface.
+    Controller(bench::board::driver::ControllerArgs),
     // -- bench run (hardware in the loop) --
     /// One hardware-in-the-loop run: the plant (`plant-sim`) and the controller board as separate
     /// processes over CAN and serial; judged as `bench sim` judges, one MCAP log plus the report.
@@ -137,6 +141,7 @@ fn main() -> ExitCode {
             truth_rate,
         } => sim_cmd(&scenarios, out, seed, truth_rate),
         Command::Report { logs, out } => report_cmd(&logs, out),
+        Command::Controller(args) => bench::board::driver::main(args).map_err(BadInput),
         Command::Run(args) => run_cmd(args),
     };
     match result {

@@ -206,8 +206,11 @@ impl Device {
         for r in out.readings {
             let idx = (r.value.sensor() as usize).min(7);
             let seq = self.sensor_seq[idx];
+            // A measurement with no CAN frame (none of the CAN sensors makes one) is not sent.
+            let Some(enc) = catalog::reading_to_frame(r, seq) else {
+                continue;
+            };
             self.sensor_seq[idx] = seq.wrapping_add(1) & 0x0F;
-            let enc = catalog::reading_to_frame(r, seq);
             self.stats.saturated += u64::from(enc.saturated_count());
             self.stats.sensor_frames += 1;
             self.frames.push(enc.frame);
