@@ -1,0 +1,230 @@
+//! Hardware in the loop with the virtual board: `bench run` starts `plant-sim` and
+//! `bench controller` as processes on a virtual CAN bus and ptys, in lockstep. Checked here:
+//! the same scenario and seed give the trajectory of `bench sim` (depth within 1 cm
+//! throughout), and the run's log carries the bus, the truth and the timing.
+//!
+//! The binaries are taken from the target folder this test runs from, built first if missing
+//! (`cargo build -p bench -p plant-sim` in the same profile).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use bench::sim::{RunOptions, Sink, run};
+use logbook::LogFile;
+use plant_sim::{ScenarioFile, Truth};
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_owned()
+}
+
+/// The folder with the workspace's binaries (target/<profile>), with `bench` and `plant-sim`
+/// built in it.
+fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().unwrap();
+        // target/<profile>/deps/hil-HASH
+        let dir = exe.parent().unwrap().parent().unwrap().to_owned();
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        let mut c = Command::new(env!("CARGO"));
+        c.current_dir(workspace())
+            .args(["build", "-p", "bench", "-p", "plant-sim", "--bins"]);
+        if release {
+            c.arg("--release");
+        }
+        if let Some(target) = dir.parent() {
+            c.env("CARGO_TARGET_DIR", target);
+        }
+        let st = c.status().unwrap();
+        assert!(st.success(), "building bench and plant-sim failed");
+        assert!(dir.join("bench").is_file() && dir.join("plant-sim").is_file());
+        dir
+    })
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hil-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[derive(Default)]
+struct Truths(Vec<Truth>);
+impl Sink for Truths {
+    fn truth(&mut self, t: &Truth) {
+        self.0.push(*t);
+    }
+}
+
+/// `bench sim`'s loop (bench::sim::run) with the two things the bus changes made optional:
+/// readings stamped with their delivery time instead of their sampling time (the board stamps
+/// them with the Sync's time), and values passed through their CAN frame (the DBC's
+/// resolution), for the readings and for the valve commands. Truth at 20 Hz on the grid `bench sim` uses.
+fn in_process(
+    file: &ScenarioFile,
+    stamp_delivered: bool,
+    readings_via_can: bool,
+    commands_via_can: bool,
+) -> Vec<Truth> {
+    use plant_sim::{Plant, PlantInputs};
+    use protocols::catalog;
+    use protocols::time::SimTime;
+    let mut plant = Plant::new(file);
+    let mut ctrl = bench::sim::make_controller(file);
+    let step_ns = plant.step_nanos();
+    let end = SimTime::from_secs_f64(file.scenario.duration);
+    let ctrl_ns = ((1e9 / file.controller.rate).round() as u64).max(step_ns);
+    let truth_ns = 50_000_000u64;
+    let mut next_ctrl = SimTime::ZERO.plus_nanos(ctrl_ns);
+    let mut next_truth = SimTime::ZERO.plus_nanos(truth_ns);
+    let mut inputs = PlantInputs::default();
+    let mut out = vec![plant.truth()];
+    inputs.valve = ctrl.tick(SimTime::ZERO).command;
+    if commands_via_can {
+        let f = catalog::command_to_frame(&inputs.valve, 0).frame;
+        if let Ok(catalog::Decoded::ValveCommand { command, .. }) = catalog::from_frame(&f) {
+            inputs.valve = command;
+        }
+    }
+    while plant.time() < end {
+        let o = plant.step(&inputs);
+        let now = o.time;
+        for r in o.readings {
+            let mut r = *r;
+            if readings_via_can {
+                let f = catalog::reading_to_frame(&r, 0).unwrap().frame;
+                r = catalog::from_frame(&f).unwrap().into_reading(r.sampled_at).unwrap();
+            }
+            if stamp_delivered {
+                r.sampled_at = now;
+            }
+            ctrl.on_reading(&r);
+        }
+        let periodic = now >= next_ctrl;
+        if periodic || ctrl.wants_tick() {
+            inputs.valve = ctrl.tick(now).command;
+            if commands_via_can {
+                let f = catalog::command_to_frame(&inputs.valve, 0).frame;
+                if let Ok(catalog::Decoded::ValveCommand { command, .. }) = catalog::from_frame(&f) {
+                    inputs.valve = command;
+                }
+            }
+            if periodic {
+                next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
+            }
+        }
+        if now >= next_truth {
+            out.push(plant.truth());
+            next_truth = next_truth.plus_nanos(truth_ns);
+        }
+    }
+    out
+}
+
+/// Largest depth difference and when.
+fn worst_depth(a: &[Truth], b: &[Truth]) -> (f64, f64) {
+    let mut worst = (0.0f64, 0.0f64);
+    for (a, b) in a.iter().zip(b) {
+        assert_eq!(a.time, b.time);
+        let d = (a.depth - b.depth).abs();
+        if d > worst.0 {
+            worst = (d, a.time.as_secs_f64());
+        }
+    }
+    worst
+}
+
+const SHORT: &str = "tests/fixtures/hil/short-30.toml";
+
+fn bench_run(scenario: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(bin_dir().join("bench"))
+        .current_dir(workspace())
+        .arg("run")
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn lockstep_run_follows_the_in_process_trajectory() {
+    let path = workspace().join(SHORT);
+    let file = ScenarioFile::load(&path).unwrap();
+    let mut reference = Truths::default();
+    let sim_summary = run(&file, &RunOptions::default(), &mut reference, |_| {});
+
+    let out = temp("lockstep");
+    let res = bench_run(SHORT, &out, &["--lockstep"]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    // The short scenario ends mid-ascent: both judges fail it on the hold, the same way.
+    assert!(!sim_summary.pass);
+    assert_eq!(res.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(stdout.contains("x real time"), "{stdout}");
+
+    let log = LogFile::open(&out.join("hil-short-30.mcap")).unwrap();
+    let hil: Vec<Truth> = log
+        .decode::<Truth>("/plant/truth")
+        .unwrap()
+        .into_iter()
+        .map(|(_, t)| t)
+        .collect();
+    // The same 20 Hz grid, plus the final state the run appends.
+    assert!(hil.len() >= reference.0.len(), "{} < {}", hil.len(), reference.0.len());
+    let worst = worst_depth(&reference.0, &hil);
+    // Where the difference comes from: the in-process loop with the bus's changes. The DBC's
+    // resolution explains all of it: with readings and commands passed through their frames
+    // the in-process loop is the HIL run to round-off (1e-15 m). Either alone leaves a
+    // difference of the same 0.4 mm (any perturbation of that size grows to it over the
+    // ascent), and the readings' time stamp (sampling or delivery) changes nothing measurable.
+    for (delivered, readings, commands) in [
+        (false, false, false),
+        (true, false, false),
+        (false, true, false),
+        (false, false, true),
+        (true, true, true),
+    ] {
+        let w = worst_depth(&in_process(&file, delivered, readings, commands), &hil);
+        eprintln!(
+            "in process, stamped at {}, readings {}, commands {}: largest depth difference to HIL {:.3e} m at {:.2} s",
+            if delivered { "delivery" } else { "sampling" },
+            if readings { "through CAN" } else { "exact" },
+            if commands { "through CAN" } else { "exact" },
+            w.0,
+            w.1
+        );
+    }
+    let through_can = worst_depth(&in_process(&file, true, true, true), &hil);
+    assert!(through_can.0 < 1e-9, "{through_can:?}");
+    eprintln!("largest depth difference: {:.3e} m at {:.2} s", worst.0, worst.1);
+    assert!(
+        worst.0 < 0.01,
+        "depth differs by {:.4} m at {:.2} s",
+        worst.0,
+        worst.1
+    );
+    // Breakout at the same instant in both (the plant's own event).
+    let meta = log.metadata().unwrap();
+    let summary: bench::judge::Summary =
+        serde_json::from_str(&meta["summary"]["json"]).unwrap();
+    assert_eq!(summary.breakout_time, sim_summary.breakout_time);
+    assert!(
+        (summary.max_ascent_speed - sim_summary.max_ascent_speed).abs() < 0.01,
+        "{} vs {}",
+        summary.max_ascent_speed,
+        sim_summary.max_ascent_speed
+    );
+
+    // The bus is in the log: the Syncs and commands of every step, the sensor frames.
+    let msgs = log.messages().unwrap();
+    let count = |topic: &str| msgs.iter().filter(|m| m.topic == topic).count();
+    assert!(count("/can/frames") > 400_000, "{}", count("/can/frames"));
+    assert!(count("/sensors/hull_pressure") > 3_000);
+    assert_eq!(count("/hil/timing"), 1);
+}
