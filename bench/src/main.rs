@@ -375,8 +375,9 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
     let name = setup.file.scenario.name.clone();
     let log_path = dir.join(format!("{}.mcap", file_stem(&name)));
     let mut mcap = McapSink::create(&log_path, &setup.file)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread: the hub's sessions, the bench's bus member and the truth link hand frames to
+    // each other without waking other threads (a futex per frame cost more than the work).
+    let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;
