@@ -4,7 +4,9 @@
 //! - [`config`]: scenario files (TOML), defaults and validation.
 //! - [`model`]: the equations as pure functions and one RK4 step.
 //! - [`plant`]: the plant as a state machine with explicit discrete events.
-//! - [`sensors`]: seeded, quantised, delayed sensor readings.
+//! - [`sensors`]: seeded, quantised, delayed sensor readings, the CAN sensors and the serial
+//!   backups, with the sensor faults applied.
+//! - [`faults`]: the fault schedule of a scenario (`[[faults]]`): types, validation, queries.
 //! - [`device`]: the plant as the vessel's CAN devices (frames out, valve commands in, the
 //!   fail-safe), sans-IO, for the `plant-sim` binary.
 //!
@@ -12,10 +14,13 @@
 
 pub mod config;
 pub mod device;
+pub mod faults;
 pub mod model;
 pub mod plant;
 pub mod sensors;
 
 pub use config::{ConfigError, ScenarioFile};
+pub use faults::{FaultSchedule, FaultSpec};
 pub use model::Model;
 pub use plant::{Event, EventKind, Plant, PlantInputs, StepOutput, Truth};
+pub use sensors::SensorDevice;
