@@ -96,6 +96,10 @@ pub fn run<S: Sink + ?Sized>(
             ctrl.on_reading(r);
             sink.reading(now, r);
         }
+        // The serial backups after the CAN sensors, as the board feeds them.
+        for r in out.backup_readings {
+            ctrl.on_backup_reading(r);
+        }
         for e in out.events {
             judge.plant_event(e);
             sink.plant_event(e);

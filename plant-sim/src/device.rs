@@ -21,6 +21,10 @@ use protocols::valve::ValveCommand;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use crate::faults::{Link, LinkFault, LinkFaultWindow, fault_rng};
 use crate::model::StateVector;
 use crate::plant::{Event, Plant, PlantInputs};
 use crate::{ScenarioFile, Truth};
@@ -74,6 +78,23 @@ pub struct DeviceStats {
     pub failsafe_engaged: u64,
     /// Steps run with the valves forced shut.
     pub failsafe_steps: u64,
+    /// Frames the plant's CAN driver did not send (a `frame_loss` or `bus_off` fault).
+    pub can_lost_out: u64,
+    /// Frames the plant's CAN driver dropped on receipt (a `frame_loss` or `bus_off` fault).
+    pub can_lost_in: u64,
+    /// Error-frame faults' error frames: counted, not put on the bus (socketcand raw mode
+    /// cannot carry them).
+    pub error_frames: u64,
+    /// NMEA sentences the backup devices produced.
+    pub nmea_sentences: u64,
+    /// Of those, sentences that went out with no byte lost or corrupted.
+    pub nmea_intact: u64,
+    /// NMEA bytes written.
+    pub nmea_bytes: u64,
+    /// NMEA bytes a `byte_loss` fault removed.
+    pub nmea_bytes_lost: u64,
+    /// NMEA bytes a `corruption` fault changed.
+    pub nmea_bytes_corrupted: u64,
 }
 
 /// What one [`Device::step`] produced.
@@ -89,6 +110,99 @@ pub struct DeviceStep<'a> {
     pub frames: &'a [CanFrame],
     /// The Sync's Seq the answer must carry.
     pub sync_seq: u8,
+    /// Whether an answer can come: `false` when a link fault kept the Sync off the bus.
+    pub expect_answer: bool,
+    /// Bytes for the serial backup line (NMEA 0183 `XDR` sentences), link faults applied.
+    pub nmea: &'a [u8],
+}
+
+/// A link fault window with its own random stream.
+struct LinkFaultState {
+    window: LinkFaultWindow,
+    rng: ChaCha8Rng,
+}
+
+/// The link faults of one link, applied by the plant's drivers.
+struct LinkFaults(Vec<LinkFaultState>);
+
+impl LinkFaults {
+    fn new(file: &ScenarioFile, link: Link) -> LinkFaults {
+        let windows = file
+            .fault_schedule()
+            .map(|s| s.link_faults(link))
+            .unwrap_or_default();
+        LinkFaults(
+            windows
+                .into_iter()
+                .map(|w| LinkFaultState {
+                    rng: fault_rng(file.scenario.seed, w.index),
+                    window: w,
+                })
+                .collect(),
+        )
+    }
+
+    /// Whether a CAN frame with `id` is lost at `t` (bus-off, or frame loss drawn).
+    fn can_lost(&mut self, t: SimTime, id: u32) -> bool {
+        let mut lost = false;
+        for f in &mut self.0 {
+            if !f.window.window.contains(t) {
+                continue;
+            }
+            match &f.window.fault {
+                LinkFault::BusOff => lost = true,
+                LinkFault::FrameLoss { probability, ids } => {
+                    if (ids.is_empty() || ids.contains(&id)) && f.rng.random::<f64>() < *probability
+                    {
+                        lost = true;
+                    }
+                }
+                _ => {}
+            }
+        }
+        lost
+    }
+
+    /// Error frames due in a step of `h` seconds at `t`.
+    fn error_frames(&mut self, t: SimTime, h: f64) -> u64 {
+        let mut n = 0;
+        for f in &mut self.0 {
+            if let LinkFault::ErrorFrames { rate } = f.window.fault
+                && f.window.window.contains(t)
+                && f.rng.random::<f64>() < rate * h
+            {
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Serial faults on one byte at `t`: `None` lost, else the byte (maybe corrupted) and
+    /// whether it was.
+    fn serial_byte(&mut self, t: SimTime, b: u8) -> Option<(u8, bool)> {
+        let mut out = (b, false);
+        for f in &mut self.0 {
+            if !f.window.window.contains(t) {
+                continue;
+            }
+            match f.window.fault {
+                LinkFault::ByteLoss { probability } if f.rng.random::<f64>() < probability => {
+                    return None;
+                }
+                LinkFault::Corruption { probability } if f.rng.random::<f64>() < probability => {
+                    // Flip one to eight bits: never the same byte again.
+                    let mask: u8 = f.rng.random::<u8>().max(1);
+                    out = (out.0 ^ mask, true);
+                }
+                _ => {}
+            }
+        }
+        Some(out)
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
 }
 
 /// The plant and its CAN devices.
@@ -105,6 +219,10 @@ pub struct Device {
     heartbeat_seq: u8,
     next_heartbeat: SimTime,
     frames: Vec<CanFrame>,
+    nmea: Vec<u8>,
+    sentence: Vec<u8>,
+    can_faults: LinkFaults,
+    nmea_faults: LinkFaults,
     device_events: Vec<DeviceEvent>,
     stats: DeviceStats,
 }
@@ -125,6 +243,10 @@ impl Device {
             heartbeat_seq: 0,
             next_heartbeat: SimTime::ZERO,
             frames: Vec::with_capacity(16),
+            nmea: Vec::with_capacity(256),
+            sentence: Vec::with_capacity(96),
+            can_faults: LinkFaults::new(file, Link::Can),
+            nmea_faults: LinkFaults::new(file, Link::Nmea),
             device_events: Vec::with_capacity(2),
             stats: DeviceStats::default(),
         }
@@ -201,6 +323,7 @@ impl Device {
         }
         self.inputs.valve = self.applied_command();
         self.stats.steps += 1;
+        let step_s = 1e-9 * self.plant.step_nanos() as f64;
         let out = self.plant.step(&self.inputs);
         let now = out.time;
         for r in out.readings {
@@ -215,6 +338,31 @@ impl Device {
             self.stats.sensor_frames += 1;
             self.frames.push(enc.frame);
         }
+        self.nmea.clear();
+        for r in out.backup_readings {
+            self.sentence.clear();
+            if backup_sentence(&r.value, &mut self.sentence) {
+                self.stats.nmea_sentences += 1;
+                let mut intact = true;
+                for &b in &self.sentence {
+                    match self.nmea_faults.serial_byte(now, b) {
+                        None => {
+                            self.stats.nmea_bytes_lost += 1;
+                            intact = false;
+                        }
+                        Some((c, corrupted)) => {
+                            if corrupted {
+                                self.stats.nmea_bytes_corrupted += 1;
+                                intact = false;
+                            }
+                            self.nmea.push(c);
+                        }
+                    }
+                }
+                self.stats.nmea_intact += u64::from(intact);
+            }
+        }
+        self.stats.nmea_bytes += self.nmea.len() as u64;
         let events = out.events;
         let state = out.state;
         if now >= self.next_heartbeat {
@@ -233,12 +381,29 @@ impl Device {
             now,
         );
         self.frames.push(f);
+        let mut expect_answer = true;
+        if !self.can_faults.is_empty() {
+            let before = self.frames.len();
+            let faults = &mut self.can_faults;
+            let sync_id = messages::Sync::ID.raw();
+            self.frames.retain(|f| {
+                let lost = faults.can_lost(now, f.id().raw());
+                if lost && f.id().raw() == sync_id {
+                    expect_answer = false;
+                }
+                !lost
+            });
+            self.stats.can_lost_out += (before - self.frames.len()) as u64;
+            self.stats.error_frames += self.can_faults.error_frames(now, step_s);
+        }
         DeviceStep {
             time: now,
             state,
             events,
             frames: &self.frames,
             sync_seq: self.sync_seq,
+            expect_answer,
+            nmea: &self.nmea,
         }
     }
 
@@ -272,8 +437,17 @@ impl Device {
     }
 
     /// A frame from the bus at plant time `self.time()`. Returns `true` when it is the
-    /// `ValveCommand` that answers the last Sync.
+    /// `ValveCommand` that answers the last Sync — also when a link fault dropped that answer
+    /// at the plant's receiver (the plant knows, and does not wait for it).
     pub fn on_frame(&mut self, frame: &CanFrame) -> bool {
+        let now = self.plant.time();
+        if !self.can_faults.is_empty() && self.can_faults.can_lost(now, frame.id().raw()) {
+            self.stats.can_lost_in += 1;
+            return matches!(
+                catalog::from_frame(frame),
+                Ok(Decoded::ValveCommand { seq, .. }) if seq == self.sync_seq
+            );
+        }
         match catalog::from_frame(frame) {
             Ok(Decoded::ValveCommand { command, seq }) => {
                 let now = self.plant.time();
@@ -306,6 +480,41 @@ impl Device {
     pub fn drain_events(&mut self, out: &mut Vec<DeviceEvent>) {
         out.append(&mut self.device_events);
     }
+}
+
+/// Talker of the backup devices' sentences (`YX`, transducer).
+pub const NMEA_TALKER: [u8; 2] = *b"YX";
+
+/// The `XDR` sentence of a backup reading: `$YXXDR,P,<Pa>,P,HULL*hh` for the hull pressure,
+/// `$YXXDR,A,<deg>,D,PITCH,A,<deg>,D,ROLL*hh` for the inclinometer. `false` for other
+/// measurements (or a value the sentence cannot carry).
+pub fn backup_sentence(m: &protocols::sensor::Measurement, out: &mut Vec<u8>) -> bool {
+    use protocols::nmea::{Measurement as Field, Talker, Transducer, Xdr};
+    use protocols::sensor::Measurement;
+    let Ok(talker) = Talker::new(NMEA_TALKER) else {
+        return false;
+    };
+    let field = |transducer, value: f64, name: &str| Field {
+        transducer,
+        value: Some(value),
+        name: name.to_string(),
+    };
+    let measurements = match *m {
+        Measurement::HullPressure { pressure } => {
+            vec![field(Transducer::PressurePascal, pressure, "HULL")]
+        }
+        Measurement::Inclination { pitch, roll } => vec![
+            field(Transducer::AngleDegrees, pitch.to_degrees(), "PITCH"),
+            field(Transducer::AngleDegrees, roll.to_degrees(), "ROLL"),
+        ],
+        _ => return false,
+    };
+    Xdr {
+        talker,
+        measurements,
+    }
+    .emit(out)
+    .is_ok()
 }
 
 fn heartbeat_frame(next: &mut SimTime, seq: &mut u8, failsafe: bool, now: SimTime) -> CanFrame {

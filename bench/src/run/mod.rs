@@ -117,8 +117,10 @@ pub struct Outcome {
     pub device_events: Vec<DeviceEvent>,
     /// Steps the truth link carried (the judge saw each).
     pub steps: u64,
-    /// Bytes the board sent on its MAVLink line (virtual mode).
+    /// Bytes the board sent on its MAVLink line.
     pub mavlink_bytes: u64,
+    /// The NMEA line as the board's end got it (virtual mode).
+    pub nmea: NmeaCounts,
 }
 
 /// One CAN frame as logged on `/can/frames`.
@@ -168,6 +170,8 @@ pub struct TimingRecord {
     pub device: DeviceStats,
     /// The bus as the bench saw it.
     pub bus: BusCounts,
+    /// The NMEA line at the board's end.
+    pub nmea: NmeaCounts,
 }
 
 fn phase_of(p: messages::Phase) -> Option<Phase> {
@@ -355,36 +359,62 @@ fn spawn(exe: &Path, args: &[String], what: &str) -> anyhow::Result<Child> {
         .with_context(|| format!("starting {what} ({})", exe.display()))
 }
 
+/// What crossed the NMEA line, as the board's end receives it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct NmeaCounts {
+    /// Bytes relayed.
+    pub bytes: u64,
+    /// Sentences that arrived whole with a good checksum.
+    pub sentences: u64,
+    /// Sentences dropped for a bad checksum.
+    pub bad_checksum: u64,
+    /// Sentences dropped as malformed or cut short.
+    pub malformed: u64,
+}
+
 /// Copies the bytes of one pty master to another (the NMEA line: the plant's end to the
-/// board's end), counting them.
-async fn pipe(from: Pty, to: Pty) -> u64 {
+/// board's end), decoding them on the way to count what arrives intact. Ends when `stop` is
+/// set and the line has been quiet.
+async fn pipe(from: Pty, to: Pty, counts: std::sync::Arc<std::sync::Mutex<NmeaCounts>>) {
     let (mut a, mut b) = (from, to);
     let mut buf = [0u8; 4096];
-    let mut n_total = 0u64;
+    let mut d = protocols::nmea::Decoder::new();
     loop {
         match a.read(&mut buf).await {
-            Ok(0) | Err(_) => return n_total,
+            Ok(0) | Err(_) => return,
             Ok(n) => {
-                n_total += n as u64;
+                d.push(&buf[..n]);
+                while d.next_sentence().is_some() {}
+                let st = *d.stats();
+                if let Ok(mut c) = counts.lock() {
+                    c.bytes += n as u64;
+                    c.sentences = st.decoded;
+                    c.bad_checksum = st.bad_checksum;
+                    c.malformed = st.malformed;
+                }
                 if tokio::io::AsyncWriteExt::write_all(&mut b, &buf[..n])
                     .await
                     .is_err()
                 {
-                    return n_total;
+                    return;
                 }
             }
         }
     }
 }
 
-/// Reads (and counts) what the board sends on its telemetry line until the pty closes.
-async fn drain_pty(mut pty: Pty) -> u64 {
+/// Reads (and counts) what the board sends on its telemetry line until the line closes.
+async fn drain_reader(
+    mut port: impl tokio::io::AsyncRead + Unpin,
+    count: std::sync::Arc<std::sync::atomic::AtomicU64>,
+) {
     let mut buf = [0u8; 4096];
-    let mut n_total = 0u64;
     loop {
-        match pty.read(&mut buf).await {
-            Ok(0) | Err(_) => return n_total,
-            Ok(n) => n_total += n as u64,
+        match port.read(&mut buf).await {
+            Ok(0) | Err(_) => return,
+            Ok(n) => {
+                count.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+            }
         }
     }
 }
@@ -423,6 +453,23 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     let mut controller = None;
     let mut mavlink_task = None;
     let mut nmea_task = None;
+    let mavlink_count = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let nmea_counts = std::sync::Arc::new(std::sync::Mutex::new(NmeaCounts::default()));
+    let mut plant_nmea_path = setup.hardware.as_ref().and_then(|h| h.nmea.clone());
+    if let Some(hw) = &setup.hardware
+        && let Some(m) = &hw.mavlink
+    {
+        let with_baud = if m.contains('@') {
+            m.clone()
+        } else {
+            format!("{m}@57600")
+        };
+        let addr: transport::SerialAddress = with_baud
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--mavlink {m:?}: {e}"))?;
+        let port = transport::serial::open_serial(&addr).with_context(|| format!("opening {m}"))?;
+        mavlink_task = Some(tokio::spawn(drain_reader(port, mavlink_count.clone())));
+    }
     if setup.hardware.is_none() {
         let plant_nmea = Pty::open().context("making the NMEA pty (plant end)")?;
         let board_nmea = Pty::open().context("making the NMEA pty (board end)")?;
@@ -444,9 +491,9 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         });
         let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
         controller = Some(child);
-        mavlink_task = Some(tokio::spawn(drain_pty(board_mav)));
-        // The plant's NMEA writer is not there yet: the board's line stays open and quiet.
-        nmea_task = Some(tokio::spawn(pipe(plant_nmea, board_nmea)));
+        mavlink_task = Some(tokio::spawn(drain_reader(board_mav, mavlink_count.clone())));
+        plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
+        nmea_task = Some(tokio::spawn(pipe(plant_nmea, board_nmea, nmea_counts.clone())));
         // Every member joins before traffic starts (see transport::hub).
         if let Some(h) = &hub {
             let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
@@ -477,6 +524,10 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         "--answer-timeout-ms".into(),
         setup.answer_timeout_ms.to_string(),
     ];
+    if let Some(p) = &plant_nmea_path {
+        plant_args.push("--nmea".into());
+        plant_args.push(p.clone());
+    }
     plant_args.push(match setup.mode {
         Mode::Lockstep => "--lockstep".into(),
         Mode::Realtime => "--realtime".into(),
@@ -590,15 +641,15 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     drop(monitor);
     drop(hub);
     if let Some(t) = nmea_task {
+        // The last sentences still in the ptys.
+        tokio::time::sleep(Duration::from_millis(100)).await;
         t.abort();
     }
-    let mavlink_bytes = match mavlink_task {
-        Some(t) => {
-            t.abort();
-            t.await.unwrap_or(0)
-        }
-        None => 0,
-    };
+    let nmea = nmea_counts.lock().map(|c| *c).unwrap_or_default();
+    if let Some(t) = mavlink_task {
+        t.abort();
+    }
+    let mavlink_bytes = mavlink_count.load(std::sync::atomic::Ordering::Relaxed);
     let mut summary = judge.finish(&last);
     // The detector is not on the bus: the breakout time is the board's phase change.
     summary.detected_by = None;
@@ -609,6 +660,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         timing,
         device,
         bus: view.counts,
+        nmea,
     };
     let ch = sink.channel::<TimingRecord>(topics::TIMING, "salvage.HilTiming")?;
     sink.write(ch, last.time, &rec);
@@ -621,6 +673,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         device_events,
         steps,
         mavlink_bytes,
+        nmea,
     })
 }
 
@@ -666,6 +719,24 @@ pub fn timing_text(o: &Outcome) -> String {
         o.bus.dropped_for_bench,
         o.bus.dropped_total,
         o.device.failsafe_engaged
+    );
+    for e in &o.device_events {
+        s += &format!("\nplant at {}: {:?}", e.time, e.kind);
+    }
+    s += &format!(
+        "\nplant links: CAN {} frames lost out, {} lost in, {} error frames counted; NMEA {} sentences ({} intact) in {} bytes ({} lost, {} corrupted)",
+        o.device.can_lost_out,
+        o.device.can_lost_in,
+        o.device.error_frames,
+        o.device.nmea_sentences,
+        o.device.nmea_intact,
+        o.device.nmea_bytes,
+        o.device.nmea_bytes_lost,
+        o.device.nmea_bytes_corrupted
+    );
+    s += &format!(
+        "\nat the board: NMEA {} sentences arrived intact, {} bad checksum, {} malformed, {} bytes; MAVLink {} bytes from the board",
+        o.nmea.sentences, o.nmea.bad_checksum, o.nmea.malformed, o.nmea.bytes, o.mavlink_bytes
     );
     s
 }

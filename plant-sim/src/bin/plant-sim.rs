@@ -37,8 +37,8 @@ struct Cli {
     /// CAN bus address: socketcand:HOST:PORT/BUS, slcan:PATH@BAUD or socketcan:IF.
     #[arg(long)]
     can: String,
-    /// Serial line for the NMEA 0183 backup sensors (PATH[@BAUD], 38400 by default): not yet
-    /// implemented, refused.
+    /// Serial line of the NMEA 0183 backup sensors, PATH[@BAUD] (38400 baud by default; a pty
+    /// ignores the rate). Without it the backup readings are not sent.
     #[arg(long)]
     nmea: Option<String>,
     /// Wait for the board's command after every step (the default).
@@ -107,9 +107,6 @@ fn log_device_event(e: &DeviceEvent) {
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
-    if cli.nmea.is_some() {
-        bail!("--nmea: the serial backup sensors are not implemented yet");
-    }
     if !(cli.truth_rate.is_finite() && cli.truth_rate > 0.0 && cli.truth_rate <= 1000.0) {
         bail!("--truth-rate must be between 0 and 1000 Hz");
     }
@@ -128,6 +125,20 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 .with_context(|| format!("connecting the truth link to {addr}"))?;
             s.set_nodelay(true).ok();
             Some(s)
+        }
+        None => None,
+    };
+    let mut nmea = match &cli.nmea {
+        Some(a) => {
+            let with_baud = if a.contains('@') {
+                a.clone()
+            } else {
+                format!("{a}@38400")
+            };
+            let addr: transport::SerialAddress = with_baud
+                .parse()
+                .map_err(|e| anyhow::anyhow!("--nmea {a:?}: {e}"))?;
+            Some(transport::serial::open_serial(&addr).with_context(|| format!("opening {a}"))?)
         }
         None => None,
     };
@@ -193,6 +204,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         frames.clear();
         frames.extend_from_slice(s.frames);
         seq = s.sync_seq;
+        let expect_answer = s.expect_answer;
+        if let (Some(port), false) = (nmea.as_mut(), s.nmea.is_empty()) {
+            // The backup line goes first, so its bytes are on their way before the Sync.
+            port.write_all(s.nmea).await.context("writing the NMEA line")?;
+        }
         if out.enabled() {
             link::put_step(&mut out.buf, now, s.state);
             for e in s.events {
@@ -208,7 +224,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             if sent_at > ideal + Duration::from_nanos(step_ns) {
                 overruns += 1;
             }
-        } else {
+        } else if expect_answer {
             if !await_answer(&bus, &mut device, answer_timeout).await? {
                 timeouts += 1;
             }
