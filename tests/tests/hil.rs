@@ -228,3 +228,118 @@ fn lockstep_run_follows_the_in_process_trajectory() {
     assert!(count("/sensors/hull_pressure") > 3_000);
     assert_eq!(count("/hil/timing"), 1);
 }
+
+/// The `/hil/timing` record of a run's log (the plant's counts, the bus, the NMEA line).
+fn timing_record(log: &LogFile) -> serde_json::Value {
+    let msgs = log.messages().unwrap();
+    let m = msgs.iter().find(|m| m.topic == "/hil/timing").unwrap();
+    serde_json::from_slice(&m.data).unwrap()
+}
+
+fn run_fault(name: &str) -> (std::process::Output, LogFile) {
+    let out = temp(name);
+    let res = bench_run(&format!("scenarios/faults/{name}.toml"), &out, &[]);
+    let log = LogFile::open(&out.join(format!("{name}.mcap"))).unwrap_or_else(|e| {
+        panic!(
+            "{e}\n{}\n{}",
+            String::from_utf8_lossy(&res.stdout),
+            String::from_utf8_lossy(&res.stderr)
+        )
+    });
+    (res, log)
+}
+
+#[test]
+fn can_depth_off_mid_ascent_the_board_holds_on_the_serial_backup() {
+    let (res, log) = run_fault("hil-can-depth-off");
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert_eq!(res.status.code(), Some(0), "{stdout}");
+    // The CAN transducer really went quiet at 80 s ...
+    let hull: Vec<(u64, serde_json::Value)> = log.decode("/sensors/hull_pressure").unwrap();
+    assert!(hull.iter().all(|(t, _)| *t <= 80_000_000_000));
+    assert!(hull.len() > 1000);
+    // ... while the backup line carried its sentences to the board, and the judge passed the
+    // hold (arrival near 120 s, long after the fault).
+    let rec = timing_record(&log);
+    let sent = rec["device"]["nmea_sentences"].as_u64().unwrap();
+    assert!(sent > 5000, "{rec}");
+    assert_eq!(rec["nmea"]["sentences"].as_u64(), Some(sent), "{rec}");
+    let meta = log.metadata().unwrap();
+    let summary: bench::judge::Summary =
+        serde_json::from_str(&meta["summary"]["json"]).unwrap();
+    assert!(summary.pass, "{:?}", summary.failures);
+    assert!(summary.hold_from.unwrap() > 80.0);
+}
+
+#[test]
+fn command_link_drop_the_plant_fail_safe_shuts_the_valves() {
+    let (res, log) = run_fault("hil-command-link-drop");
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(stderr.contains("FAIL-SAFE"), "{stderr}");
+    // The event, 500 ms after the last command (79.999 s, the answer to the Sync at that time).
+    let events: Vec<(u64, serde_json::Value)> = log.decode("/plant/device").unwrap();
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0].1["event"], "fail_safe_engaged");
+    assert_eq!(events[0].0, 80_499_000_000);
+    let rec = timing_record(&log);
+    assert_eq!(rec["device"]["failsafe_engaged"].as_u64(), Some(1));
+    // Every command after the fault was lost at the plant, none was waited for in vain.
+    assert!(rec["device"]["can_lost_in"].as_u64().unwrap() >= 119_000, "{rec}");
+    assert_eq!(rec["timing"]["answer_timeouts"].as_u64(), Some(0), "{rec}");
+    // And the valves closed from then on, whatever the board asked for (each a first-order lag
+    // of 0.2 s: after 3 s, 15 time constants, nothing flows), until the vessel, its gas
+    // expanding, breached the surface (where the bags purge).
+    let truth: Vec<(u64, Truth)> = log.decode("/plant/truth").unwrap();
+    let after: Vec<&Truth> = truth
+        .iter()
+        .filter(|(t, s)| *t >= 83_500_000_000 && !s.breached)
+        .map(|(_, t)| t)
+        .collect();
+    assert!(after.len() > 100, "{}", after.len());
+    for t in &after {
+        assert!(
+            t.fill_flow < 1e-6 && t.dump_flow < 1e-6,
+            "valves open at {}: {} {}",
+            t.time,
+            t.fill_flow,
+            t.dump_flow
+        );
+    }
+    let before = truth
+        .iter()
+        .filter(|(t, _)| *t > 60_000_000_000 && *t < 80_000_000_000)
+        .any(|(_, t)| t.fill_flow > 0.0 || t.dump_flow > 0.0);
+    assert!(before, "the board was using the valves before the fault");
+}
+
+#[test]
+fn serial_corruption_at_one_percent_every_intact_sentence_arrives() {
+    let (res, log) = run_fault("hil-nmea-corruption");
+    assert_eq!(
+        res.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&res.stdout)
+    );
+    let rec = timing_record(&log);
+    let d = &rec["device"];
+    let sent = d["nmea_sentences"].as_u64().unwrap();
+    let intact = d["nmea_intact"].as_u64().unwrap();
+    let corrupted = d["nmea_bytes_corrupted"].as_u64().unwrap();
+    let bytes = d["nmea_bytes"].as_u64().unwrap();
+    let n = &rec["nmea"];
+    let arrived = n["sentences"].as_u64().unwrap();
+    eprintln!(
+        "sent {sent}, intact {intact}, arrived {arrived}, bad checksum {}, malformed {}",
+        n["bad_checksum"], n["malformed"]
+    );
+    // About 1 % of the bytes, so about a third of the 35-byte sentences, were hit.
+    let rate = corrupted as f64 / bytes as f64;
+    assert!((0.008..0.012).contains(&rate), "{rate}");
+    assert!(intact < sent * 9 / 10);
+    // Every intact sentence arrived; the few more that did had only their line ending hit (a
+    // CR turned into other whitespace, which the decoder trims), never their checksummed text.
+    assert!(arrived >= intact, "{arrived} < {intact}");
+    assert!(arrived - intact <= (sent - intact) / 20, "{arrived} vs {intact}");
+    assert!(n["bad_checksum"].as_u64().unwrap() > 0);
+}
