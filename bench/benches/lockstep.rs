@@ -36,7 +36,10 @@ fn main() {
     if let Some(target) = dir.parent() {
         build.env("CARGO_TARGET_DIR", target);
     }
-    assert!(build.status().expect("cargo").success(), "building plant-sim");
+    assert!(
+        build.status().expect("cargo").success(),
+        "building plant-sim"
+    );
 
     let scenario =
         std::env::var("HIL_BENCH_SCENARIO").unwrap_or_else(|_| "scenarios/case1-30.toml".into());
@@ -55,7 +58,9 @@ fn main() {
         "bench run failed: {stdout}\n{}",
         String::from_utf8_lossy(&res.stderr)
     );
-    println!("lockstep {scenario}: whole command {wall:.2} s wall (start-up and log writing included)");
+    println!(
+        "lockstep {scenario}: whole command {wall:.2} s wall (start-up and log writing included)"
+    );
     for line in stdout.lines() {
         if line.contains("x real time")
             || line.contains("round trip")

@@ -330,7 +330,9 @@ fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> 
 // -- bench run (hardware in the loop) --
 fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
     if a.gateway {
-        return Err(anyhow::anyhow!("--gateway: starting the gateway is not implemented yet").into());
+        return Err(
+            anyhow::anyhow!("--gateway: starting the gateway is not implemented yet").into(),
+        );
     }
     if !(a.truth_rate.is_finite() && a.truth_rate > 0.0 && a.truth_rate <= 1000.0) {
         return Err(anyhow::anyhow!(
@@ -343,7 +345,8 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         Some(p) => (p.clone(), ScenarioFile::load(p)?),
         None => {
             let p = PathBuf::from("scenarios/case1-30.toml");
-            let f = ScenarioFile::load(&p).context("the default scenario (run from the repository)")?;
+            let f =
+                ScenarioFile::load(&p).context("the default scenario (run from the repository)")?;
             (p, f)
         }
     };

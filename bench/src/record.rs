@@ -148,7 +148,11 @@ impl McapSink {
     }
 
     /// Opens another JSON channel on the same log (`bench run` adds its bus and timing topics).
-    pub fn channel<T: JsonSchema>(&mut self, topic: &str, schema: &str) -> Result<Channel, LogError> {
+    pub fn channel<T: JsonSchema>(
+        &mut self,
+        topic: &str,
+        schema: &str,
+    ) -> Result<Channel, LogError> {
         let Some(log) = self.log.as_mut() else {
             unreachable!("the log stays open until `finish`, which takes the sink")
         };

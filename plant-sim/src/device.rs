@@ -151,11 +151,11 @@ impl LinkFaults {
             }
             match &f.window.fault {
                 LinkFault::BusOff => lost = true,
-                LinkFault::FrameLoss { probability, ids } => {
-                    if (ids.is_empty() || ids.contains(&id)) && f.rng.random::<f64>() < *probability
-                    {
-                        lost = true;
-                    }
+                LinkFault::FrameLoss { probability, ids }
+                    if (ids.is_empty() || ids.contains(&id))
+                        && f.rng.random::<f64>() < *probability =>
+                {
+                    lost = true;
                 }
                 _ => {}
             }
@@ -626,6 +626,8 @@ pub mod link {
     }
 
     /// One JSON message of the truth link.
+    // `End` is the large one and goes once per run: boxing it would buy nothing.
+    #[allow(clippy::large_enum_variant)]
     #[derive(Debug, Clone, PartialEq, JsonSchema, Serialize, Deserialize)]
     #[serde(tag = "type", rename_all = "snake_case")]
     pub enum Report {

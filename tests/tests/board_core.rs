@@ -413,7 +413,10 @@ fn can_depth_sensor_off_mid_ascent_the_board_holds_on_the_serial_backup() {
             to_backup: true
         }
     );
-    assert!(fallback[0].0 > 200.2 && fallback[0].0 < 200.5, "{fallback:?}");
+    assert!(
+        fallback[0].0 > 200.2 && fallback[0].0 < 200.5,
+        "{fallback:?}"
+    );
     let hold = hold.expect("the target was reached on the backup");
     assert!(hold > 200.0);
     let target = file.scenario.target_depth;

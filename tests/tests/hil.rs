@@ -97,7 +97,10 @@ fn in_process(
             let mut r = *r;
             if readings_via_can {
                 let f = catalog::reading_to_frame(&r, 0).unwrap().frame;
-                r = catalog::from_frame(&f).unwrap().into_reading(r.sampled_at).unwrap();
+                r = catalog::from_frame(&f)
+                    .unwrap()
+                    .into_reading(r.sampled_at)
+                    .unwrap();
             }
             if stamp_delivered {
                 r.sampled_at = now;
@@ -109,7 +112,8 @@ fn in_process(
             inputs.valve = ctrl.tick(now).command;
             if commands_via_can {
                 let f = catalog::command_to_frame(&inputs.valve, 0).frame;
-                if let Ok(catalog::Decoded::ValveCommand { command, .. }) = catalog::from_frame(&f) {
+                if let Ok(catalog::Decoded::ValveCommand { command, .. }) = catalog::from_frame(&f)
+                {
                     inputs.valve = command;
                 }
             }
@@ -176,7 +180,12 @@ fn lockstep_run_follows_the_in_process_trajectory() {
         .map(|(_, t)| t)
         .collect();
     // The same 20 Hz grid, plus the final state the run appends.
-    assert!(hil.len() >= reference.0.len(), "{} < {}", hil.len(), reference.0.len());
+    assert!(
+        hil.len() >= reference.0.len(),
+        "{} < {}",
+        hil.len(),
+        reference.0.len()
+    );
     let worst = worst_depth(&reference.0, &hil);
     // Where the difference comes from: the in-process loop with the bus's changes. The DBC's
     // resolution explains all of it: with readings and commands passed through their frames
@@ -202,7 +211,10 @@ fn lockstep_run_follows_the_in_process_trajectory() {
     }
     let through_can = worst_depth(&in_process(&file, true, true, true), &hil);
     assert!(through_can.0 < 1e-9, "{through_can:?}");
-    eprintln!("largest depth difference: {:.3e} m at {:.2} s", worst.0, worst.1);
+    eprintln!(
+        "largest depth difference: {:.3e} m at {:.2} s",
+        worst.0, worst.1
+    );
     assert!(
         worst.0 < 0.01,
         "depth differs by {:.4} m at {:.2} s",
@@ -211,8 +223,7 @@ fn lockstep_run_follows_the_in_process_trajectory() {
     );
     // Breakout at the same instant in both (the plant's own event).
     let meta = log.metadata().unwrap();
-    let summary: bench::judge::Summary =
-        serde_json::from_str(&meta["summary"]["json"]).unwrap();
+    let summary: bench::judge::Summary = serde_json::from_str(&meta["summary"]["json"]).unwrap();
     assert_eq!(summary.breakout_time, sim_summary.breakout_time);
     assert!(
         (summary.max_ascent_speed - sim_summary.max_ascent_speed).abs() < 0.01,
@@ -265,8 +276,7 @@ fn can_depth_off_mid_ascent_the_board_holds_on_the_serial_backup() {
     assert!(sent > 5000, "{rec}");
     assert_eq!(rec["nmea"]["sentences"].as_u64(), Some(sent), "{rec}");
     let meta = log.metadata().unwrap();
-    let summary: bench::judge::Summary =
-        serde_json::from_str(&meta["summary"]["json"]).unwrap();
+    let summary: bench::judge::Summary = serde_json::from_str(&meta["summary"]["json"]).unwrap();
     assert!(summary.pass, "{:?}", summary.failures);
     assert!(summary.hold_from.unwrap() > 80.0);
 }
@@ -284,7 +294,10 @@ fn command_link_drop_the_plant_fail_safe_shuts_the_valves() {
     let rec = timing_record(&log);
     assert_eq!(rec["device"]["failsafe_engaged"].as_u64(), Some(1));
     // Every command after the fault was lost at the plant, none was waited for in vain.
-    assert!(rec["device"]["can_lost_in"].as_u64().unwrap() >= 119_000, "{rec}");
+    assert!(
+        rec["device"]["can_lost_in"].as_u64().unwrap() >= 119_000,
+        "{rec}"
+    );
     assert_eq!(rec["timing"]["answer_timeouts"].as_u64(), Some(0), "{rec}");
     // And the valves closed from then on, whatever the board asked for (each a first-order lag
     // of 0.2 s: after 3 s, 15 time constants, nothing flows), until the vessel, its gas
@@ -340,6 +353,9 @@ fn serial_corruption_at_one_percent_every_intact_sentence_arrives() {
     // Every intact sentence arrived; the few more that did had only their line ending hit (a
     // CR turned into other whitespace, which the decoder trims), never their checksummed text.
     assert!(arrived >= intact, "{arrived} < {intact}");
-    assert!(arrived - intact <= (sent - intact) / 20, "{arrived} vs {intact}");
+    assert!(
+        arrived - intact <= (sent - intact) / 20,
+        "{arrived} vs {intact}"
+    );
     assert!(n["bad_checksum"].as_u64().unwrap() > 0);
 }

@@ -493,7 +493,11 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         controller = Some(child);
         mavlink_task = Some(tokio::spawn(drain_reader(board_mav, mavlink_count.clone())));
         plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
-        nmea_task = Some(tokio::spawn(pipe(plant_nmea, board_nmea, nmea_counts.clone())));
+        nmea_task = Some(tokio::spawn(pipe(
+            plant_nmea,
+            board_nmea,
+            nmea_counts.clone(),
+        )));
         // Every member joins before traffic starts (see transport::hub).
         if let Some(h) = &hub {
             let deadline = tokio::time::Instant::now() + Duration::from_secs(20);

@@ -175,7 +175,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let started = Instant::now();
     let (first, mut seq) = device.start();
     frames.extend_from_slice(first);
-    bus.send_batch(&frames).await.context("sending on the CAN bus")?;
+    bus.send_batch(&frames)
+        .await
+        .context("sending on the CAN bus")?;
     let mut sent_at = Instant::now();
     if !realtime {
         if !await_answer(&bus, &mut device, answer_timeout).await? {
@@ -207,7 +209,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         let expect_answer = s.expect_answer;
         if let (Some(port), false) = (nmea.as_mut(), s.nmea.is_empty()) {
             // The backup line goes first, so its bytes are on their way before the Sync.
-            port.write_all(s.nmea).await.context("writing the NMEA line")?;
+            port.write_all(s.nmea)
+                .await
+                .context("writing the NMEA line")?;
         }
         if out.enabled() {
             link::put_step(&mut out.buf, now, s.state);
@@ -216,7 +220,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         exec.push(t0.elapsed().as_nanos() as u64);
-        bus.send_batch(&frames).await.context("sending on the CAN bus")?;
+        bus.send_batch(&frames)
+            .await
+            .context("sending on the CAN bus")?;
         sent_at = Instant::now();
         if realtime {
             let ideal = started + Duration::from_nanos(k * step_ns);
