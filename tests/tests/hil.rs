@@ -359,3 +359,28 @@ fn serial_corruption_at_one_percent_every_intact_sentence_arrives() {
     );
     assert!(n["bad_checksum"].as_u64().unwrap() > 0);
 }
+
+#[test]
+fn realtime_run_reports_its_timing_and_the_board_commands_at_its_rate() {
+    let out = temp("realtime");
+    let res = bench_run("tests/fixtures/hil/realtime-3s.toml", &out, &["--realtime"]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    // Three seconds end on the seabed: the judge fails the run, as bench sim would.
+    assert_eq!(res.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("send jitter p50/p99/max"), "{stdout}");
+    let log = LogFile::open(&out.join("hil-realtime-3s.mcap")).unwrap();
+    let rec = timing_record(&log);
+    let t = &rec["timing"];
+    assert_eq!(t["realtime"], true);
+    // One figure per step (no figures asserted: they depend on the machine).
+    assert_eq!(t["step_exec"]["count"].as_u64(), Some(3000), "{rec}");
+    assert_eq!(t["send_jitter"]["count"].as_u64(), Some(3000), "{rec}");
+    assert_eq!(t["round_trip"]["count"].as_u64(), Some(0), "{rec}");
+    let d = &rec["device"];
+    assert_eq!(d["steps"].as_u64(), Some(3000));
+    // The board ticks on its own clock at 50 Hz; the plant takes every command it sends.
+    let commands = d["commands"].as_u64().unwrap();
+    assert!(commands > 50, "{rec}");
+    assert_eq!(d["failsafe_engaged"].as_u64(), Some(0), "{rec}");
+    assert_eq!(rec["bus"]["syncs"].as_u64(), Some(3001), "{rec}");
+}

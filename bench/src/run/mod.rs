@@ -605,7 +605,12 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                 }
             }
             f = monitor.recv(), if bus_open => match f {
-                Ok(f) => view.on_frame(&f, &mut judge, sink),
+                Ok(f) => {
+                    // The hub's forwarding to the plant and the board runs on this thread too:
+                    // let it go first, so logging stays off the lockstep's critical path.
+                    tokio::task::yield_now().await;
+                    view.on_frame(&f, &mut judge, sink);
+                }
                 Err(_) => bus_open = false,
             },
         }

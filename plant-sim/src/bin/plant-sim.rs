@@ -56,6 +56,10 @@ struct Cli {
     /// Ground-truth record rate on the truth link, Hz.
     #[arg(long, default_value_t = 20.0)]
     truth_rate: f64,
+    /// Real time: the last microseconds before each deadline are spun, not slept (the kernel's
+    /// sleep overshoots by about this much).
+    #[arg(long, default_value_t = 100)]
+    spin_us: u64,
     /// Lockstep: wall-clock time to wait for a step's command before going on, ms.
     #[arg(long, default_value_t = 1000)]
     answer_timeout_ms: u64,
@@ -192,9 +196,13 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             let deadline = started + Duration::from_nanos(k * step_ns);
             // Sleep to the deadline (absolute, so errors do not accumulate) and take the
             // frames that came meanwhile.
+            let spin = Duration::from_micros(cli.spin_us);
             let now = Instant::now();
-            if deadline > now {
-                std::thread::sleep(deadline - now);
+            if deadline > now + spin {
+                std::thread::sleep(deadline - now - spin);
+            }
+            while Instant::now() < deadline {
+                std::hint::spin_loop();
             }
             // Lets the runtime's I/O driver see what arrived while this thread slept.
             tokio::task::yield_now().await;
