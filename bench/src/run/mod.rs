@@ -419,6 +419,13 @@ async fn drain_reader(
     }
 }
 
+async fn wait_child(c: &mut Option<Child>) -> std::io::Result<std::process::ExitStatus> {
+    match c {
+        Some(c) => c.wait().await,
+        None => std::future::pending().await,
+    }
+}
+
 /// Runs one scenario. `sink` gets the truth, readings and events, as in `bench sim`.
 pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> {
     let file = &setup.file;
@@ -564,8 +571,23 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     let mut end = None;
     let mut link_open = true;
     let mut bus_open = true;
+    let mut board_alive = controller.is_some();
     while link_open {
         tokio::select! {
+            // A virtual board that dies mid-run would leave the plant waiting out its
+            // per-step timeout for every remaining step: end the run instead.
+            // (It exits 0 by itself only after the plant's Stopping heartbeat.)
+            st = wait_child(&mut controller), if board_alive => {
+                board_alive = false;
+                let st = st?;
+                if !st.success() && end.is_none() {
+                    plant.kill().await.ok();
+                    bail!(
+                        "the virtual controller board failed at {} ({st}) before the run ended",
+                        view.time
+                    );
+                }
+            }
             n = truth_stream.read(&mut buf) => {
                 let n = n.context("reading the truth link")?;
                 if n == 0 {
