@@ -293,7 +293,8 @@ fn backup_readings_change_nothing_while_the_primary_is_fresh() {
     file.scenario.duration = 130.0;
     let mut plain = Loop::new(&file);
     let mut with_backup = Loop::new(&file);
-    for _ in 0..130_000 {
+    let mut pressures = 0;
+    for k in 0..130_000u64 {
         let (a, sa) = plain.step(|_| (true, None));
         // A wildly wrong backup: were it used, the trajectories would part at once.
         let (b, sb) = with_backup.step(|m| match m {
@@ -302,7 +303,18 @@ fn backup_readings_change_nothing_while_the_primary_is_fresh() {
         });
         assert_eq!(a, b);
         assert_eq!(sa.commands, sb.commands);
+        // Nor does the surface see the backup's value.
+        with_backup
+            .board
+            .handle_timeout(SimTime::from_nanos(k * 1_000_000));
+        for m in drain_mavlink(&mut with_backup.board) {
+            if let salvage::MavMessage::SCALED_PRESSURE(p) = m {
+                assert!(p.press_abs < 4500.0, "{} hPa", p.press_abs);
+                pressures += 1;
+            }
+        }
     }
+    assert!(pressures > 600, "{pressures}");
     assert!(with_backup.board.stats().backup_readings > 2000);
 }
 
@@ -655,8 +667,11 @@ fn mavlink_streams_at_their_rates_within_the_radio_budget() {
     assert_eq!(count[&29], 50, "SCALED_PRESSURE at 5 Hz");
     let line = telemetry::line_bytes_per_second(telemetry::BAUD);
     let (unsigned, signed) = telemetry::periodic_bytes_per_second(&b.config().mavlink);
+    // The figures of the budget table in bench::board::telemetry.
+    assert_eq!((line, unsigned, signed), (5760.0, 1111.0, 1449.0));
     assert!(signed < 0.3 * line, "{signed} of {line} bytes/s");
     let measured = bytes as f64 / 10.0;
+    eprintln!("telemetry line: {measured:.0} bytes/s measured, budget {unsigned} of {line}");
     assert!(measured <= unsigned, "{measured} > budget {unsigned}");
     assert!(
         measured > 0.5 * unsigned,
@@ -767,4 +782,133 @@ fn garbled_input_is_counted_and_skipped() {
     // The board still answers its Sync.
     b.handle_can(t, &sync_frame(4, t, 9));
     assert_eq!(drain_can(&mut b).commands.len(), 1);
+}
+
+#[test]
+fn telemetry_line_corruption_loses_only_the_frames_it_touches() {
+    use bench::board::link_faults::SerialFaults;
+    use plant_sim::faults::{FaultSchedule, FaultSpec, Link};
+    let spec = |mode: &str, start: f64, end: f64| FaultSpec {
+        start,
+        end: Some(end),
+        link: Some(Link::Mavlink),
+        mode: mode.into(),
+        probability: Some(0.01),
+        ..FaultSpec::default()
+    };
+    let schedule = FaultSchedule::from_specs(&[spec("corruption", 1.0, 9.0)]).unwrap();
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Realtime);
+    let mut faults = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    let mut line = Vec::new();
+    let (mut intact, mut touched) = (0usize, 0usize);
+    // Ten seconds of the board's streams; each frame crosses the faulty line on its own so the
+    // test knows which ones were hit.
+    for ms in 0..10_000u64 {
+        let now = SimTime::from_nanos(ms * 1_000_000);
+        if b.poll_timeout() <= now {
+            b.handle_timeout(now);
+        }
+        while let Some(f) = b.poll_mavlink() {
+            let mut bytes = f.as_bytes().to_vec();
+            faults.apply(b.control_time(), &mut bytes);
+            if bytes == f.as_bytes() {
+                intact += 1;
+            } else {
+                touched += 1;
+            }
+            line.extend_from_slice(&bytes);
+        }
+    }
+    let counts = faults.counts();
+    assert!(counts.corrupted > 50, "{counts:?}");
+    assert_eq!(counts.lost, 0);
+    assert!(touched > 20, "{touched} frames hit");
+    let mut scanner = Scanner::new();
+    scanner.push(&line);
+    // A damaged id or flags byte can make a frame the scanner cannot check (an unknown
+    // message), which it keeps unchecked for a router; every checked frame must be intact.
+    while scanner.next_frame().is_some() {}
+    let c = scanner.counts();
+    assert_eq!(
+        c.known as usize, intact,
+        "every intact frame arrives, no damaged one: {c:?}"
+    );
+    assert!(c.bad_crc > 0);
+    // The same seed corrupts the same bytes.
+    let mut again = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    let mut x = vec![0u8; 10_000];
+    let mut y = vec![0u8; 10_000];
+    faults = SerialFaults::new(&schedule, Link::Mavlink, 7);
+    faults.apply(SimTime::from_nanos(2_000_000_000), &mut x);
+    again.apply(SimTime::from_nanos(2_000_000_000), &mut y);
+    assert_eq!(x, y);
+    // Outside the window nothing happens.
+    let mut z = vec![0u8; 10_000];
+    again.apply(SimTime::from_nanos(9_500_000_000), &mut z);
+    assert!(z.iter().all(|&v| v == 0));
+    // Byte loss drops about its probability of bytes.
+    let lossy = FaultSchedule::from_specs(&[spec("byte_loss", 0.0, 1.0)]).unwrap();
+    let mut l = SerialFaults::new(&lossy, Link::Mavlink, 3);
+    let mut w = vec![1u8; 100_000];
+    l.apply(SimTime::ZERO, &mut w);
+    let lost = 100_000 - w.len();
+    assert!((700..1300).contains(&lost), "{lost}");
+}
+
+#[test]
+fn hold_and_a_new_target_from_the_surface_during_the_ascent() {
+    use salvage::MavCmd::*;
+    use salvage::MavResult::*;
+    let mut file = scenario("case1-30.toml");
+    file.scenario.duration = 1000.0;
+    let mut lp = Loop::new(&file);
+    let mut depth = 0.0;
+    let mut run = |lp: &mut Loop, steps: usize| {
+        for _ in 0..steps {
+            (depth, _) = lp.step(|_| (true, None));
+        }
+        depth
+    };
+    // Ascending at 0.05 m/s from breakout at 100 s: at 150 s about 2.5 m up.
+    run(&mut lp, 150_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Ascend);
+    let now = lp.plant.truth().time;
+    lp.board.handle_mavlink(
+        now,
+        command_long(0, 1, MAV_CMD_SALVAGE_HOLD, 0.0, 0.0).as_bytes(),
+    );
+    assert_eq!(
+        acks(&drain_mavlink(&mut lp.board)),
+        vec![(MAV_CMD_SALVAGE_HOLD, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    let held = lp.board.controller().target_depth().unwrap();
+    assert!((held - lp.plant.truth().depth).abs() < 0.2, "{held}");
+    let d = run(&mut lp, 100_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Hold);
+    assert!((d - held).abs() < 0.3, "holding {held} m, at {d} m");
+    // A new target 2 m up: ascend to it and hold there.
+    let now = lp.plant.truth().time;
+    let target = (held - 2.0) as f32;
+    lp.board.handle_mavlink(
+        now,
+        command_long(1, 1, MAV_CMD_SALVAGE_SET_TARGET_DEPTH, target, 0.0).as_bytes(),
+    );
+    assert_eq!(
+        acks(&drain_mavlink(&mut lp.board)),
+        vec![(
+            MAV_CMD_SALVAGE_SET_TARGET_DEPTH,
+            MAV_RESULT_ACCEPTED,
+            255,
+            190
+        )]
+    );
+    run(&mut lp, 20);
+    assert_eq!(lp.board.last_output().phase, Phase::Ascend);
+    let d = run(&mut lp, 150_000);
+    assert_eq!(lp.board.last_output().phase, Phase::Hold);
+    assert!(
+        (d - f64::from(target)).abs() < 0.3,
+        "target {target} m, at {d} m"
+    );
 }

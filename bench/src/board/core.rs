@@ -14,7 +14,7 @@ use protocols::mavlink::{
     self as mav, FrameRef, Header, RawFrame, ScanCounts, Scanner, Signer, Timestamp,
 };
 use protocols::nmea;
-use protocols::sensor::{Measurement, Reading};
+use protocols::sensor::{Measurement, Reading, SensorId};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 
@@ -355,6 +355,12 @@ impl Board {
         self.command
     }
 
+    /// The control clock: the last Sync's time (lockstep) or the board's clock (real time),
+    /// the plant time the scenario's fault windows are in.
+    pub fn control_time(&self) -> SimTime {
+        self.control_now
+    }
+
     /// The last control tick's output.
     pub fn last_output(&self) -> &ControlOutput {
         &self.last_output
@@ -468,6 +474,7 @@ impl Board {
     /// control tick and the CAN status frames.
     pub fn handle_timeout(&mut self, now: SimTime) {
         if self.cfg.timing == Timing::Realtime {
+            self.control_now = self.control_now.max(now);
             if now >= self.next_ctrl {
                 self.control_now = now;
                 self.tick(now);
@@ -526,7 +533,6 @@ impl Board {
             Pending::Primary(m) => (m, false),
             Pending::Backup(m) => (m, true),
         };
-        self.note_latest(&m, backup);
         let r = Reading {
             sampled_at: at,
             value: m,
@@ -536,18 +542,18 @@ impl Board {
         } else {
             self.ctrl.on_reading(&r);
         }
+        self.note_latest(&m, backup);
     }
 
     /// Keeps the latest values for the surface; a backup value only while the controller
-    /// uses the backup of that kind.
+    /// uses the backup of that kind (asked after the reading was fed).
     fn note_latest(&mut self, m: &Measurement, backup: bool) {
+        let uses = |id| !backup || self.ctrl.using_backup(id);
+        let (hull, attitude) = (uses(SensorId::HullPressure), uses(SensorId::Attitude));
         let l = &mut self.latest;
         l.seen_reading = true;
-        let use_backup = backup && self.alarms.sensor_stale;
         match *m {
-            Measurement::HullPressure { pressure } if !backup || use_backup => {
-                l.hull_pressure = Some(pressure);
-            }
+            Measurement::HullPressure { pressure } if hull => l.hull_pressure = Some(pressure),
             Measurement::Attitude {
                 pitch,
                 roll,
@@ -558,7 +564,7 @@ impl Board {
                 l.roll = roll;
                 l.pitch_rate = pitch_rate;
             }
-            Measurement::Inclination { pitch, roll } if use_backup => {
+            Measurement::Inclination { pitch, roll } if attitude => {
                 l.pitch = pitch;
                 l.roll = roll;
             }
