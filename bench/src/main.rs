@@ -395,6 +395,20 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
     );
     println!("{}", report::summary_text(std::slice::from_ref(summary)));
     println!("{}", run::timing_text(&outcome));
+    for f in &summary.faults {
+        println!("fault {}", f.line());
+    }
+    if let Some(e) = &setup.file.expect {
+        let missed = bench::judge::check_expectations(summary, e);
+        if missed.is_empty() {
+            println!("expected outcome met: {}", e.outcome);
+        } else {
+            println!("expected outcome NOT met: {}", e.outcome);
+            for m in &missed {
+                println!("  {m}");
+            }
+        }
+    }
     let trace = RunTrace::from_truth(&name, &outcome.truth, Some(summary.clone()));
     let page = report::write_report(&dir, &[trace])?;
     println!("report: {}", page.display());

@@ -207,6 +207,10 @@ struct BusView {
     phase: Phase,
     command: ValveCommand,
     ctrl_ns: u64,
+    /// The commanded depth (what the board's hold event names).
+    target_depth: f64,
+    /// The true depth from the last truth record (the bus carries no estimate).
+    depth: f64,
     counts: BusCounts,
     seq: [catalog::SeqTracker; 8],
     frames_ch: logbook::Channel,
@@ -290,10 +294,12 @@ impl BusView {
                         (Phase::Inflate, Phase::Ascend | Phase::Hold) => {
                             Some(ControllerEvent::BreakoutDetected {
                                 by: Detector::HeaveAcceleration,
-                                depth: f64::NAN,
+                                depth: self.depth,
                             })
                         }
-                        (_, Phase::Hold) => Some(ControllerEvent::HoldStarted { depth: f64::NAN }),
+                        (_, Phase::Hold) => Some(ControllerEvent::HoldStarted {
+                            depth: self.target_depth,
+                        }),
                         _ => None,
                     };
                     sink.log_line(
@@ -557,6 +563,8 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         phase: Phase::Inflate,
         command: ValveCommand::CLOSED,
         ctrl_ns: ((1e9 / file.controller.rate).round() as u64).max(1),
+        target_depth: file.scenario.target_depth,
+        depth: file.scenario.seabed_depth,
         counts: BusCounts::default(),
         seq: [catalog::SeqTracker::new(); 8],
         frames_ch: sink.channel::<FrameRecord>(topics::CAN_FRAMES, "salvage.CanFrame")?,
@@ -603,6 +611,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                         Record::Report(r) => match *r {
                             Report::Hello { .. } => {}
                             Report::Truth(t) => {
+                                view.depth = t.depth;
                                 truth.push(t);
                                 sink.truth(&t);
                             }
