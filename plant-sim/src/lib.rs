@@ -7,10 +7,13 @@
 //! - [`sensors`]: seeded, quantised, delayed sensor readings, the CAN sensors and the serial
 //!   backups, with the sensor faults applied.
 //! - [`faults`]: the fault schedule of a scenario (`[[faults]]`): types, validation, queries.
+//! - [`device`]: the plant as the vessel's CAN devices (frames out, valve commands in, the
+//!   fail-safe), sans-IO, for the `plant-sim` binary.
 //!
 //! Nothing here reads a clock or does I/O; the same scenario and seed give bit-identical runs.
 
 pub mod config;
+pub mod device;
 pub mod faults;
 pub mod model;
 pub mod plant;

@@ -1,0 +1,889 @@
+//! The plant as the vessel's CAN devices: a sans-IO node around [`Plant`] that turns each step
+//! into the frames the sensor nodes would send and takes the controller board's valve commands
+//! from the bus.
+//!
+//! Per step ([`Device::step`]): the plant advances with the current command (or both valves
+//! shut while the fail-safe holds), every delivered reading becomes its DBC frame with a 4-bit
+//! sequence counter per message, a `PlantHeartbeat` goes out once per second of plant time and a
+//! `Sync` (step index, plant time after the step) closes the step. Frames from the bus go to
+//! [`Device::on_frame`]; a `ValveCommand` whose `Seq` equals the last `Sync`'s answers that step.
+//!
+//! Fail-safe: no `ValveCommand` for [`FAILSAFE_TIMEOUT_NS`] of plant time closes both valves and
+//! reports [`DeviceEventKind::FailSafeEngaged`]; the heartbeat's `State` is then `Degraded`.
+//! The next command clears it ([`DeviceEventKind::FailSafeCleared`]).
+//!
+//! No clock and no I/O here: the `plant-sim` binary drives it over a real bus.
+
+use protocols::can::CanFrame;
+use protocols::catalog::{self, Decoded, messages};
+use protocols::time::SimTime;
+use protocols::valve::ValveCommand;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use crate::faults::{Link, LinkFault, LinkFaultWindow, fault_rng};
+use crate::model::StateVector;
+use crate::plant::{Event, Plant, PlantInputs};
+use crate::{ScenarioFile, Truth};
+
+/// No command for this long (plant time) shuts both valves.
+pub const FAILSAFE_TIMEOUT_NS: u64 = 500_000_000;
+/// Heartbeat period, plant time.
+pub const HEARTBEAT_NS: u64 = 1_000_000_000;
+/// The plant's node id on the bus.
+pub const NODE_ID: u8 = 1;
+
+/// Something the device (not the physics) did.
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum DeviceEventKind {
+    /// No valve command for 500 ms: both valves closed.
+    FailSafeEngaged {
+        /// When the last command arrived (plant time), if one ever did.
+        last_command: Option<SimTime>,
+    },
+    /// A command arrived again: the valves follow it.
+    FailSafeCleared,
+}
+
+/// A device event with its plant time.
+#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
+pub struct DeviceEvent {
+    /// When.
+    pub time: SimTime,
+    /// What.
+    #[serde(flatten)]
+    pub kind: DeviceEventKind,
+}
+
+/// What the device counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, JsonSchema, Serialize, Deserialize)]
+pub struct DeviceStats {
+    /// Steps taken.
+    pub steps: u64,
+    /// Sensor frames sent.
+    pub sensor_frames: u64,
+    /// Sensor values that saturated to their signal's range.
+    pub saturated: u64,
+    /// Valve commands received.
+    pub commands: u64,
+    /// Commands whose Seq did not answer the last Sync (late or duplicate).
+    pub stale_commands: u64,
+    /// Frames that did not decode as catalogue messages.
+    pub undecodable: u64,
+    /// Times the fail-safe engaged.
+    pub failsafe_engaged: u64,
+    /// Steps run with the valves forced shut.
+    pub failsafe_steps: u64,
+    /// Frames the plant's CAN driver did not send (a `frame_loss` or `bus_off` fault).
+    pub can_lost_out: u64,
+    /// Frames the plant's CAN driver dropped on receipt (a `frame_loss` or `bus_off` fault).
+    pub can_lost_in: u64,
+    /// Error-frame faults' error frames: counted, not put on the bus (socketcand raw mode
+    /// cannot carry them).
+    pub error_frames: u64,
+    /// NMEA sentences the backup devices produced.
+    pub nmea_sentences: u64,
+    /// Of those, sentences that went out with no byte lost or corrupted.
+    pub nmea_intact: u64,
+    /// NMEA bytes written.
+    pub nmea_bytes: u64,
+    /// NMEA bytes a `byte_loss` fault removed.
+    pub nmea_bytes_lost: u64,
+    /// NMEA bytes a `corruption` fault changed.
+    pub nmea_bytes_corrupted: u64,
+}
+
+/// What one [`Device::step`] produced.
+#[derive(Debug)]
+pub struct DeviceStep<'a> {
+    /// Plant time after the step.
+    pub time: SimTime,
+    /// The state after the step.
+    pub state: &'a StateVector,
+    /// The plant's events.
+    pub events: &'a [Event],
+    /// Frames to send, in order: sensor frames, heartbeat, then the Sync.
+    pub frames: &'a [CanFrame],
+    /// The Sync's Seq the answer must carry.
+    pub sync_seq: u8,
+    /// Whether an answer can come: `false` when a link fault kept the Sync off the bus.
+    pub expect_answer: bool,
+    /// Bytes for the serial backup line (NMEA 0183 `XDR` sentences), link faults applied.
+    pub nmea: &'a [u8],
+}
+
+/// A link fault window with its own random stream.
+struct LinkFaultState {
+    window: LinkFaultWindow,
+    rng: ChaCha8Rng,
+}
+
+/// The link faults of one link, applied by the plant's drivers.
+struct LinkFaults(Vec<LinkFaultState>);
+
+impl LinkFaults {
+    fn new(file: &ScenarioFile, link: Link) -> LinkFaults {
+        let windows = file
+            .fault_schedule()
+            .map(|s| s.link_faults(link))
+            .unwrap_or_default();
+        LinkFaults(
+            windows
+                .into_iter()
+                .map(|w| LinkFaultState {
+                    rng: fault_rng(file.scenario.seed, w.index),
+                    window: w,
+                })
+                .collect(),
+        )
+    }
+
+    /// Whether a CAN frame with `id` is lost at `t` (bus-off, or frame loss drawn).
+    fn can_lost(&mut self, t: SimTime, id: u32) -> bool {
+        let mut lost = false;
+        for f in &mut self.0 {
+            if !f.window.window.contains(t) {
+                continue;
+            }
+            match &f.window.fault {
+                LinkFault::BusOff => lost = true,
+                LinkFault::FrameLoss { probability, ids }
+                    if (ids.is_empty() || ids.contains(&id))
+                        && f.rng.random::<f64>() < *probability =>
+                {
+                    lost = true;
+                }
+                _ => {}
+            }
+        }
+        lost
+    }
+
+    /// Error frames due in a step of `h` seconds at `t`.
+    fn error_frames(&mut self, t: SimTime, h: f64) -> u64 {
+        let mut n = 0;
+        for f in &mut self.0 {
+            if let LinkFault::ErrorFrames { rate } = f.window.fault
+                && f.window.window.contains(t)
+                && f.rng.random::<f64>() < rate * h
+            {
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Serial faults on one byte at `t`: `None` lost, else the byte (maybe corrupted) and
+    /// whether it was.
+    fn serial_byte(&mut self, t: SimTime, b: u8) -> Option<(u8, bool)> {
+        let mut out = (b, false);
+        for f in &mut self.0 {
+            if !f.window.window.contains(t) {
+                continue;
+            }
+            match f.window.fault {
+                LinkFault::ByteLoss { probability } if f.rng.random::<f64>() < probability => {
+                    return None;
+                }
+                LinkFault::Corruption { probability } if f.rng.random::<f64>() < probability => {
+                    // Flip one to eight bits: never the same byte again.
+                    let mask: u8 = f.rng.random::<u8>().max(1);
+                    out = (out.0 ^ mask, true);
+                }
+                _ => {}
+            }
+        }
+        Some(out)
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+/// The plant and its CAN devices.
+pub struct Device {
+    plant: Plant,
+    end: SimTime,
+    inputs: PlantInputs,
+    command: ValveCommand,
+    last_command: Option<SimTime>,
+    failsafe: bool,
+    sensor_seq: [u8; 8],
+    sync_seq: u8,
+    next_sync_seq: u8,
+    heartbeat_seq: u8,
+    next_heartbeat: SimTime,
+    frames: Vec<CanFrame>,
+    nmea: Vec<u8>,
+    sentence: Vec<u8>,
+    can_faults: LinkFaults,
+    nmea_faults: LinkFaults,
+    device_events: Vec<DeviceEvent>,
+    stats: DeviceStats,
+}
+
+impl Device {
+    /// A device for a scenario, at t = 0 with both valves shut.
+    pub fn new(file: &ScenarioFile) -> Device {
+        Device {
+            plant: Plant::new(file),
+            end: SimTime::from_secs_f64(file.scenario.duration),
+            inputs: PlantInputs::default(),
+            command: ValveCommand::CLOSED,
+            last_command: None,
+            failsafe: false,
+            sensor_seq: [0; 8],
+            sync_seq: 0,
+            next_sync_seq: 0,
+            heartbeat_seq: 0,
+            next_heartbeat: SimTime::ZERO,
+            frames: Vec::with_capacity(16),
+            nmea: Vec::with_capacity(256),
+            sentence: Vec::with_capacity(96),
+            can_faults: LinkFaults::new(file, Link::Can),
+            nmea_faults: LinkFaults::new(file, Link::Nmea),
+            device_events: Vec::with_capacity(2),
+            stats: DeviceStats::default(),
+        }
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Plant time now.
+    pub fn time(&self) -> SimTime {
+        self.plant.time()
+    }
+
+    /// Whether the scenario's duration has been run.
+    pub fn finished(&self) -> bool {
+        self.plant.time() >= self.end
+    }
+
+    /// The ground truth now.
+    pub fn truth(&self) -> Truth {
+        self.plant.truth()
+    }
+
+    /// Whether the fail-safe holds the valves shut.
+    pub fn failsafe(&self) -> bool {
+        self.failsafe
+    }
+
+    /// The command the valves follow now (the board's, or shut under the fail-safe).
+    pub fn applied_command(&self) -> ValveCommand {
+        if self.failsafe {
+            ValveCommand::CLOSED
+        } else {
+            self.command
+        }
+    }
+
+    /// The counts so far.
+    pub fn stats(&self) -> DeviceStats {
+        self.stats
+    }
+
+    /// The first frames before step 0: a heartbeat and `Sync(0)` at t = 0, so a lockstep board
+    /// answers with its first command before the plant moves (as `bench sim` ticks at t = 0).
+    pub fn start(&mut self) -> (&[CanFrame], u8) {
+        self.frames.clear();
+        self.heartbeat(SimTime::ZERO);
+        self.sync(0, SimTime::ZERO);
+        (&self.frames, self.sync_seq)
+    }
+
+    /// Advances the plant one step and gathers the frames it implies.
+    pub fn step(&mut self) -> DeviceStep<'_> {
+        self.frames.clear();
+        let t0 = self.plant.time();
+        let stale = match self.last_command {
+            Some(t) => t0.as_nanos().saturating_sub(t.as_nanos()) >= FAILSAFE_TIMEOUT_NS,
+            None => t0.as_nanos() >= FAILSAFE_TIMEOUT_NS,
+        };
+        if stale && !self.failsafe {
+            self.failsafe = true;
+            self.stats.failsafe_engaged += 1;
+            self.device_events.push(DeviceEvent {
+                time: t0,
+                kind: DeviceEventKind::FailSafeEngaged {
+                    last_command: self.last_command,
+                },
+            });
+        }
+        if self.failsafe {
+            self.stats.failsafe_steps += 1;
+        }
+        self.inputs.valve = self.applied_command();
+        self.stats.steps += 1;
+        let step_s = 1e-9 * self.plant.step_nanos() as f64;
+        let out = self.plant.step(&self.inputs);
+        let now = out.time;
+        for r in out.readings {
+            let idx = (r.value.sensor() as usize).min(7);
+            let seq = self.sensor_seq[idx];
+            // A measurement with no CAN frame (none of the CAN sensors makes one) is not sent.
+            let Some(enc) = catalog::reading_to_frame(r, seq) else {
+                continue;
+            };
+            self.sensor_seq[idx] = seq.wrapping_add(1) & 0x0F;
+            self.stats.saturated += u64::from(enc.saturated_count());
+            self.stats.sensor_frames += 1;
+            self.frames.push(enc.frame);
+        }
+        self.nmea.clear();
+        for r in out.backup_readings {
+            self.sentence.clear();
+            if backup_sentence(&r.value, &mut self.sentence) {
+                self.stats.nmea_sentences += 1;
+                let mut intact = true;
+                for &b in &self.sentence {
+                    match self.nmea_faults.serial_byte(now, b) {
+                        None => {
+                            self.stats.nmea_bytes_lost += 1;
+                            intact = false;
+                        }
+                        Some((c, corrupted)) => {
+                            if corrupted {
+                                self.stats.nmea_bytes_corrupted += 1;
+                                intact = false;
+                            }
+                            self.nmea.push(c);
+                        }
+                    }
+                }
+                self.stats.nmea_intact += u64::from(intact);
+            }
+        }
+        self.stats.nmea_bytes += self.nmea.len() as u64;
+        let events = out.events;
+        let state = out.state;
+        if now >= self.next_heartbeat {
+            let f = heartbeat_frame(
+                &mut self.next_heartbeat,
+                &mut self.heartbeat_seq,
+                self.failsafe,
+                now,
+            );
+            self.frames.push(f);
+        }
+        let f = sync_frame(
+            &mut self.sync_seq,
+            &mut self.next_sync_seq,
+            self.stats.steps,
+            now,
+        );
+        self.frames.push(f);
+        let mut expect_answer = true;
+        if !self.can_faults.is_empty() {
+            let before = self.frames.len();
+            let faults = &mut self.can_faults;
+            let sync_id = messages::Sync::ID.raw();
+            self.frames.retain(|f| {
+                let lost = faults.can_lost(now, f.id().raw());
+                if lost && f.id().raw() == sync_id {
+                    expect_answer = false;
+                }
+                !lost
+            });
+            self.stats.can_lost_out += (before - self.frames.len()) as u64;
+            self.stats.error_frames += self.can_faults.error_frames(now, step_s);
+        }
+        DeviceStep {
+            time: now,
+            state,
+            events,
+            frames: &self.frames,
+            sync_seq: self.sync_seq,
+            expect_answer,
+            nmea: &self.nmea,
+        }
+    }
+
+    /// The last heartbeat, `State = Stopping`, sent when the run is over so the board may stop.
+    pub fn stop_frame(&mut self) -> CanFrame {
+        let seq = self.heartbeat_seq;
+        self.heartbeat_seq = (seq + 1) & 0x0F;
+        messages::PlantHeartbeat {
+            node_id: messages::NodeId::from_raw(NODE_ID),
+            state: messages::State::Stopping,
+            seq,
+            uptime: self.plant.time().as_secs_f64(),
+        }
+        .encode()
+        .frame
+    }
+
+    fn heartbeat(&mut self, now: SimTime) {
+        let f = heartbeat_frame(
+            &mut self.next_heartbeat,
+            &mut self.heartbeat_seq,
+            self.failsafe,
+            now,
+        );
+        self.frames.push(f);
+    }
+
+    fn sync(&mut self, step: u64, now: SimTime) {
+        let f = sync_frame(&mut self.sync_seq, &mut self.next_sync_seq, step, now);
+        self.frames.push(f);
+    }
+
+    /// A frame from the bus at plant time `self.time()`. Returns `true` when it is the
+    /// `ValveCommand` that answers the last Sync — also when a link fault dropped that answer
+    /// at the plant's receiver (the plant knows, and does not wait for it).
+    pub fn on_frame(&mut self, frame: &CanFrame) -> bool {
+        let now = self.plant.time();
+        if !self.can_faults.is_empty() && self.can_faults.can_lost(now, frame.id().raw()) {
+            self.stats.can_lost_in += 1;
+            return matches!(
+                catalog::from_frame(frame),
+                Ok(Decoded::ValveCommand { seq, .. }) if seq == self.sync_seq
+            );
+        }
+        match catalog::from_frame(frame) {
+            Ok(Decoded::ValveCommand { command, seq }) => {
+                let now = self.plant.time();
+                self.stats.commands += 1;
+                self.command = command;
+                self.last_command = Some(now);
+                if self.failsafe {
+                    self.failsafe = false;
+                    self.device_events.push(DeviceEvent {
+                        time: now,
+                        kind: DeviceEventKind::FailSafeCleared,
+                    });
+                }
+                let answers = seq == self.sync_seq;
+                if !answers {
+                    self.stats.stale_commands += 1;
+                }
+                answers
+            }
+            Ok(_) => false,
+            Err(_) => {
+                self.stats.undecodable += 1;
+                false
+            }
+        }
+    }
+
+    /// Moves the device events raised since the last call (by [`Device::step`] and
+    /// [`Device::on_frame`]) into `out`.
+    pub fn drain_events(&mut self, out: &mut Vec<DeviceEvent>) {
+        out.append(&mut self.device_events);
+    }
+}
+
+/// Talker of the backup devices' sentences (`YX`, transducer).
+pub const NMEA_TALKER: [u8; 2] = *b"YX";
+
+/// The `XDR` sentence of a backup reading: `$YXXDR,P,<Pa>,P,HULL*hh` for the hull pressure,
+/// `$YXXDR,A,<deg>,D,PITCH,A,<deg>,D,ROLL*hh` for the inclinometer. `false` for other
+/// measurements (or a value the sentence cannot carry).
+pub fn backup_sentence(m: &protocols::sensor::Measurement, out: &mut Vec<u8>) -> bool {
+    use protocols::nmea::{Measurement as Field, Talker, Transducer, Xdr};
+    use protocols::sensor::Measurement;
+    let Ok(talker) = Talker::new(NMEA_TALKER) else {
+        return false;
+    };
+    let field = |transducer, value: f64, name: &str| Field {
+        transducer,
+        value: Some(value),
+        name: name.to_string(),
+    };
+    let measurements = match *m {
+        Measurement::HullPressure { pressure } => {
+            vec![field(Transducer::PressurePascal, pressure, "HULL")]
+        }
+        Measurement::Inclination { pitch, roll } => vec![
+            field(Transducer::AngleDegrees, pitch.to_degrees(), "PITCH"),
+            field(Transducer::AngleDegrees, roll.to_degrees(), "ROLL"),
+        ],
+        _ => return false,
+    };
+    Xdr {
+        talker,
+        measurements,
+    }
+    .emit(out)
+    .is_ok()
+}
+
+fn heartbeat_frame(next: &mut SimTime, seq: &mut u8, failsafe: bool, now: SimTime) -> CanFrame {
+    *next = now.plus_nanos(HEARTBEAT_NS);
+    let this = *seq;
+    *seq = (this + 1) & 0x0F;
+    let state = if failsafe {
+        messages::State::Degraded
+    } else {
+        messages::State::Operational
+    };
+    messages::PlantHeartbeat {
+        node_id: messages::NodeId::from_raw(NODE_ID),
+        state,
+        seq: this,
+        uptime: now.as_secs_f64(),
+    }
+    .encode()
+    .frame
+}
+
+/// Sync for step `step`; `seq` becomes the Seq it carries.
+fn sync_frame(seq: &mut u8, next: &mut u8, step: u64, now: SimTime) -> CanFrame {
+    *seq = *next;
+    *next = (*seq + 1) & 0x0F;
+    messages::Sync {
+        step: step as u32,
+        sim_time: now.as_secs_f64(),
+        seq: *seq,
+    }
+    .encode()
+    .frame
+}
+
+/// The truth link: what `plant-sim` tells the bench apart from the bus (ground truth, events,
+/// timing), as a stream of records over a loopback TCP connection the bench listens on.
+///
+/// Each record is a tag byte then its body:
+/// * `0x01` step: the plant time (u64 ns) and the [`StateVector`] (8 f64), little-endian,
+///   72 bytes, once per plant step, so the bench's judge sees every step as in `bench sim`;
+/// * `0x02` message: a u32 little-endian length and that many bytes of JSON, one [`Report`].
+///
+/// [`Decoder`] reads them back from any chunking of the stream.
+pub mod link {
+    use super::{DeviceEvent, DeviceStats, StateVector};
+    use crate::model::NX;
+    use crate::{Event, Truth};
+    use protocols::time::SimTime;
+    use schemars::JsonSchema;
+    use serde::{Deserialize, Serialize};
+
+    /// Tag of a step record.
+    pub const TAG_STEP: u8 = 0x01;
+    /// Tag of a JSON message.
+    pub const TAG_MESSAGE: u8 = 0x02;
+    /// Largest JSON message a decoder accepts.
+    pub const MAX_MESSAGE: usize = 1 << 20;
+    const STEP_BODY: usize = 8 + 8 * NX;
+
+    /// Percentiles of a set of durations, ns.
+    #[derive(Debug, Clone, Copy, PartialEq, Default, JsonSchema, Serialize, Deserialize)]
+    pub struct Percentiles {
+        /// Samples.
+        pub count: u64,
+        /// Median, ns.
+        pub p50: u64,
+        /// 99th percentile, ns.
+        pub p99: u64,
+        /// Largest, ns.
+        pub max: u64,
+    }
+
+    impl Percentiles {
+        /// From samples (sorted in place).
+        pub fn of(samples: &mut [u64]) -> Percentiles {
+            if samples.is_empty() {
+                return Percentiles::default();
+            }
+            samples.sort_unstable();
+            let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+            Percentiles {
+                count: samples.len() as u64,
+                p50: at(0.5),
+                p99: at(0.99),
+                max: samples[samples.len() - 1],
+            }
+        }
+    }
+
+    /// The wall-clock figures of a run.
+    #[derive(Debug, Clone, Copy, PartialEq, Default, JsonSchema, Serialize, Deserialize)]
+    pub struct Timing {
+        /// `lockstep` or `realtime`.
+        pub realtime: bool,
+        /// Wall-clock duration of the run, s.
+        pub wall_seconds: f64,
+        /// Plant time over wall time.
+        pub speed: f64,
+        /// Execution time of each step (plant step and frame encoding), ns.
+        pub step_exec: Percentiles,
+        /// Real time: lateness of each step's frames against the ideal 1 kHz grid, ns.
+        pub send_jitter: Percentiles,
+        /// Real time: steps that finished after the next step's deadline.
+        pub overruns: u64,
+        /// Lockstep: wall time from Sync sent to the matching command received, ns.
+        pub round_trip: Percentiles,
+        /// Lockstep: steps whose command did not come within the wall-clock timeout.
+        pub answer_timeouts: u64,
+    }
+
+    /// One JSON message of the truth link.
+    // `End` is the large one and goes once per run: boxing it would buy nothing.
+    #[allow(clippy::large_enum_variant)]
+    #[derive(Debug, Clone, PartialEq, JsonSchema, Serialize, Deserialize)]
+    #[serde(tag = "type", rename_all = "snake_case")]
+    pub enum Report {
+        /// The first record: what runs.
+        Hello {
+            /// Scenario name.
+            scenario: String,
+            /// Seed in use.
+            seed: u64,
+            /// Whether the plant runs on the wall clock.
+            realtime: bool,
+        },
+        /// Ground truth at the truth rate.
+        Truth(Truth),
+        /// A plant event.
+        Event(Event),
+        /// A device event (fail-safe).
+        Device(DeviceEvent),
+        /// The last records: the counts, the timing and the final truth.
+        End {
+            /// The device's counts.
+            stats: DeviceStats,
+            /// Wall-clock figures.
+            timing: Timing,
+            /// The state at the end.
+            truth: Truth,
+        },
+    }
+
+    /// Appends a step record.
+    pub fn put_step(out: &mut Vec<u8>, time: SimTime, x: &StateVector) {
+        out.push(TAG_STEP);
+        out.extend_from_slice(&time.as_nanos().to_le_bytes());
+        for v in x {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+
+    /// Appends a message record.
+    pub fn put_report(out: &mut Vec<u8>, report: &Report) {
+        out.push(TAG_MESSAGE);
+        let at = out.len();
+        out.extend_from_slice(&[0; 4]);
+        // Serialising these plain types into a Vec cannot fail.
+        let _ = serde_json::to_writer(&mut *out, report);
+        let len = (out.len() - at - 4) as u32;
+        out[at..at + 4].copy_from_slice(&len.to_le_bytes());
+    }
+
+    /// A decoded record.
+    #[derive(Debug, Clone, PartialEq)]
+    pub enum Record {
+        /// A plant step.
+        Step(SimTime, StateVector),
+        /// A message.
+        Report(Box<Report>),
+    }
+
+    /// Why the stream is unreadable (the link then ends).
+    #[derive(Debug, thiserror::Error)]
+    pub enum LinkError {
+        /// A tag byte no record has.
+        #[error("truth link: unknown record tag 0x{0:02x}")]
+        Tag(u8),
+        /// A message longer than [`MAX_MESSAGE`].
+        #[error("truth link: message of {0} bytes is too long")]
+        TooLong(usize),
+        /// A message that is not a [`Report`].
+        #[error("truth link: bad message: {0}")]
+        Json(#[from] serde_json::Error),
+    }
+
+    /// Reads records from the stream's bytes.
+    #[derive(Debug, Default)]
+    pub struct Decoder {
+        buf: Vec<u8>,
+        pos: usize,
+    }
+
+    impl Decoder {
+        /// An empty decoder.
+        pub fn new() -> Decoder {
+            Decoder::default()
+        }
+
+        /// Adds received bytes.
+        pub fn push(&mut self, bytes: &[u8]) {
+            if self.pos > 0 && self.pos == self.buf.len() {
+                self.buf.clear();
+                self.pos = 0;
+            } else if self.pos > 64 * 1024 {
+                self.buf.drain(..self.pos);
+                self.pos = 0;
+            }
+            self.buf.extend_from_slice(bytes);
+        }
+
+        /// The next complete record, `Ok(None)` when more bytes are needed.
+        pub fn next_record(&mut self) -> Result<Option<Record>, LinkError> {
+            let rest = &self.buf[self.pos..];
+            let Some(&tag) = rest.first() else {
+                return Ok(None);
+            };
+            match tag {
+                TAG_STEP => {
+                    if rest.len() < 1 + STEP_BODY {
+                        return Ok(None);
+                    }
+                    let b = &rest[1..1 + STEP_BODY];
+                    let word = |i: usize| {
+                        let mut w = [0u8; 8];
+                        w.copy_from_slice(&b[i * 8..i * 8 + 8]);
+                        w
+                    };
+                    let t = SimTime::from_nanos(u64::from_le_bytes(word(0)));
+                    let mut x = [0.0; NX];
+                    for (i, v) in x.iter_mut().enumerate() {
+                        *v = f64::from_le_bytes(word(i + 1));
+                    }
+                    self.pos += 1 + STEP_BODY;
+                    Ok(Some(Record::Step(t, x)))
+                }
+                TAG_MESSAGE => {
+                    if rest.len() < 5 {
+                        return Ok(None);
+                    }
+                    let len = u32::from_le_bytes([rest[1], rest[2], rest[3], rest[4]]) as usize;
+                    if len > MAX_MESSAGE {
+                        return Err(LinkError::TooLong(len));
+                    }
+                    if rest.len() < 5 + len {
+                        return Ok(None);
+                    }
+                    let r: Report = serde_json::from_slice(&rest[5..5 + len])?;
+                    self.pos += 5 + len;
+                    Ok(Some(Record::Report(Box::new(r))))
+                }
+                other => Err(LinkError::Tag(other)),
+            }
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn records_round_trip_in_any_chunking() {
+            let mut out = Vec::new();
+            let x = [1.0, -2.5, 3.0, 0.0, 5.0, 6.0, 7.0, f64::MAX];
+            put_step(&mut out, SimTime::from_nanos(42), &x);
+            let hello = Report::Hello {
+                scenario: "s".into(),
+                seed: 7,
+                realtime: false,
+            };
+            put_report(&mut out, &hello);
+            put_step(&mut out, SimTime::from_nanos(43), &x);
+            for chunk in [1, 3, 7, 1000] {
+                let mut d = Decoder::new();
+                let mut got = Vec::new();
+                for c in out.chunks(chunk) {
+                    d.push(c);
+                    while let Some(r) = d.next_record().unwrap() {
+                        got.push(r);
+                    }
+                }
+                assert_eq!(
+                    got,
+                    vec![
+                        Record::Step(SimTime::from_nanos(42), x),
+                        Record::Report(Box::new(hello.clone())),
+                        Record::Step(SimTime::from_nanos(43), x),
+                    ]
+                );
+            }
+            let mut d = Decoder::new();
+            d.push(&[0x7f]);
+            assert!(matches!(d.next_record(), Err(LinkError::Tag(0x7f))));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> ScenarioFile {
+        ScenarioFile::parse(
+            "[scenario]\nname = \"t\"\nseabed_depth = 30.0\ntarget_depth = 5.0\nduration = 2.0\n",
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap()
+    }
+
+    fn command(seq: u8) -> CanFrame {
+        catalog::command_to_frame(
+            &ValveCommand {
+                fill: 0.1,
+                dump: 0.0,
+            },
+            seq,
+        )
+        .frame
+    }
+
+    #[test]
+    fn sync_closes_each_step_and_the_answer_matches_its_seq() {
+        let mut d = Device::new(&scenario());
+        let (frames, seq) = d.start();
+        assert_eq!(seq, 0);
+        let last = catalog::from_frame(frames.last().unwrap()).unwrap();
+        assert!(matches!(
+            last,
+            Decoded::Other(messages::Message::Sync(messages::Sync { step: 0, .. }))
+        ));
+        assert!(d.on_frame(&command(0)));
+        let s = d.step();
+        assert_eq!(s.sync_seq, 1);
+        let seq = s.sync_seq;
+        assert!(!d.on_frame(&command(0)), "an old Seq does not answer");
+        assert!(d.on_frame(&command(seq)));
+        assert_eq!(d.stats().stale_commands, 1);
+        assert_eq!(d.applied_command().fill, 0.1);
+    }
+
+    #[test]
+    fn silence_for_500_ms_shuts_the_valves_and_a_command_reopens_them() {
+        let mut d = Device::new(&scenario());
+        d.start();
+        d.on_frame(&command(0));
+        let mut ev = Vec::new();
+        let mut engaged_at = None;
+        for _ in 0..600 {
+            d.step();
+            d.drain_events(&mut ev);
+            if d.failsafe() && engaged_at.is_none() {
+                engaged_at = Some(d.time());
+            }
+        }
+        // The last command came at t = 0: the step starting at 500 ms runs shut.
+        assert_eq!(engaged_at, Some(SimTime::from_nanos(501_000_000)));
+        assert_eq!(d.applied_command(), ValveCommand::CLOSED);
+        assert_eq!(
+            ev,
+            vec![DeviceEvent {
+                time: SimTime::from_nanos(500_000_000),
+                kind: DeviceEventKind::FailSafeEngaged {
+                    last_command: Some(SimTime::ZERO)
+                }
+            }]
+        );
+        d.on_frame(&command(3));
+        assert!(!d.failsafe());
+        d.drain_events(&mut ev);
+        assert_eq!(ev[1].kind, DeviceEventKind::FailSafeCleared);
+        assert_eq!(d.stats().failsafe_engaged, 1);
+    }
+}
