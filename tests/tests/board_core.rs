@@ -732,6 +732,122 @@ fn outgoing_frames_are_signed_with_the_key() {
 }
 
 #[test]
+fn on_a_signed_link_only_signed_commands_are_executed() {
+    use salvage::MavCmd::MAV_CMD_SALVAGE_START;
+    use salvage::MavResult::MAV_RESULT_ACCEPTED;
+    let file = scenario("case1-30.toml");
+    let key = SigningKey(*b"salvage-bench-shared-signing-key");
+    let mut cfg = BoardConfig::from_scenario(&file, Timing::Lockstep);
+    cfg.mavlink.signing = Some((key.clone(), 0));
+    cfg.mavlink.unix_boot_us = 1_765_000_000_000_000;
+    let mut b = Board::new(cfg, make_controller(&file));
+    let t = SimTime::from_nanos(1_000_000);
+    let now = protocols::mavlink::Timestamp::from_unix_micros(1_765_000_000_001_000);
+    let before = b.controller().target_depth();
+    // Unsigned, and signed with another key: dropped, counted, not executed, not answered.
+    let unsigned = command_long(0, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0);
+    b.handle_mavlink(t, unsigned.as_bytes());
+    let forged = Signer::new(SigningKey([7; 32]), 0)
+        .sign(command_long(1, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(), now)
+        .unwrap();
+    b.handle_mavlink(t, forged.as_bytes());
+    assert!(acks(&drain_mavlink_signed(&mut b)).is_empty());
+    assert_eq!(b.controller().target_depth(), before);
+    let st = b.stats().clone();
+    assert_eq!(st.commands, 0, "{st:?}");
+    assert_eq!(st.mavlink_verify.unsigned, 1, "{st:?}");
+    assert_eq!(st.mavlink_verify.bad_signature, 1, "{st:?}");
+    // Signed with the key: executed and answered; the same signed frame again is a replay.
+    let good = Signer::new(key, 0)
+        .sign(command_long(2, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(), now)
+        .unwrap();
+    b.handle_mavlink(t, good.as_bytes());
+    assert_eq!(
+        acks(&drain_mavlink_signed(&mut b)),
+        vec![(MAV_CMD_SALVAGE_START, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    assert_eq!(b.controller().target_depth(), Some(12.0));
+    b.handle_mavlink(t, good.as_bytes());
+    assert!(acks(&drain_mavlink_signed(&mut b)).is_empty());
+    let st = b.stats().clone();
+    assert_eq!(st.commands, 1, "{st:?}");
+    assert_eq!(st.mavlink_verify.accepted, 1, "{st:?}");
+    assert_eq!(st.mavlink_verify.replayed, 1, "{st:?}");
+}
+
+/// The board's MAVLink frames decoded, signed or not.
+fn drain_mavlink_signed(board: &mut Board) -> Vec<salvage::MavMessage> {
+    let mut msgs = Vec::new();
+    while let Some(f) = board.poll_mavlink() {
+        let mut scanner = Scanner::new();
+        scanner.push(f.as_bytes());
+        let f = scanner.next_frame().expect("one frame");
+        msgs.push(dialect::decode_salvage(f).expect("the board's frames decode"));
+    }
+    msgs
+}
+
+#[test]
+fn a_retransmitted_command_is_answered_again_but_not_executed_again() {
+    use salvage::MavCmd::MAV_CMD_SALVAGE_ABORT;
+    use salvage::MavResult::MAV_RESULT_ACCEPTED;
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t = SimTime::from_nanos(1_000_000);
+    let with_confirmation = |seq: u8, confirmation: u8, p1: f32| {
+        let mut f = command_long(seq, 0, MAV_CMD_SALVAGE_ABORT, p1, 0.0);
+        if let Ok(salvage::MavMessage::COMMAND_LONG(mut c)) = dialect::decode_salvage(f.as_frame())
+        {
+            c.confirmation = confirmation;
+            f = dialect::encode(
+                Version::V2,
+                Header {
+                    seq,
+                    sysid: 255,
+                    compid: 190,
+                },
+                &salvage::MavMessage::COMMAND_LONG(c),
+            )
+            .unwrap();
+        }
+        f
+    };
+    // ABORT at half dump; its answer is lost, the surface sends it again (confirmation 1).
+    b.handle_mavlink(t, with_confirmation(0, 0, 0.5).as_bytes());
+    let first = drain_mavlink(&mut b);
+    assert_eq!(
+        acks(&first),
+        vec![(MAV_CMD_SALVAGE_ABORT, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    let texts = |m: &[salvage::MavMessage]| {
+        m.iter()
+            .filter(|m| matches!(m, salvage::MavMessage::STATUSTEXT(_)))
+            .count()
+    };
+    assert_eq!(texts(&first), 1, "the abort is announced once");
+    b.handle_mavlink(t, with_confirmation(1, 1, 0.5).as_bytes());
+    let again = drain_mavlink(&mut b);
+    assert_eq!(
+        acks(&again),
+        vec![(MAV_CMD_SALVAGE_ABORT, MAV_RESULT_ACCEPTED, 255, 190)]
+    );
+    assert_eq!(texts(&again), 0, "a retransmission is not executed again");
+    assert_eq!(b.stats().commands, 2);
+    assert_eq!(b.stats().command_retransmissions, 1);
+    let events: Vec<BoardEvent> = std::iter::from_fn(|| b.poll_event())
+        .filter(|e| matches!(e, BoardEvent::Command { .. }))
+        .collect();
+    assert_eq!(events.len(), 1, "{events:?}");
+    // Another parameter with a confirmation is a new command: executed (and denied, after
+    // an abort, as any lift command is; an abort again is accepted).
+    b.handle_mavlink(t, with_confirmation(2, 1, 1.0).as_bytes());
+    let third = drain_mavlink(&mut b);
+    assert_eq!(texts(&third), 1);
+    assert_eq!(b.stats().command_retransmissions, 1);
+    assert_eq!(b.command().dump, b.config().dump_max);
+}
+
+#[test]
 fn garbled_input_is_counted_and_skipped() {
     let file = scenario("case1-30.toml");
     let mut b = board(&file, Timing::Lockstep);

@@ -11,7 +11,8 @@ use protocols::can::CanFrame;
 use protocols::catalog::{self, Decoded, messages, messages::Message};
 use protocols::mavlink::dialect::salvage;
 use protocols::mavlink::{
-    self as mav, FrameRef, Header, RawFrame, ScanCounts, Scanner, Signer, Timestamp,
+    self as mav, FrameRef, Header, RawFrame, ScanCounts, Scanner, Signer, Timestamp, Verdict,
+    Verifier, VerifyCounts,
 };
 use protocols::nmea;
 use protocols::sensor::{Measurement, Reading, SensorId};
@@ -137,6 +138,12 @@ pub struct BoardStats {
     pub mavlink_scan: ScanCounts,
     /// MAVLink frames received that did not decode or are not for this board.
     pub mavlink_ignored: u64,
+    /// With a signing key: the verdicts on every MAVLink frame received (only accepted ones
+    /// are acted on; unsigned, badly signed and replayed frames are dropped).
+    pub mavlink_verify: VerifyCounts,
+    /// `COMMAND_LONG` retransmissions (confirmation > 0, same command and parameters as the
+    /// last one from that sender) answered again without executing them again.
+    pub command_retransmissions: u64,
     /// `COMMAND_LONG`s for this board.
     pub commands: u64,
     /// `COMMAND_ACK`s sent.
@@ -192,18 +199,24 @@ impl fmt::Display for BoardStats {
             n.overlong,
             n.noise_bytes
         )?;
+        let v = &self.mavlink_verify;
         write!(
             f,
-            "mavlink: {} bytes, {} frames in ({:?}), {} ignored, {} commands, {} acks; {} frames / {} bytes out ({} status texts)",
+            "mavlink: {} bytes, {} frames in ({:?}), {} ignored, {} commands ({} retransmissions), {} acks; {} frames / {} bytes out ({} status texts); signatures: {} accepted, {} unsigned, {} bad, {} replayed dropped",
             self.mavlink_bytes_in,
             m.frames(),
             m,
             self.mavlink_ignored,
             self.commands,
+            self.command_retransmissions,
             self.acks,
             self.mavlink_frames_out,
             self.mavlink_bytes_out,
-            self.status_texts
+            self.status_texts,
+            v.accepted,
+            v.unsigned,
+            v.bad_signature,
+            v.replayed
         )
     }
 }
@@ -251,6 +264,10 @@ pub struct Board {
     nmea: nmea::Decoder,
     scanner: Scanner,
     signer: Option<Signer>,
+    /// With a signing key: checks what the surface sends.
+    verifier: Option<Verifier>,
+    /// The last `COMMAND_LONG` executed and its answer, to re-answer a retransmission.
+    last_command: Option<(u8, u8, CommandLong, salvage::MavResult)>,
     valve_seq: u8,
     status_seq: u8,
     heartbeat_seq: u8,
@@ -297,6 +314,11 @@ impl Board {
             .signing
             .as_ref()
             .map(|(key, link)| Signer::new(key.clone(), *link));
+        let verifier = cfg
+            .mavlink
+            .signing
+            .as_ref()
+            .map(|(key, _)| Verifier::new(key.clone()));
         let mut board = Board {
             next_ctrl: SimTime::from_nanos(cfg.control_period_ns),
             next_status: SimTime::ZERO,
@@ -317,6 +339,8 @@ impl Board {
             nmea: nmea::Decoder::new(),
             scanner: Scanner::new(),
             signer,
+            verifier,
+            last_command: None,
             valve_seq: 0,
             status_seq: 0,
             heartbeat_seq: 0,
@@ -907,6 +931,16 @@ impl Board {
 
     fn on_mavlink_frame(&mut self, now: SimTime, frame: FrameRef<'_>) {
         self.mav_clock = self.mav_clock.max(now);
+        if let Some(v) = &mut self.verifier {
+            // A signed link: only frames signed with the key, and not replayed, are acted on.
+            let us = self.cfg.mavlink.unix_boot_us + self.mav_clock.as_nanos() / 1000;
+            v.observe_time(Timestamp::from_unix_micros(us));
+            let verdict = v.verify(frame);
+            self.stats.mavlink_verify = v.counts();
+            if verdict != Verdict::Accepted {
+                return;
+            }
+        }
         if frame.msgid() != 76 {
             // Only COMMAND_LONG is for the board; heartbeats of the surface and the rest are
             // ignored.
@@ -922,7 +956,19 @@ impl Board {
             return;
         }
         self.stats.commands += 1;
+        // A retransmission (confirmation > 0) of the command just executed, from the same
+        // sender: its answer was lost on the way back. Answer again, do not act twice.
+        if raw.confirmation > 0
+            && let Some((sys, comp, last, result)) = self.last_command
+            && (sys, comp) == (from.sysid, from.compid)
+            && last.same_request(&raw)
+        {
+            self.stats.command_retransmissions += 1;
+            self.send_ack(raw.command, result, from.sysid, from.compid);
+            return;
+        }
         let result = self.command_result(&raw);
+        self.last_command = Some((from.sysid, from.compid, raw, result));
         self.push_event(BoardEvent::Command {
             command: raw.command,
             result,
@@ -1016,6 +1062,21 @@ struct CommandLong {
     command: u16,
     target_system: u8,
     target_component: u8,
+    confirmation: u8,
+}
+
+impl CommandLong {
+    /// The same command with the same parameters (bit for bit; the confirmation aside).
+    fn same_request(&self, other: &CommandLong) -> bool {
+        self.command == other.command
+            && (self.target_system, self.target_component)
+                == (other.target_system, other.target_component)
+            && self
+                .params
+                .iter()
+                .zip(&other.params)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
 }
 
 fn command_long_fields(payload: &[u8]) -> CommandLong {
@@ -1031,5 +1092,6 @@ fn command_long_fields(payload: &[u8]) -> CommandLong {
         command: u16::from_le_bytes([p[28], p[29]]),
         target_system: p[30],
         target_component: p[31],
+        confirmation: p[32],
     }
 }

@@ -51,7 +51,8 @@ pub struct MavlinkConfig {
     pub attitude_period_ns: u64,
     /// `SCALED_PRESSURE` period, ns.
     pub pressure_period_ns: u64,
-    /// Sign outgoing frames with this key, for this link id.
+    /// Sign outgoing frames with this key, for this link id, and act only on incoming frames
+    /// signed with it (the rest are counted and dropped: `BoardStats::mavlink_verify`).
     pub signing: Option<(SigningKey, u8)>,
     /// UNIX time of the board's boot, microseconds: the signing timestamps' origin.
     pub unix_boot_us: u64,
