@@ -112,7 +112,10 @@ impl FaultOutcome {
 /// A fault being watched.
 struct Watch {
     start: SimTime,
+    /// The window's end, exclusive (as `plant_sim::faults::Window::contains`), or the run's
+    /// end, inclusive, for a fault to the end.
     end: SimTime,
+    to_run_end: bool,
     until: SimTime,
 }
 
@@ -257,6 +260,7 @@ impl Judge {
             self.watches.push(Watch {
                 start: f.window.start,
                 end,
+                to_run_end: end == run_end,
                 until: end.plus_nanos(after).min(run_end),
             });
             self.summary.faults.push(FaultOutcome {
@@ -293,7 +297,7 @@ impl Judge {
                 o.depth_at_start = z;
                 o.depth_range = (z, z);
             }
-            if now <= w.end {
+            if now < w.end || (w.to_run_end && now == w.end) {
                 o.depth_at_end = z;
             }
             o.depth_after = z;
@@ -552,6 +556,96 @@ pub fn check_expectations(s: &Summary, e: &Expect) -> Vec<String> {
         if seen("plant", k) {
             out.push(format!("plant event `{k}` while a fault was watched"));
         }
+    }
+    out
+}
+
+/// What only `bench run` sees, for the `bench run`-only keys of `[expect]`.
+#[derive(Debug, Clone, Copy)]
+pub struct HilObservations<'a> {
+    /// The plant-sim process's device events (fail-safe).
+    pub device_events: &'a [plant_sim::device::DeviceEvent],
+    /// Ground truth at the recording rate (the final state last).
+    pub truth: &'a [Truth],
+    /// The valves' first-order time constant, s.
+    pub valve_time_constant: f64,
+    /// NMEA sentences the plant sent whose bytes left it unaltered.
+    pub nmea_intact_sent: u64,
+    /// NMEA sentences that arrived at the board's end with a good checksum.
+    pub nmea_arrived: u64,
+    /// The board's `STATUSTEXT`s on its telemetry line, in order.
+    pub board_texts: &'a [String],
+}
+
+/// Checks the `bench run`-only keys of `[expect]` (`device_events`, `board_events`,
+/// `failsafe_valves_shut`, `nmea_all_intact_arrive`); returns what did not hold.
+pub fn check_hil_expectations(e: &Expect, o: &HilObservations<'_>) -> Vec<String> {
+    let mut out = Vec::new();
+    for k in &e.device_events {
+        if !o.device_events.iter().any(|d| event_name(&d.kind) == *k) {
+            out.push(format!("no device event `{k}` from the plant"));
+        }
+    }
+    let announced: Vec<&str> = o
+        .board_texts
+        .iter()
+        .filter_map(|t| crate::board::telemetry::event_of_text(t))
+        .collect();
+    for k in &e.board_events {
+        if !announced.contains(&k.as_str()) {
+            out.push(format!(
+                "the board did not announce `{k}` on its telemetry line (its texts: {:?})",
+                o.board_texts
+            ));
+        }
+    }
+    if e.failsafe_valves_shut {
+        use plant_sim::device::DeviceEventKind;
+        let settle = (15.0 * o.valve_time_constant * 1e9) as u64;
+        let mut engaged = 0;
+        for (i, d) in o.device_events.iter().enumerate() {
+            if !matches!(d.kind, DeviceEventKind::FailSafeEngaged { .. }) {
+                continue;
+            }
+            engaged += 1;
+            let from = d.time.plus_nanos(settle);
+            let until = o.device_events[i + 1..]
+                .iter()
+                .find(|n| matches!(n.kind, DeviceEventKind::FailSafeCleared))
+                .map(|n| n.time);
+            let open = o.truth.iter().find(|t| {
+                t.time >= from
+                    && until.is_none_or(|u| t.time < u)
+                    && !t.breached
+                    && !(t.fill_flow < 1e-6 && t.dump_flow < 1e-6)
+            });
+            if let Some(t) = open {
+                out.push(format!(
+                    "valves open at {} after the fail-safe engaged at {}: fill {:.3e}, dump {:.3e} Nm3/s",
+                    t.time, d.time, t.fill_flow, t.dump_flow
+                ));
+            }
+            let checked = o
+                .truth
+                .iter()
+                .filter(|t| t.time >= from && until.is_none_or(|u| t.time < u) && !t.breached)
+                .count();
+            if checked == 0 {
+                out.push(format!(
+                    "no ground truth to check the valves after the fail-safe engaged at {}",
+                    d.time
+                ));
+            }
+        }
+        if engaged == 0 {
+            out.push("the plant's fail-safe never engaged".into());
+        }
+    }
+    if e.nmea_all_intact_arrive && o.nmea_arrived < o.nmea_intact_sent {
+        out.push(format!(
+            "{} NMEA sentences left the plant intact but only {} arrived",
+            o.nmea_intact_sent, o.nmea_arrived
+        ));
     }
     out
 }

@@ -399,7 +399,11 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         println!("fault {}", f.line());
     }
     if let Some(e) = &setup.file.expect {
-        let missed = bench::judge::check_expectations(summary, e);
+        let mut missed = bench::judge::check_expectations(summary, e);
+        missed.extend(bench::judge::check_hil_expectations(
+            e,
+            &outcome.observations(&setup.file),
+        ));
         if missed.is_empty() {
             println!("expected outcome met: {}", e.outcome);
         } else {

@@ -299,12 +299,8 @@ async fn lockstep_board_answers_every_sync_and_talks_mavlink() {
         wall * 1e3,
         f64::from(steps) * 1e-3 / wall
     );
-    assert!(
-        next_command(&bus, Duration::from_millis(200))
-            .await
-            .is_none(),
-        "no extra ValveCommand"
-    );
+    // Exactly one command per Sync is checked without timing in tests/tests/board_core.rs
+    // (lockstep_answers_every_sync_once_and_follows_bench_sim).
 
     // The surface: periodic streams, and a command answered.
     assert!(

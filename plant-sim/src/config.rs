@@ -72,7 +72,47 @@ pub struct Expect {
     pub controller_events: Vec<String>,
     /// Plant events that must not occur while a fault is watched (e.g. `breached`).
     pub no_plant_events: Vec<String>,
+    /// `bench run` only (needs `hil_only`): device events the plant-sim process must report
+    /// during the run (`fail_safe_engaged`, `fail_safe_cleared`).
+    pub device_events: Vec<String>,
+    /// `bench run` only: controller events the board must announce on its telemetry line
+    /// (`STATUSTEXT`) during the run, by their names in `controller_events` (e.g.
+    /// `sensor_fallback`).
+    pub board_events: Vec<String>,
+    /// `bench run` only: after each fail-safe engagement the valves' true flows fall to zero
+    /// (within 15 valve time constants) and stay there until the fail-safe clears or the run
+    /// ends (up to a breach, where the bags purge through other paths).
+    pub failsafe_valves_shut: bool,
+    /// `bench run` only: every NMEA sentence the plant sent intact arrived at the board's end
+    /// of the line with a good checksum.
+    pub nmea_all_intact_arrive: bool,
 }
+
+/// The names `[expect]` may give in `plant_events` and `no_plant_events` (the tags of
+/// [`crate::EventKind`]).
+pub const PLANT_EVENT_NAMES: &[&str] = &[
+    "breakout",
+    "landed",
+    "relief_opened",
+    "relief_closed",
+    "supply_exhausted",
+    "breached",
+];
+
+/// The names `[expect]` may give in `controller_events` and `board_events` (the tags of
+/// `bench::controller::ControllerEvent`; a test in `bench` keeps the two in step).
+pub const CONTROLLER_EVENT_NAMES: &[&str] = &[
+    "breakout_detected",
+    "hold_started",
+    "redesign",
+    "design_failed",
+    "sensor_fallback",
+    "target_changed",
+];
+
+/// The names `[expect] device_events` may give (the tags of
+/// [`crate::device::DeviceEventKind`]).
+pub const DEVICE_EVENT_NAMES: &[&str] = &["fail_safe_engaged", "fail_safe_cleared"];
 
 /// The `[reference]` section: what the paper (or another tool) reports for this scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -895,6 +935,49 @@ impl ScenarioFile {
                     c.non_negative(k, v);
                 }
             }
+            for (k, names, known) in [
+                ("expect.plant_events", &e.plant_events, PLANT_EVENT_NAMES),
+                (
+                    "expect.no_plant_events",
+                    &e.no_plant_events,
+                    PLANT_EVENT_NAMES,
+                ),
+                (
+                    "expect.controller_events",
+                    &e.controller_events,
+                    CONTROLLER_EVENT_NAMES,
+                ),
+                (
+                    "expect.board_events",
+                    &e.board_events,
+                    CONTROLLER_EVENT_NAMES,
+                ),
+                ("expect.device_events", &e.device_events, DEVICE_EVENT_NAMES),
+            ] {
+                for (i, n) in names.iter().enumerate() {
+                    if !known.contains(&n.as_str()) {
+                        c.fail(
+                            &format!("{k}[{i}]"),
+                            format!("unknown event {n:?} (one of: {})", known.join(", ")),
+                        );
+                    }
+                }
+            }
+            if !e.hil_only {
+                for (k, given) in [
+                    ("expect.device_events", !e.device_events.is_empty()),
+                    ("expect.board_events", !e.board_events.is_empty()),
+                    ("expect.failsafe_valves_shut", e.failsafe_valves_shut),
+                    ("expect.nmea_all_intact_arrive", e.nmea_all_intact_arrive),
+                ] {
+                    if given {
+                        c.fail(
+                            k,
+                            "only `bench run` can check this: set expect.hil_only = true".into(),
+                        );
+                    }
+                }
+            }
         }
         if c.first.is_none()
             && let Err(e) = self.fault_schedule()
@@ -903,6 +986,25 @@ impl ScenarioFile {
         }
         if c.first.is_none() {
             self.check_bag_capacity(&mut c);
+        }
+        if c.first.is_none() {
+            // A valve stuck open passes at most what it can.
+            let m = crate::model::Model::new(self);
+            for (i, f) in self.faults.iter().enumerate() {
+                let (Some(valve), Some(flow)) = (f.valve, f.flow) else {
+                    continue;
+                };
+                let (name, max) = match valve {
+                    crate::faults::Valve::Fill => ("vessel.gas.fill_max", m.fill_max),
+                    crate::faults::Valve::Dump => ("vessel.gas.dump_max", m.dump_max),
+                };
+                if flow > max {
+                    c.fail(
+                        &format!("faults[{i}].flow"),
+                        format!("{flow} Nm3/s is above the valve's capacity ({name} = {max})"),
+                    );
+                }
+            }
         }
         c.first.map_or(Ok(()), Err)
     }

@@ -29,10 +29,10 @@
 //! |---|---|---|
 //! | `off` | | no readings |
 //! | `stuck` | | repeats the last value delivered before the window |
-//! | `garbage` | `probability` (of a non-finite value, default 0.2) | random values: uniform within ten times the true value's magnitude (at least 1000 units), or NaN / infinite |
+//! | `garbage` | `probability` (of a non-finite value, default 0.2) | random values: uniform within ten times the true value's magnitude (at least 1000 units), or NaN / infinite. In the HIL bench the DBC encoder sends a NaN as 0, so the board sees a plausible-looking value there, not a non-finite one |
 //! | `wrong` | `offset` (default 0), `scale` (default 1); at least one | `value * scale + offset`: wrong but plausible |
-//! | `slow` | `factor` (> 1) | the rate divided by `factor` |
-//! | `delayed` | `delay` (s, > 0) | extra latency |
+//! | `slow` | `factor` (> 1) | the rate divided by `factor` (every sample owes `1 / factor` of a reading; one goes out each time a whole one is owed) |
+//! | `delayed` | `delay` (s, > 0) | extra latency. Readings leave a sensor in order: those sampled just after the window wait behind the last delayed one (head of line), for at most `delay` |
 //! | `intermittent` | `probability` (of a drop) or `period` (s) with `duty` (on fraction, default 0.5) | readings dropped at random, or off for the rest of each period after `duty * period` |
 //! | `noise` | `std` (> 0) | extra Gaussian noise |
 //! | `bias` | `offset` | a constant offset |

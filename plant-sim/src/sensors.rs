@@ -118,6 +118,9 @@ struct ActiveFault {
     rng: ChaCha8Rng,
     /// `stuck`: the value held since the window began.
     frozen: Option<Measurement>,
+    /// `slow`: samples owed, `1 / factor` more at each sample; one is sent when a whole one is
+    /// owed (so any factor above 1 thins the stream, to `rate / factor` on average).
+    credit: f64,
 }
 
 struct Sensor {
@@ -173,10 +176,10 @@ impl Sensor {
         let mut drop = false;
         let mut extra_ns = 0u64;
         let last_sent = self.last_sent;
-        let period_ns = self.period_ns;
         for f in &mut self.faults {
             if !f.window.contains(now) {
                 f.frozen = None;
+                f.credit = 0.0;
                 continue;
             }
             let since = (now.as_nanos() - f.window.start.as_nanos()) as f64 * 1e-9;
@@ -191,7 +194,13 @@ impl Sensor {
                     if rng.random::<f64>() < non_finite {
                         [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][rng.random_range(0..3usize)]
                     } else {
-                        let span = (10.0 * x.abs()).max(1000.0);
+                        // Another fault before this one may have made the value non-finite
+                        // or huge: the span stays finite, so the draw cannot fail.
+                        let span = if x.is_finite() {
+                            (10.0 * x.abs()).clamp(1000.0, 1e300)
+                        } else {
+                            1000.0
+                        };
                         rng.random_range(-span..span)
                     }
                 }),
@@ -199,11 +208,11 @@ impl Sensor {
                     map_channels(&mut m, ch, |x| x * scale + offset)
                 }
                 SensorFault::Slow { factor } => {
-                    if let Some((at, _)) = last_sent {
-                        let gap = (now.as_nanos() - at.as_nanos()) as f64;
-                        if gap < (factor - 0.5) * period_ns as f64 {
-                            drop = true;
-                        }
+                    f.credit += 1.0 / factor;
+                    if f.credit >= 1.0 - 1e-9 {
+                        f.credit -= 1.0;
+                    } else {
+                        drop = true;
                     }
                 }
                 SensorFault::Delayed { delay } => extra_ns += (delay * 1e9).round() as u64,
@@ -330,6 +339,7 @@ impl SensorSuite {
                         fault,
                         rng: fault_rng(seed, f.index),
                         frozen: None,
+                        credit: 0.0,
                     })
                     .collect();
                 s
@@ -740,6 +750,32 @@ mod fault_tests {
     }
 
     #[test]
+    fn garbage_after_an_infinite_or_huge_value_does_not_panic() {
+        // The first fault makes every value non-finite, the second draws garbage from it.
+        let mut all_bad = spec(SensorDevice::HullPressure, "garbage");
+        all_bad.probability = Some(1.0);
+        let mut finite = spec(SensorDevice::HullPressure, "garbage");
+        finite.probability = Some(0.0);
+        let (out, _) = run_with(&[all_bad, finite.clone()], 2);
+        let w = within(&pressures(&out), 5.0, 10.0);
+        assert_eq!(w.len(), 100);
+        assert!(w.iter().all(|x| x.1.is_finite() && x.1.abs() <= 1000.0));
+        // A scale that overflows to infinity, then garbage: finite values again.
+        let mut wrong = spec(SensorDevice::HullPressure, "wrong");
+        wrong.scale = Some(1e308);
+        let (out, _) = run_with(&[wrong, finite.clone()], 2);
+        let w = within(&pressures(&out), 5.0, 10.0);
+        assert_eq!(w.len(), 100);
+        assert!(w.iter().all(|x| x.1.is_finite()), "{w:?}");
+        // Huge but finite: the span is capped, the draw finite.
+        let mut huge = spec(SensorDevice::HullPressure, "wrong");
+        huge.scale = Some(1e303);
+        let (out, _) = run_with(&[huge, finite], 2);
+        let w = within(&pressures(&out), 5.0, 10.0);
+        assert!(w.iter().all(|x| x.1.is_finite() && x.1.abs() <= 1e300));
+    }
+
+    #[test]
     fn wrong_bias_and_drift_offset_the_value() {
         let mean = |w: &[(f64, f64)]| w.iter().map(|x| x.1).sum::<f64>() / w.len() as f64;
         let mut wrong = spec(SensorDevice::HullPressure, "wrong");
@@ -799,6 +835,11 @@ mod fault_tests {
         slow.factor = Some(4.0);
         let (out, _) = run_with(&[slow], 6);
         assert_eq!(within(&pressures(&out), 5.0, 10.0).len(), 25);
+        // A factor below 1.5 thins the stream too: 100 samples in the window, 80 sent.
+        let mut slower = spec(SensorDevice::HullPressure, "slow");
+        slower.factor = Some(1.25);
+        let (out, _) = run_with(&[slower], 6);
+        assert_eq!(within(&pressures(&out), 5.0, 10.0).len(), 80);
 
         let mut delayed = spec(SensorDevice::BackupHullPressure, "delayed");
         delayed.delay = Some(0.5);

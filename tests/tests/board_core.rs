@@ -748,7 +748,10 @@ fn on_a_signed_link_only_signed_commands_are_executed() {
     let unsigned = command_long(0, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0);
     b.handle_mavlink(t, unsigned.as_bytes());
     let forged = Signer::new(SigningKey([7; 32]), 0)
-        .sign(command_long(1, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(), now)
+        .sign(
+            command_long(1, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(),
+            now,
+        )
         .unwrap();
     b.handle_mavlink(t, forged.as_bytes());
     assert!(acks(&drain_mavlink_signed(&mut b)).is_empty());
@@ -759,7 +762,10 @@ fn on_a_signed_link_only_signed_commands_are_executed() {
     assert_eq!(st.mavlink_verify.bad_signature, 1, "{st:?}");
     // Signed with the key: executed and answered; the same signed frame again is a replay.
     let good = Signer::new(key, 0)
-        .sign(command_long(2, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(), now)
+        .sign(
+            command_long(2, 1, MAV_CMD_SALVAGE_START, 12.0, 0.0).as_frame(),
+            now,
+        )
         .unwrap();
     b.handle_mavlink(t, good.as_bytes());
     assert_eq!(
@@ -1027,4 +1033,58 @@ fn hold_and_a_new_target_from_the_surface_during_the_ascent() {
         (d - f64::from(target)).abs() < 0.3,
         "target {target} m, at {d} m"
     );
+}
+
+fn hull_frame(pressure: f64, seq: u8) -> CanFrame {
+    let r = protocols::sensor::Reading {
+        sampled_at: SimTime::ZERO,
+        value: Measurement::HullPressure { pressure },
+    };
+    catalog::reading_to_frame(&r, seq).unwrap().frame
+}
+
+#[test]
+fn lockstep_feeds_the_can_readings_before_the_backups_of_the_same_sync() {
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t0 = SimTime::from_nanos(10_000_000);
+    b.handle_can(t0, &hull_frame(401_000.0, 0));
+    b.handle_can(t0, &sync_frame(10, t0, 0));
+    // 0.3 s later (past the 0.25 s staleness): the backup's sentence happens to arrive before
+    // the CAN frame of the same step. The CAN reading is fed first, so the primary is fresh
+    // and the backup is not taken.
+    let t1 = SimTime::from_nanos(310_000_000);
+    b.handle_nmea(t1, &hull_sentence(401_000.0));
+    b.handle_can(t1, &hull_frame(401_000.0, 1));
+    b.handle_can(t1, &sync_frame(310, t1, 1));
+    let fallbacks: Vec<BoardEvent> = std::iter::from_fn(|| b.poll_event())
+        .filter(|e| {
+            matches!(
+                e,
+                BoardEvent::Controller(_, ControllerEvent::SensorFallback { .. })
+            )
+        })
+        .collect();
+    assert!(fallbacks.is_empty(), "{fallbacks:?}");
+    assert!(!b.controller().using_backup(SensorId::HullPressure));
+    assert_eq!(b.stats().backup_readings, 1);
+}
+
+#[test]
+fn lockstep_readings_without_a_sync_are_capped_oldest_dropped_and_counted() {
+    use bench::board::core::MAX_PENDING;
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t = SimTime::from_nanos(1_000_000);
+    let n = MAX_PENDING + 100;
+    for i in 0..n {
+        b.handle_can(t, &hull_frame(401_000.0, (i & 0x0F) as u8));
+    }
+    assert_eq!(b.stats().sensor_frames, n as u64);
+    assert_eq!(b.stats().pending_dropped, 100);
+    // The Sync still gets its one answer.
+    b.handle_can(t, &sync_frame(1, t, 5));
+    let out = drain_can(&mut b);
+    assert_eq!(out.commands.len(), 1);
+    assert_eq!(out.commands[0].1, 5);
 }

@@ -95,10 +95,11 @@ fn every_fault_scenario_states_its_outcome_and_is_checked_here_or_marked_hil_onl
     }
     let listed: BTreeSet<String> = IN_PROCESS.iter().map(|s| s.to_string()).collect();
     assert_eq!(in_process, listed);
+    // The cases that only the HIL bench can check (tests/tests/hil.rs runs them).
     for required in [
-        "can-depth-off-serial-backup",
-        "command-link-drop",
-        "nmea-corruption-1pct",
+        "hil-can-depth-off",
+        "hil-command-link-drop",
+        "hil-nmea-corruption",
     ] {
         assert!(hil.contains(required), "HIL scenario {required} missing");
     }
@@ -108,14 +109,23 @@ fn every_fault_scenario_states_its_outcome_and_is_checked_here_or_marked_hil_onl
 fn fill_valve_stuck_open_the_controller_dumps_and_still_holds() {
     let s = check_scenario("fill-valve-stuck-open");
     assert!(s.pass);
-    // It dumped while the valve was stuck, and the stuck valve cost gas: case1-30 draws 19.65.
+    // It dumped while the valve was stuck, and the stuck valve cost gas over case1-30's.
+    let healthy = {
+        let file = ScenarioFile::load(&faults_dir().join("../case1-30.toml")).unwrap();
+        run(&file, &RunOptions::default(), &mut Discard, |_| {})
+    };
     let f = &s.faults[0];
     assert!(
         f.depth_at_end < f.depth_at_start,
         "still rising: {}",
         f.line()
     );
-    assert!(s.gas_filled > 19.65 + 20.0, "gas drawn {}", s.gas_filled);
+    assert!(
+        s.gas_filled > healthy.gas_filled + 20.0,
+        "gas drawn {} (case1-30: {})",
+        s.gas_filled,
+        healthy.gas_filled
+    );
 }
 
 #[test]

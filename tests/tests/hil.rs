@@ -247,9 +247,17 @@ fn timing_record(log: &LogFile) -> serde_json::Value {
     serde_json::from_slice(&m.data).unwrap()
 }
 
+/// Runs a HIL fault scenario of `scenarios/faults/` and checks that `bench run` found its
+/// `[expect]` outcome met (the bench-run-only keys included).
 fn run_fault(name: &str) -> (std::process::Output, LogFile) {
     let out = temp(name);
     let res = bench_run(&format!("scenarios/faults/{name}.toml"), &out, &[]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        stdout.contains("expected outcome met"),
+        "{name}: {stdout}\n{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     let log = LogFile::open(&out.join(format!("{name}.mcap"))).unwrap_or_else(|e| {
         panic!(
             "{e}\n{}\n{}",
@@ -383,45 +391,4 @@ fn realtime_run_reports_its_timing_and_the_board_commands_at_its_rate() {
     assert!(commands > 50, "{rec}");
     assert_eq!(d["failsafe_engaged"].as_u64(), Some(0), "{rec}");
     assert_eq!(rec["bus"]["syncs"].as_u64(), Some(3001), "{rec}");
-}
-
-/// The full-length (case1-30, 1500 s) HIL cases of `scenarios/faults/`, each checked against
-/// its `[expect]`: minutes each in lockstep, so run on demand:
-/// `cargo test -p tests --release --test hil -- --ignored`.
-fn full_length(stem: &str) -> (String, LogFile) {
-    let (res, log) = run_fault(stem);
-    let stdout = String::from_utf8_lossy(&res.stdout).into_owned();
-    assert!(
-        stdout.contains("expected outcome met"),
-        "{stem}: {stdout}\n{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
-    (stdout, log)
-}
-
-#[test]
-#[ignore = "1500 s in lockstep: minutes"]
-fn full_length_can_depth_off_serial_backup() {
-    let (_, log) = full_length("can-depth-off-serial-backup");
-    let hull: Vec<(u64, serde_json::Value)> = log.decode("/sensors/hull_pressure").unwrap();
-    assert!(hull.iter().all(|(t, _)| *t <= 300_000_000_000));
-}
-
-#[test]
-#[ignore = "1500 s in lockstep: minutes"]
-fn full_length_command_link_drop() {
-    let (_, log) = full_length("command-link-drop");
-    let events: Vec<(u64, serde_json::Value)> = log.decode("/plant/device").unwrap();
-    assert_eq!(events.len(), 1, "{events:?}");
-    assert_eq!(events[0].0, 1_000_499_000_000);
-}
-
-#[test]
-#[ignore = "1500 s in lockstep: minutes"]
-fn full_length_nmea_corruption_1pct() {
-    let (_, log) = full_length("nmea-corruption-1pct");
-    let rec = timing_record(&log);
-    let intact = rec["device"]["nmea_intact"].as_u64().unwrap();
-    let arrived = rec["nmea"]["sentences"].as_u64().unwrap();
-    assert!(arrived >= intact, "{rec}");
 }

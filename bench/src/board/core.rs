@@ -156,7 +156,13 @@ pub struct BoardStats {
     pub mavlink_bytes_out: u64,
     /// Board events dropped because nobody took them.
     pub events_dropped: u64,
+    /// Lockstep: readings dropped, oldest first, because more than
+    /// [`MAX_PENDING`] waited for a Sync that did not come.
+    pub pending_dropped: u64,
 }
+
+/// Lockstep: readings kept waiting for the next Sync at most (a plant sends a few per step).
+pub const MAX_PENDING: usize = 4096;
 
 impl fmt::Display for BoardStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -249,6 +255,8 @@ pub struct Board {
     /// The control clock: the last Sync's time (lockstep) or the board's clock (real time).
     control_now: SimTime,
     last_sync: Option<SimTime>,
+    /// The last Sync's time, in either mode.
+    plant_now: SimTime,
     next_ctrl: SimTime,
     next_status: SimTime,
     next_can_heartbeat: SimTime,
@@ -333,6 +341,7 @@ impl Board {
             pending: Vec::new(),
             control_now: SimTime::ZERO,
             last_sync: None,
+            plant_now: SimTime::ZERO,
             abort_dump: None,
             alarms: Alarms::default(),
             latest: Latest::default(),
@@ -379,10 +388,15 @@ impl Board {
         self.command
     }
 
-    /// The control clock: the last Sync's time (lockstep) or the board's clock (real time),
-    /// the plant time the scenario's fault windows are in.
+    /// The control clock: the last Sync's time (lockstep) or the board's clock (real time).
     pub fn control_time(&self) -> SimTime {
         self.control_now
+    }
+
+    /// The plant's time as of the last Sync heard, in either mode (zero before the first):
+    /// the time the scenario's fault windows are in.
+    pub fn plant_time(&self) -> SimTime {
+        self.plant_now
     }
 
     /// The last control tick's output.
@@ -414,7 +428,7 @@ impl Board {
             Ok(Decoded::Measurement { measurement, .. }) => {
                 self.stats.sensor_frames += 1;
                 match self.cfg.timing {
-                    Timing::Lockstep => self.pending.push(Pending::Primary(measurement)),
+                    Timing::Lockstep => self.hold(Pending::Primary(measurement)),
                     Timing::Realtime => {
                         self.feed(Pending::Primary(measurement), now);
                         self.urgent_tick(now);
@@ -424,6 +438,8 @@ impl Board {
             Ok(Decoded::ValveCommand { .. }) => self.stats.foreign_valve_commands += 1,
             Ok(Decoded::Other(Message::Sync(sync))) => {
                 self.stats.syncs += 1;
+                let ms = (sync.sim_time * 1000.0).round().max(0.0) as u64;
+                self.plant_now = SimTime::from_nanos(ms * 1_000_000);
                 if self.cfg.timing == Timing::Lockstep {
                     self.on_sync(now, &sync);
                 }
@@ -455,7 +471,7 @@ impl Board {
         for m in got {
             self.stats.backup_readings += 1;
             match self.cfg.timing {
-                Timing::Lockstep => self.pending.push(Pending::Backup(m)),
+                Timing::Lockstep => self.hold(Pending::Backup(m)),
                 Timing::Realtime => {
                     self.feed(Pending::Backup(m), now);
                     self.urgent_tick(now);
@@ -552,6 +568,15 @@ impl Board {
         self.events.push_back(e);
     }
 
+    /// Lockstep: keeps a reading for the next Sync, dropping the oldest beyond [`MAX_PENDING`].
+    fn hold(&mut self, p: Pending) {
+        if self.pending.len() >= MAX_PENDING {
+            self.pending.remove(0);
+            self.stats.pending_dropped += 1;
+        }
+        self.pending.push(p);
+    }
+
     fn feed(&mut self, p: Pending, at: SimTime) {
         let (m, backup) = match p {
             Pending::Primary(m) => (m, false),
@@ -619,7 +644,13 @@ impl Board {
         self.last_sync = Some(t);
         self.control_now = t;
         let pending = std::mem::take(&mut self.pending);
-        for p in &pending {
+        // The CAN readings first, then the serial backups (each in arrival order): whether a
+        // backup is used depends on the primary's freshness at this Sync, not on which line
+        // happened to deliver first.
+        for p in pending.iter().filter(|p| matches!(p, Pending::Primary(_))) {
+            self.feed(*p, t);
+        }
+        for p in pending.iter().filter(|p| matches!(p, Pending::Backup(_))) {
             self.feed(*p, t);
         }
         self.pending = pending;
@@ -675,36 +706,9 @@ impl Board {
 
     /// A `STATUSTEXT` for the events the surface should hear of.
     fn announce(&mut self, e: &ControllerEvent) {
-        use salvage::MavSeverity::*;
-        let (severity, text) = match *e {
-            ControllerEvent::BreakoutDetected { by, depth } => (
-                MAV_SEVERITY_NOTICE,
-                format!("breakout at {depth:.2} m ({by:?})"),
-            ),
-            ControllerEvent::HoldStarted { depth } => (
-                MAV_SEVERITY_NOTICE,
-                format!("target reached: holding {depth:.2} m"),
-            ),
-            ControllerEvent::DesignFailed { depth } => (
-                MAV_SEVERITY_WARNING,
-                format!("alarm: design failed at {depth:.2} m"),
-            ),
-            ControllerEvent::SensorFallback { sensor, to_backup } => {
-                if to_backup {
-                    (
-                        MAV_SEVERITY_WARNING,
-                        format!("{} stale: serial backup", sensor.name()),
-                    )
-                } else {
-                    (MAV_SEVERITY_INFO, format!("{} back on CAN", sensor.name()))
-                }
-            }
-            ControllerEvent::TargetChanged { depth } => {
-                (MAV_SEVERITY_INFO, format!("target depth {depth:.2} m"))
-            }
-            ControllerEvent::Redesign { .. } => return,
-        };
-        self.send_text(severity, &text);
+        if let Some((severity, text)) = telemetry::event_text(e) {
+            self.send_text(severity, &text);
+        }
     }
 
     fn send_valve_command(&mut self, seq: Option<u8>) {
@@ -794,13 +798,19 @@ impl Board {
         if now >= self.next_attitude {
             self.next_attitude = now.plus_nanos(att);
             let l = &self.latest;
+            // The inclinometer has no rate: on the backup, the controller's estimate.
+            let pitch_rate = if self.ctrl.using_backup(SensorId::Attitude) {
+                self.last_output.estimate.pitch_rate
+            } else {
+                l.pitch_rate
+            };
             let m = salvage::MavMessage::ATTITUDE(salvage::ATTITUDE_DATA {
                 time_boot_ms: ms(now),
                 roll: l.roll as f32,
                 pitch: l.pitch as f32,
                 yaw: 0.0,
                 rollspeed: 0.0,
-                pitchspeed: l.pitch_rate as f32,
+                pitchspeed: pitch_rate as f32,
                 yawspeed: 0.0,
             });
             self.send_mav(&m);

@@ -212,7 +212,7 @@ pub async fn run(
                 Some(Input::Nmea(b)) => board.handle_nmea(clock(), &b),
                 Some(Input::Mavlink(mut b)) => {
                     if let Some(f) = faults.as_mut() {
-                        f.apply(board.control_time(), &mut b);
+                        f.apply_incoming(board.plant_time(), &mut b);
                     }
                     board.handle_mavlink(clock(), &b)
                 }
@@ -282,7 +282,7 @@ fn flush(
         bytes.extend_from_slice(f.as_bytes());
     }
     if let Some(f) = faults {
-        f.apply(board.control_time(), &mut bytes);
+        f.apply(board.plant_time(), &mut bytes);
     }
     if let (false, Some(tx)) = (bytes.is_empty(), mav_tx)
         && tx.try_send(bytes).is_err()

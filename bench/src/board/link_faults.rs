@@ -1,8 +1,10 @@
 //! The scenario's faults on the board's telemetry serial line (`link = "mavlink"` in
 //! `[[faults]]`, see `plant_sim::faults`): bytes lost or corrupted with a probability, in both
 //! directions, inside the fault's window of plant time. Sans-IO: bytes and the time in, bytes
-//! out; each fault entry draws from its own seeded stream (`plant_sim::faults::fault_rng`), so
-//! a run is reproducible and its other random streams are untouched.
+//! out; each fault entry draws from its own seeded streams, one per direction (the board's
+//! bytes out on `plant_sim::faults::fault_rng`, the surface's bytes in on a stream of its own),
+//! so a run is reproducible, what one direction carries does not change the faults of the other,
+//! and the run's other random streams are untouched.
 
 use plant_sim::faults::{FaultSchedule, Link, LinkFault, LinkFaultWindow, fault_rng};
 use protocols::time::SimTime;
@@ -21,7 +23,8 @@ pub struct SerialFaultCounts {
 /// Byte loss and corruption on one serial link.
 #[derive(Debug, Clone)]
 pub struct SerialFaults {
-    faults: Vec<(LinkFaultWindow, ChaCha8Rng)>,
+    /// Each fault with its streams for the bytes out and the bytes in.
+    faults: Vec<(LinkFaultWindow, ChaCha8Rng, ChaCha8Rng)>,
     counts: SerialFaultCounts,
 }
 
@@ -38,8 +41,11 @@ impl SerialFaults {
                 )
             })
             .map(|w| {
-                let rng = fault_rng(seed, w.index);
-                (w, rng)
+                let out = fault_rng(seed, w.index);
+                let mut inbound = out.clone();
+                // Past the streams of the sensors and of every fault entry.
+                inbound.set_stream((1 << 32) + w.index as u64);
+                (w, out, inbound)
             })
             .collect();
         SerialFaults {
@@ -58,9 +64,19 @@ impl SerialFaults {
         self.counts
     }
 
-    /// Applies the faults active at plant time `t` to `bytes`, in place.
+    /// Applies the faults active at plant time `t` to the board's outgoing `bytes`, in place.
     pub fn apply(&mut self, t: SimTime, bytes: &mut Vec<u8>) {
-        for (w, rng) in &mut self.faults {
+        self.apply_on(t, bytes, false);
+    }
+
+    /// Applies the faults active at plant time `t` to `bytes` coming in from the surface.
+    pub fn apply_incoming(&mut self, t: SimTime, bytes: &mut Vec<u8>) {
+        self.apply_on(t, bytes, true);
+    }
+
+    fn apply_on(&mut self, t: SimTime, bytes: &mut Vec<u8>, incoming: bool) {
+        for (w, out, inbound) in &mut self.faults {
+            let rng = if incoming { inbound } else { out };
             if !w.window.contains(t) {
                 continue;
             }

@@ -29,6 +29,13 @@
 //!   controller ticks on the board's clock at its rate (and at once when it wants a tick);
 //!   each tick sends a `ValveCommand` with the board's own `Seq`. `Sync` frames are counted
 //!   and otherwise ignored.
+//! * Lockstep is deterministic on CAN alone. The serial backup line is not synchronised with
+//!   the bus: which Sync a backup sentence lands before depends on how the two links are
+//!   scheduled, so a run that uses the backups (a CAN sensor off) can differ between two runs
+//!   by a Sync or so in when a backup reading is taken. Runs with healthy CAN sensors are
+//!   unaffected, since the controller ignores backups while its primaries are fresh.
+//! * The scenario's `mavlink` link faults act in plant time: the last Sync's
+//!   ([`Board::plant_time`]), in both modes.
 //! * MAVLink goes out on the board's clock in both modes: the radio is real even when the
 //!   plant runs faster than real time. `time_boot_ms` is the board's clock.
 

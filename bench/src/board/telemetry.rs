@@ -34,7 +34,9 @@
 //! `MAV_RESULT_UNSUPPORTED` for any other command, including ids no dialect knows.
 
 use protocols::mavlink::dialect::salvage;
-use protocols::mavlink::{Header, RawFrame, SigningKey, Version, dialect};
+use protocols::mavlink::{Header, RawFrame, Scanner, SigningKey, Version, dialect};
+
+use crate::controller::ControllerEvent;
 
 /// MAVLink settings of the board.
 #[derive(Debug, Clone)]
@@ -125,4 +127,82 @@ pub fn status_text(text: &str) -> [u8; 50] {
         *b = c;
     }
     buf
+}
+
+/// The `STATUSTEXT` the board sends for a controller event, or `None` for the events the
+/// surface does not hear of (redesigns).
+pub fn event_text(e: &ControllerEvent) -> Option<(salvage::MavSeverity, String)> {
+    use salvage::MavSeverity::*;
+    Some(match *e {
+        ControllerEvent::BreakoutDetected { by, depth } => (
+            MAV_SEVERITY_NOTICE,
+            format!("breakout at {depth:.2} m ({by:?})"),
+        ),
+        ControllerEvent::HoldStarted { depth } => (
+            MAV_SEVERITY_NOTICE,
+            format!("target reached: holding {depth:.2} m"),
+        ),
+        ControllerEvent::DesignFailed { depth } => (
+            MAV_SEVERITY_WARNING,
+            format!("alarm: design failed at {depth:.2} m"),
+        ),
+        ControllerEvent::SensorFallback { sensor, to_backup } => {
+            if to_backup {
+                (
+                    MAV_SEVERITY_WARNING,
+                    format!("{} stale: serial backup", sensor.name()),
+                )
+            } else {
+                (MAV_SEVERITY_INFO, format!("{} back on CAN", sensor.name()))
+            }
+        }
+        ControllerEvent::TargetChanged { depth } => {
+            (MAV_SEVERITY_INFO, format!("target depth {depth:.2} m"))
+        }
+        ControllerEvent::Redesign { .. } => return None,
+    })
+}
+
+/// The controller event (its snake_case name, as in `[expect] controller_events`) a
+/// `STATUSTEXT` of [`event_text`] announces; `None` for the board's other texts.
+pub fn event_of_text(text: &str) -> Option<&'static str> {
+    if text.starts_with("breakout at ") {
+        Some("breakout_detected")
+    } else if text.starts_with("target reached: holding ") {
+        Some("hold_started")
+    } else if text.starts_with("alarm: design failed at ") {
+        Some("design_failed")
+    } else if text.ends_with(" stale: serial backup") || text.ends_with(" back on CAN") {
+        Some("sensor_fallback")
+    } else if text.starts_with("target depth ") {
+        Some("target_changed")
+    } else {
+        None
+    }
+}
+
+/// The surface's side of the telemetry line, sans-IO: the board's bytes in, the texts of its
+/// `STATUSTEXT`s kept (signed or not; what does not decode is skipped, counted by the scanner).
+#[derive(Debug, Default)]
+pub struct StatusTexts {
+    scanner: Scanner,
+    texts: Vec<String>,
+}
+
+impl StatusTexts {
+    /// Bytes from the board.
+    pub fn push(&mut self, bytes: &[u8]) {
+        self.scanner.push(bytes);
+        while let Some(f) = self.scanner.next_frame() {
+            if let Ok(salvage::MavMessage::STATUSTEXT(t)) = dialect::decode_salvage(f) {
+                let text = t.text.to_str().unwrap_or_default();
+                self.texts.push(text.trim_end_matches('\0').to_string());
+            }
+        }
+    }
+
+    /// The texts so far, in order.
+    pub fn texts(&self) -> &[String] {
+        &self.texts
+    }
 }

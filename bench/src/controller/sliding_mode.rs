@@ -300,7 +300,13 @@ impl Controller for SlidingMode {
             self.rejected += 1;
             return;
         }
-        if let Some(i) = watched_index(r.value.sensor()) {
+        // A backup inclination handed in as a primary reading is ignored below; it must not
+        // refresh the attitude sensor's freshness either.
+        let watched = match r.value {
+            Measurement::Inclination { .. } => None,
+            _ => watched_index(r.value.sensor()),
+        };
+        if let Some(i) = watched {
             self.last_primary[i] = Some(r.sampled_at);
             if i < self.on_backup.len() {
                 self.switch(r.sampled_at, i, false);

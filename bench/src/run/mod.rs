@@ -121,6 +121,22 @@ pub struct Outcome {
     pub mavlink_bytes: u64,
     /// The NMEA line as the board's end got it (virtual mode).
     pub nmea: NmeaCounts,
+    /// The board's `STATUSTEXT`s on its telemetry line.
+    pub board_texts: Vec<String>,
+}
+
+impl Outcome {
+    /// What the `bench run`-only keys of `[expect]` are checked against.
+    pub fn observations<'a>(&'a self, file: &ScenarioFile) -> bench::judge::HilObservations<'a> {
+        bench::judge::HilObservations {
+            device_events: &self.device_events,
+            truth: &self.truth,
+            valve_time_constant: file.vessel.gas.valve_time_constant,
+            nmea_intact_sent: self.device.nmea_intact,
+            nmea_arrived: self.nmea.sentences,
+            board_texts: &self.board_texts,
+        }
+    }
 }
 
 /// One CAN frame as logged on `/can/frames`.
@@ -409,10 +425,12 @@ async fn pipe(from: Pty, to: Pty, counts: std::sync::Arc<std::sync::Mutex<NmeaCo
     }
 }
 
-/// Reads (and counts) what the board sends on its telemetry line until the line closes.
+/// Reads (and counts) what the board sends on its telemetry line until the line closes,
+/// keeping its `STATUSTEXT`s.
 async fn drain_reader(
     mut port: impl tokio::io::AsyncRead + Unpin,
     count: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    texts: std::sync::Arc<std::sync::Mutex<bench::board::telemetry::StatusTexts>>,
 ) {
     let mut buf = [0u8; 4096];
     loop {
@@ -420,6 +438,9 @@ async fn drain_reader(
             Ok(0) | Err(_) => return,
             Ok(n) => {
                 count.fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+                if let Ok(mut t) = texts.lock() {
+                    t.push(&buf[..n]);
+                }
             }
         }
     }
@@ -467,6 +488,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     let mut mavlink_task = None;
     let mut nmea_task = None;
     let mavlink_count = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let board_texts = std::sync::Arc::new(std::sync::Mutex::new(Default::default()));
     let nmea_counts = std::sync::Arc::new(std::sync::Mutex::new(NmeaCounts::default()));
     let mut plant_nmea_path = setup.hardware.as_ref().and_then(|h| h.nmea.clone());
     if let Some(hw) = &setup.hardware
@@ -481,7 +503,11 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
             .parse()
             .map_err(|e| anyhow::anyhow!("--mavlink {m:?}: {e}"))?;
         let port = transport::serial::open_serial(&addr).with_context(|| format!("opening {m}"))?;
-        mavlink_task = Some(tokio::spawn(drain_reader(port, mavlink_count.clone())));
+        mavlink_task = Some(tokio::spawn(drain_reader(
+            port,
+            mavlink_count.clone(),
+            board_texts.clone(),
+        )));
     }
     if setup.hardware.is_none() {
         let plant_nmea = Pty::open().context("making the NMEA pty (plant end)")?;
@@ -504,7 +530,11 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         });
         let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
         controller = Some(child);
-        mavlink_task = Some(tokio::spawn(drain_reader(board_mav, mavlink_count.clone())));
+        mavlink_task = Some(tokio::spawn(drain_reader(
+            board_mav,
+            mavlink_count.clone(),
+            board_texts.clone(),
+        )));
         plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
         nmea_task = Some(tokio::spawn(pipe(
             plant_nmea,
@@ -714,6 +744,10 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         steps,
         mavlink_bytes,
         nmea,
+        board_texts: board_texts
+            .lock()
+            .map(|t| t.texts().to_vec())
+            .unwrap_or_default(),
     })
 }
 
