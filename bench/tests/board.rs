@@ -580,7 +580,15 @@ async fn pymavlink_reads_the_signed_radio_link_and_gets_its_ack() {
         .unwrap();
     let (status, stderr) = finish(child).await;
     assert!(status.success(), "{status}: {stderr}");
-    assert!(stderr.contains("1 commands, 1 acks"), "{stderr}");
+    assert!(
+        stderr.contains("1 commands (0 retransmissions), 1 acks"),
+        "{stderr}"
+    );
+    // The surface signs its command; the board verified it (and dropped nothing).
+    assert!(
+        stderr.contains("signatures: 1 accepted, 0 unsigned"),
+        "{stderr}"
+    );
     feeder.abort();
 }
 

@@ -31,6 +31,9 @@ def main():
     mav.robust_parsing = True
     if keyhex:
         mav.signing.secret_key = bytes.fromhex(keyhex)
+        # The board acts only on signed frames when it has a key: sign the command.
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 0
     counts = {}
     telemetry = None
     ack = None

@@ -407,3 +407,65 @@ fn the_log_carries_the_faults_and_the_report_rebuilds_them() {
     );
     assert!(report::fault_table(&[plain]).is_none());
 }
+
+#[test]
+fn the_bench_run_only_expectations_fail_when_their_outcome_is_missing() {
+    use bench::judge::{HilObservations, check_hil_expectations};
+    use plant_sim::config::Expect;
+    use plant_sim::device::{DeviceEvent, DeviceEventKind};
+    use protocols::time::SimTime;
+    let file = ScenarioFile::load(&faults_dir().join("hil-command-link-drop.toml")).unwrap();
+    let mut plant = Plant::new(&file);
+    let mut truth = vec![plant.truth()];
+    let inputs = PlantInputs {
+        valve: protocols::valve::ValveCommand {
+            fill: 0.1,
+            dump: 0.0,
+        },
+        ..PlantInputs::default()
+    };
+    for _ in 0..5000 {
+        plant.step(&inputs);
+        truth.push(plant.truth());
+    }
+    let expect = Expect {
+        hil_only: true,
+        device_events: vec!["fail_safe_engaged".into()],
+        board_events: vec!["sensor_fallback".into()],
+        failsafe_valves_shut: true,
+        nmea_all_intact_arrive: true,
+        ..Expect::default()
+    };
+    let engaged = [DeviceEvent {
+        time: SimTime::from_secs_f64(1.0),
+        kind: DeviceEventKind::FailSafeEngaged { last_command: None },
+    }];
+    let texts = ["hull_pressure stale: serial backup".to_string()];
+    // Everything there: nothing missed, but the valve was open after the fail-safe engaged.
+    let seen = HilObservations {
+        device_events: &engaged,
+        truth: &truth,
+        valve_time_constant: file.vessel.gas.valve_time_constant,
+        nmea_intact_sent: 10,
+        nmea_arrived: 10,
+        board_texts: &texts,
+    };
+    let missed = check_hil_expectations(&expect, &seen);
+    assert_eq!(missed.len(), 1, "{missed:?}");
+    assert!(missed[0].starts_with("valves open at"), "{missed:?}");
+    // Nothing there: each key says what it missed.
+    let missed = check_hil_expectations(
+        &expect,
+        &HilObservations {
+            device_events: &[],
+            nmea_arrived: 9,
+            board_texts: &[],
+            ..seen
+        },
+    );
+    assert_eq!(missed.len(), 4, "{missed:?}");
+    assert!(missed[0].contains("fail_safe_engaged"));
+    assert!(missed[1].contains("sensor_fallback"));
+    assert!(missed[2].contains("never engaged"));
+    assert!(missed[3].contains("only 9 arrived"));
+}
