@@ -563,6 +563,60 @@ mod tests {
         assert_eq!(target_of(f.as_frame()), Some((7, 9)));
     }
 
+    /// Every known message with target fields: a frame encoded by the crate with targets set
+    /// reads back those targets (MAVLink 2 truncation included), and with targets 0 reads as a
+    /// broadcast.
+    fn check_all<M: mavlink::Message + Clone>() -> usize {
+        let mut n = 0;
+        for known in protocols::mavlink::known::all() {
+            let Some(mut m) = M::default_message_from_id(known.id) else {
+                continue;
+            };
+            let Some(t) = targets_of(known.id) else {
+                assert!(
+                    m.target_system_id().is_none(),
+                    "{} has a target",
+                    known.name
+                );
+                continue;
+            };
+            if let Some(s) = m.target_system_id_mut() {
+                *s = 0x11;
+            }
+            let comp = m.target_component_id_mut().map(|c| {
+                *c = 0x22;
+                0x22
+            });
+            assert_eq!(t.component.is_some(), comp.is_some(), "{}", known.name);
+            let f = dialect::encode(Version::V2, hdr(1, 1), &m).unwrap();
+            assert_eq!(
+                target_of(f.as_frame()),
+                Some((0x11, comp.unwrap_or(0))),
+                "{}",
+                known.name
+            );
+            let zero = M::default_message_from_id(known.id).unwrap();
+            let f = dialect::encode(Version::V2, hdr(1, 1), &zero).unwrap();
+            assert_eq!(
+                target_of(f.as_frame()).map(|t| t.0),
+                Some(0),
+                "{}",
+                known.name
+            );
+            n += 1;
+        }
+        n
+    }
+
+    #[test]
+    fn every_targeted_message_reads_its_targets() {
+        let salvage = check_all::<salvage::MavMessage>();
+        let apm = check_all::<ardupilotmega::MavMessage>();
+        // common alone has well over fifty targeted messages; ardupilotmega adds its own.
+        assert!(salvage > 50, "{salvage}");
+        assert!(apm > salvage, "{apm} vs {salvage}");
+    }
+
     #[test]
     fn routes_by_target_as_mavlink_router_does() {
         let (mut r, [a, b, c, d]) = setup();
