@@ -1,3 +1,47 @@
-//! The telemetry gateway: the controller board's MAVLink, CAN and NMEA traffic to Zenoh and MCAP.
+//! The telemetry gateway: the controller board's MAVLink, CAN and NMEA traffic to Zenoh (BlueOS
+//! mavlink-server keys) and to MCAP, robust to ports that vanish, routers that go away and disks
+//! that fill.
 //!
-//! The MCAP layer it records with is the `logbook` crate, shared with the bench.
+//! * [`config`]: the TOML file (`deny_unknown_fields`, validated before anything opens).
+//! * [`keys`]: every Zenoh key expression (only this crate knows them).
+//! * [`link`]: one MAVLink link as a sans-IO state machine (framing, sequence losses per source,
+//!   source clock, decoding); [`mavjson`]: mavlink2rest JSON and the JSON Schemas generated from
+//!   the MAVLink XML definitions.
+//! * [`input`]: the tokio drivers (serial with baud probing and reopen, UDP, TCP, CAN, NMEA).
+//! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
+//!   thread (flush, rotation, free-disk floor).
+//! * [`health`]: the status message and liveliness token.
+//! * [`run`]: wires it all together until cancelled.
+
+pub mod config;
+pub mod health;
+pub mod input;
+pub mod keys;
+pub mod link;
+pub mod mavjson;
+pub mod outputs;
+pub mod recorder;
+pub mod run;
+
+/// Nanoseconds since the Unix epoch, now.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+        .unwrap_or(0)
+}
+
+/// A cancellation token: a `watch` receiver that turns true once.
+#[derive(Clone)]
+pub struct Cancel(pub tokio::sync::watch::Receiver<bool>);
+
+impl Cancel {
+    /// Resolves once cancelled (or when the sender is gone).
+    pub async fn cancelled(&mut self) {
+        while !*self.0.borrow() {
+            if self.0.changed().await.is_err() {
+                return;
+            }
+        }
+    }
+}

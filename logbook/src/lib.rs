@@ -167,6 +167,68 @@ impl<W: Write + Seek> JsonLog<W> {
             })
     }
 
+    /// Adds a channel on `topic` without schema, whose messages are bytes in `message_encoding`
+    /// (raw frames: `mavlink`, `candump`, `nmea0183`, ...).
+    pub fn raw_channel(
+        &mut self,
+        topic: &str,
+        message_encoding: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<Channel, LogError> {
+        let id = self
+            .writer
+            .add_channel(0, topic, message_encoding, &metadata)
+            .map_err(|e| self.mcap_err(e))?;
+        Ok(Channel { id })
+    }
+
+    /// Writes `data` as it is on `ch` (a raw channel, or JSON already serialised).
+    pub fn write_bytes(
+        &mut self,
+        ch: Channel,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        let seq = self.seq.entry(ch.id).or_insert(0);
+        *seq = seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: ch.id,
+            sequence: *seq,
+            log_time,
+            publish_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|source| LogError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Stores a file in the log (an MCAP attachment): the catalogue a log was decoded with.
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<(), LogError> {
+        let a = mcap::Attachment {
+            log_time,
+            create_time: log_time,
+            name: name.into(),
+            media_type: media_type.into(),
+            data: std::borrow::Cow::Borrowed(data),
+        };
+        self.writer.attach(&a).map_err(|e| self.mcap_err(e))
+    }
+
+    /// The file this log writes.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     /// Writes a metadata record.
     pub fn metadata(
         &mut self,
@@ -257,6 +319,61 @@ impl LogFile {
         Ok(out)
     }
 
+    /// Every message of every complete chunk, in file order, stopping at the first damaged
+    /// record (a crashed writer's open chunk); the error, if any, comes with them.
+    pub fn messages_until_damage(&self) -> (Vec<LoggedMessage>, Option<LogError>) {
+        let mut out = Vec::new();
+        let stream = match mcap::MessageStream::new(&self.bytes) {
+            Ok(s) => s,
+            Err(source) => {
+                return (
+                    out,
+                    Some(LogError::Mcap {
+                        path: self.path.clone(),
+                        source,
+                    }),
+                );
+            }
+        };
+        for m in stream {
+            match m {
+                Ok(m) => out.push(LoggedMessage {
+                    topic: m.channel.topic.clone(),
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                    data: m.data.into_owned(),
+                }),
+                Err(source) => {
+                    return (
+                        out,
+                        Some(LogError::Mcap {
+                            path: self.path.clone(),
+                            source,
+                        }),
+                    );
+                }
+            }
+        }
+        (out, None)
+    }
+
+    /// The attachments (name, media type, data), in file order, up to any damage.
+    pub fn attachments(&self) -> Vec<(String, String, Vec<u8>)> {
+        let mut out = Vec::new();
+        if let Ok(reader) = mcap::read::LinearReader::new(&self.bytes) {
+            for rec in reader {
+                match rec {
+                    Ok(mcap::records::Record::Attachment { header, data, .. }) => {
+                        out.push((header.name, header.media_type, data.into_owned()))
+                    }
+                    Ok(_) => {}
+                    Err(_) => break,
+                }
+            }
+        }
+        out
+    }
+
     /// The messages on `topic`, decoded as `T`, with their log times.
     pub fn decode<T: DeserializeOwned>(&self, topic: &str) -> Result<Vec<(u64, T)>, LogError> {
         self.messages()?
@@ -319,6 +436,95 @@ impl LogFile {
     }
 }
 
+/// What [`recover`] saved.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Recovered {
+    /// Messages copied.
+    pub messages: u64,
+    /// Attachments copied.
+    pub attachments: u64,
+    /// Metadata records copied.
+    pub metadata: u64,
+    /// Whether the input ended in a damaged or incomplete record (what followed is lost).
+    pub damaged: bool,
+}
+
+/// Rebuilds a complete MCAP file (with summary and indexes) at `output` from what can be read
+/// of `input` linearly: every message of every complete chunk, the attachments and the metadata,
+/// up to the first damaged record. For logs of a writer that was killed or ran out of disk.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, LogError> {
+    let bytes = std::fs::read(input).map_err(|source| LogError::Io {
+        path: input.to_owned(),
+        source,
+    })?;
+    let mcap_err = |source| LogError::Mcap {
+        path: input.to_owned(),
+        source,
+    };
+    let out_err = |source| LogError::Mcap {
+        path: output.to_owned(),
+        source,
+    };
+    let file = File::create(output).map_err(|source| LogError::Io {
+        path: output.to_owned(),
+        source,
+    })?;
+    let mut w = mcap::WriteOptions::new()
+        .profile("")
+        .library(concat!(
+            "salvage-hil/",
+            env!("CARGO_PKG_VERSION"),
+            " recover"
+        ))
+        .chunk_size(Some(CHUNK_SIZE))
+        .create(BufWriter::new(file))
+        .map_err(out_err)?;
+    let mut got = Recovered::default();
+    for m in mcap::MessageStream::new(&bytes).map_err(mcap_err)? {
+        match m {
+            Ok(m) => {
+                w.write(&m).map_err(out_err)?;
+                got.messages += 1;
+            }
+            Err(_) => {
+                got.damaged = true;
+                break;
+            }
+        }
+    }
+    let mut complete = false;
+    for rec in mcap::read::LinearReader::new(&bytes).map_err(mcap_err)? {
+        match rec {
+            Ok(mcap::records::Record::Attachment { header, data, .. }) => {
+                w.attach(&mcap::Attachment {
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    name: header.name,
+                    media_type: header.media_type,
+                    data,
+                })
+                .map_err(out_err)?;
+                got.attachments += 1;
+            }
+            Ok(mcap::records::Record::Metadata(m)) => {
+                w.write_metadata(&m).map_err(out_err)?;
+                got.metadata += 1;
+            }
+            Ok(mcap::records::Record::Footer(_)) => complete = true,
+            Ok(_) => {}
+            Err(_) => {
+                got.damaged = true;
+                break;
+            }
+        }
+    }
+    if !complete {
+        got.damaged = true;
+    }
+    w.finish().map_err(out_err)?;
+    Ok(got)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,5 +581,53 @@ mod tests {
         let schema: serde_json::Value = serde_json::from_slice(&s.data).unwrap();
         assert_eq!(schema["properties"]["depth"]["type"], "number");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_truncated_log_is_recovered_up_to_its_last_complete_chunk() {
+        let dir = tempfile_dir("recover");
+        let path = dir.join("t.mcap");
+        let mut log = JsonLog::create(&path).unwrap();
+        let raw = log.raw_channel("/raw", "bytes", BTreeMap::new()).unwrap();
+        log.attach("catalogue.txt", "text/plain", 1, b"hello")
+            .unwrap();
+        for i in 0..1000u64 {
+            log.write_bytes(raw, i, i, &i.to_le_bytes()).unwrap();
+            if i % 100 == 99 {
+                log.flush().unwrap();
+            }
+        }
+        log.finish().unwrap();
+        let full = std::fs::read(&path).unwrap();
+        // Cut in the middle of the file: the chunks before the cut survive.
+        let cut = dir.join("cut.mcap");
+        std::fs::write(&cut, &full[..full.len() / 2]).unwrap();
+        let (partial, err) = LogFile::open(&cut).unwrap().messages_until_damage();
+        assert!(err.is_some());
+        assert!(
+            partial.len() >= 300 && partial.len() < 1000,
+            "{}",
+            partial.len()
+        );
+        assert_eq!(partial.len() % 100, 0);
+        let fixed = dir.join("fixed.mcap");
+        let r = recover(&cut, &fixed).unwrap();
+        assert!(r.damaged);
+        assert_eq!(r.messages, partial.len() as u64);
+        assert_eq!(r.attachments, 1);
+        let f = LogFile::open(&fixed).unwrap();
+        let all = f.messages().unwrap();
+        assert_eq!(all, partial);
+        assert_eq!(f.attachments()[0].2, b"hello");
+        // A complete file is copied whole and said undamaged.
+        let r = recover(&path, &dir.join("copy.mcap")).unwrap();
+        assert_eq!((r.messages, r.damaged), (1000, false));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    fn tempfile_dir(what: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("mcap-log-{what}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 }

@@ -68,6 +68,8 @@ pub fn main() {
     )
     .expect("write the module declaration");
 
+    fs::write(out_dir.join("mavlink_xml.rs"), definition_files(&defs))
+        .expect("write the table of definition files");
     fs::write(out_dir.join("mavlink_known.rs"), known_table(&defs))
         .expect("write the table of known ids");
     println!(
@@ -190,6 +192,30 @@ fn known_table(defs: &Path) -> String {
         writeln!(
             src,
             "    KnownMessage {{ id: {id}, crc_extra: {crc}, base_len: {base}, max_len: {full}, name: {name:?} }},"
+        )
+        .expect("write to a String");
+    }
+    src.push_str("];\n");
+    src
+}
+
+/// Rust source of `DEFINITION_FILES`: every XML file the dialects were generated from, by name,
+/// with its text (so a log can carry the catalogue it was decoded with).
+fn definition_files(defs: &Path) -> String {
+    let mut names: Vec<PathBuf> = fs::read_dir(defs)
+        .expect("read the definitions folder")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "xml"))
+        .collect();
+    names.sort();
+    let mut src = String::from("pub const DEFINITION_FILES: &[(&str, &str)] = &[\n");
+    for p in &names {
+        let name = p.file_name().expect("a file name").to_string_lossy();
+        writeln!(
+            src,
+            "    ({name:?}, include_str!({:?})),",
+            p.display().to_string()
         )
         .expect("write to a String");
     }

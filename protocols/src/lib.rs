@@ -24,3 +24,10 @@ pub mod slcan;
 pub mod socketcand;
 pub mod time;
 pub mod valve;
+
+/// What the code mavlink-bindgen generates names as `crate::utils` when serde is on (defaults of
+/// extension fields).
+#[cfg(feature = "serde")]
+pub(crate) mod utils {
+    pub(crate) use mavlink_core::utils::RustDefault;
+}

@@ -16,6 +16,12 @@ pub use ::mavlink::dialects::common;
 
 include!(concat!(env!("OUT_DIR"), "/mavlink_salvage_mod.rs"));
 
+/// The MAVLink XML files the dialects were generated from (`salvage.xml`, `common.xml`,
+/// `ardupilotmega.xml` and what they include), as `(file name, text)`, sorted by name.
+pub mod definitions {
+    include!(concat!(env!("OUT_DIR"), "/mavlink_xml.rs"));
+}
+
 /// A decoded message.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decoded {

@@ -1,0 +1,525 @@
+//! The gateway's configuration: one TOML file, every table `deny_unknown_fields`, checked whole
+//! (including the `[zenoh]` section, through zenoh's own parser) before anything is opened.
+//!
+//! ```toml
+//! name = "surface"                       # names the health keys
+//! [[input.mavlink_serial]]
+//! name = "radio"; path = "/dev/ttyUSB0"; baud = [57600, 115200]
+//! [[input.mavlink_udp]]
+//! name = "sim"; listen = "127.0.0.1:14551"
+//! [[input.mavlink_tcp]]
+//! name = "sitl"; connect = "127.0.0.1:5760"
+//! [[input.can]]
+//! name = "can0"; address = "socketcand:127.0.0.1:29536/can0"  # dbc = "my.dbc" (default: salvage.dbc)
+//! [[input.nmea_serial]]
+//! name = "gps"; path = "/dev/ttyUSB1"; baud = 4800
+//! [output.zenoh]
+//! prefix = ""                            # "" for BlueOS drop-in compatibility
+//! [output.mcap]
+//! dir = "logs"; rotate_size_mb = 512; rotate_minutes = 60; min_free_mb = 200
+//! [zenoh]                                # passed to zenoh's configuration as it is
+//! mode = "peer"
+//! connect.endpoints = ["tcp/127.0.0.1:7447"]
+//! ```
+
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use thiserror::Error;
+
+/// A configuration that could not be used.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse or did not match the schema; the message names the key.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What toml/serde said (with the key path).
+        message: String,
+    },
+    /// A value is out of range or inconsistent with another.
+    #[error("{path}: {key}: {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// This gateway's name (health keys `gateway/<name>/...`).
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Where traffic comes from.
+    #[serde(default)]
+    pub input: Inputs,
+    /// Where it goes.
+    #[serde(default)]
+    pub output: Outputs,
+    /// Health reporting.
+    #[serde(default)]
+    pub health: Health,
+    /// Zenoh's own configuration (mode, connect/listen endpoints, TLS, access control, ...),
+    /// passed through. When it does not say, multicast scouting is turned off.
+    #[serde(default)]
+    pub zenoh: toml::Table,
+}
+
+fn default_name() -> String {
+    "gateway".into()
+}
+
+/// The inputs.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Inputs {
+    /// MAVLink on serial ports.
+    #[serde(default)]
+    pub mavlink_serial: Vec<MavlinkSerial>,
+    /// MAVLink on UDP (datagrams received on a bound socket).
+    #[serde(default)]
+    pub mavlink_udp: Vec<MavlinkUdp>,
+    /// MAVLink on TCP (a client connection, reconnected).
+    #[serde(default)]
+    pub mavlink_tcp: Vec<MavlinkTcp>,
+    /// CAN buses.
+    #[serde(default)]
+    pub can: Vec<CanInput>,
+    /// NMEA 0183 on serial ports.
+    #[serde(default)]
+    pub nmea_serial: Vec<NmeaSerial>,
+}
+
+/// One baud rate, or several tried in turn until valid frames arrive.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum Bauds {
+    /// A single rate.
+    One(u32),
+    /// Rates tried in turn.
+    Many(Vec<u32>),
+}
+
+impl Bauds {
+    /// As a list.
+    pub fn list(&self) -> Vec<u32> {
+        match self {
+            Bauds::One(b) => vec![*b],
+            Bauds::Many(v) => v.clone(),
+        }
+    }
+}
+
+/// A MAVLink serial input.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkSerial {
+    /// Link name (MCAP raw channel, health).
+    pub name: String,
+    /// Device path.
+    pub path: PathBuf,
+    /// Baud rate(s).
+    #[serde(default = "default_baud")]
+    pub baud: Bauds,
+    /// How long to listen at one baud rate for valid frames before trying the next, ms.
+    #[serde(default = "default_probe_ms")]
+    pub probe_ms: u64,
+}
+
+fn default_baud() -> Bauds {
+    Bauds::One(57600)
+}
+fn default_probe_ms() -> u64 {
+    2000
+}
+
+/// A MAVLink UDP input.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkUdp {
+    /// Link name.
+    pub name: String,
+    /// Address to bind.
+    pub listen: SocketAddr,
+}
+
+/// A MAVLink TCP input (client).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkTcp {
+    /// Link name.
+    pub name: String,
+    /// Server to connect to.
+    pub connect: SocketAddr,
+}
+
+/// A CAN input.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanInput {
+    /// Bus name (key `can/<name>/...`).
+    pub name: String,
+    /// Transport address (`socketcan:can0`, `slcan:/dev/ttyACM0@500000`,
+    /// `socketcand:127.0.0.1:29536/can0`).
+    pub address: String,
+    /// DBC file; the bench's `protocols/can/salvage.dbc` (compiled in) when absent.
+    pub dbc: Option<PathBuf>,
+}
+
+/// An NMEA 0183 serial input.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NmeaSerial {
+    /// Link name.
+    pub name: String,
+    /// Device path.
+    pub path: PathBuf,
+    /// Baud rate.
+    #[serde(default = "default_nmea_baud")]
+    pub baud: u32,
+}
+
+fn default_nmea_baud() -> u32 {
+    4800
+}
+
+/// The outputs.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Outputs {
+    /// Zenoh publication.
+    #[serde(default)]
+    pub zenoh: ZenohOut,
+    /// MCAP recording (none when absent).
+    pub mcap: Option<McapOut>,
+    /// MAVLink forwarding endpoints (not implemented yet: refused by validation when given).
+    #[serde(default)]
+    pub mavlink_forward: Vec<toml::Table>,
+}
+
+/// Zenoh publication settings.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohOut {
+    /// Key prefix, e.g. `"boat1/"`; empty (the default) for BlueOS compatibility.
+    #[serde(default)]
+    pub prefix: String,
+}
+
+/// MCAP recording settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct McapOut {
+    /// Folder of the log files.
+    pub dir: PathBuf,
+    /// Start a new file after this many MiB.
+    #[serde(default = "default_rotate_size")]
+    pub rotate_size_mb: u64,
+    /// Start a new file after this many minutes.
+    #[serde(default = "default_rotate_minutes")]
+    pub rotate_minutes: u64,
+    /// Stop writing (and say so in the health status) below this much free space, MiB.
+    #[serde(default = "default_min_free")]
+    pub min_free_mb: u64,
+    /// End the open chunk at least this often, ms (at most 1000).
+    #[serde(default = "default_flush_ms")]
+    pub flush_ms: u64,
+}
+
+fn default_rotate_size() -> u64 {
+    512
+}
+fn default_rotate_minutes() -> u64 {
+    60
+}
+fn default_min_free() -> u64 {
+    200
+}
+fn default_flush_ms() -> u64 {
+    500
+}
+
+impl McapOut {
+    /// Rotation size in bytes.
+    pub fn rotate_bytes(&self) -> u64 {
+        self.rotate_size_mb.saturating_mul(1 << 20)
+    }
+    /// Rotation age.
+    pub fn rotate_after(&self) -> Duration {
+        Duration::from_secs(self.rotate_minutes.saturating_mul(60))
+    }
+    /// Minimum free bytes.
+    pub fn min_free_bytes(&self) -> u64 {
+        self.min_free_mb.saturating_mul(1 << 20)
+    }
+}
+
+/// Health reporting.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Health {
+    /// Period of the status message, ms.
+    #[serde(default = "default_status_ms")]
+    pub status_ms: u64,
+    /// A link with no valid frame for this long is reported down, ms.
+    #[serde(default = "default_link_timeout_ms")]
+    pub link_timeout_ms: u64,
+}
+
+impl Default for Health {
+    fn default() -> Self {
+        Health {
+            status_ms: default_status_ms(),
+            link_timeout_ms: default_link_timeout_ms(),
+        }
+    }
+}
+
+fn default_status_ms() -> u64 {
+    1000
+}
+fn default_link_timeout_ms() -> u64 {
+    3000
+}
+
+impl Config {
+    /// Reads, parses and validates a file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates `text`; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let de = toml::de::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: format!("{}: {}", e.path(), e.inner().message()),
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: String, reason: &str| ConfigError::Invalid {
+            path: path.to_owned(),
+            key,
+            reason: reason.into(),
+        };
+        if self.name.is_empty() || !is_key_chunk(&self.name) {
+            return Err(bad("name".into(), "must be a non-empty key chunk"));
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let mut link = |key: String, name: &str| -> Result<(), ConfigError> {
+            if !is_key_chunk(name) {
+                return Err(bad(
+                    key,
+                    "must be non-empty, without '/', '*', '$', '?', '#'",
+                ));
+            }
+            if !names.insert(name.to_owned()) {
+                return Err(bad(key, "names another input too"));
+            }
+            Ok(())
+        };
+        for (i, s) in self.input.mavlink_serial.iter().enumerate() {
+            link(format!("input.mavlink_serial[{i}].name"), &s.name)?;
+            let bauds = s.baud.list();
+            if bauds.is_empty() || bauds.contains(&0) {
+                return Err(bad(
+                    format!("input.mavlink_serial[{i}].baud"),
+                    "needs at least one non-zero rate",
+                ));
+            }
+            if s.probe_ms == 0 {
+                return Err(bad(
+                    format!("input.mavlink_serial[{i}].probe_ms"),
+                    "must be positive",
+                ));
+            }
+        }
+        for (i, s) in self.input.mavlink_udp.iter().enumerate() {
+            link(format!("input.mavlink_udp[{i}].name"), &s.name)?;
+        }
+        for (i, s) in self.input.mavlink_tcp.iter().enumerate() {
+            link(format!("input.mavlink_tcp[{i}].name"), &s.name)?;
+        }
+        for (i, c) in self.input.can.iter().enumerate() {
+            link(format!("input.can[{i}].name"), &c.name)?;
+            c.address
+                .parse::<transport::CanAddress>()
+                .map_err(|e| bad(format!("input.can[{i}].address"), &e.to_string()))?;
+            if let Some(dbc) = &c.dbc {
+                let text = std::fs::read(dbc)
+                    .map_err(|e| bad(format!("input.can[{i}].dbc"), &e.to_string()))?;
+                protocols::dbc::Database::from_bytes(&text)
+                    .map_err(|e| bad(format!("input.can[{i}].dbc"), &e.to_string()))?;
+            }
+        }
+        for (i, s) in self.input.nmea_serial.iter().enumerate() {
+            link(format!("input.nmea_serial[{i}].name"), &s.name)?;
+            if s.baud == 0 {
+                return Err(bad(
+                    format!("input.nmea_serial[{i}].baud"),
+                    "must be positive",
+                ));
+            }
+        }
+        let p = &self.output.zenoh.prefix;
+        if !p.is_empty()
+            && (!p.ends_with('/') || p.starts_with('/') || p.contains(['*', '$', '?', '#']))
+        {
+            return Err(bad(
+                "output.zenoh.prefix".into(),
+                "must be empty or end with '/' (no leading '/', no wildcards)",
+            ));
+        }
+        if let Some(m) = &self.output.mcap {
+            if m.rotate_size_mb == 0 {
+                return Err(bad("output.mcap.rotate_size_mb".into(), "must be positive"));
+            }
+            if m.rotate_minutes == 0 {
+                return Err(bad("output.mcap.rotate_minutes".into(), "must be positive"));
+            }
+            if m.flush_ms == 0 || m.flush_ms > 1000 {
+                return Err(bad("output.mcap.flush_ms".into(), "must be in 1..=1000"));
+            }
+        }
+        if !self.output.mavlink_forward.is_empty() {
+            return Err(bad(
+                "output.mavlink_forward".into(),
+                "MAVLink forwarding is not implemented in this version",
+            ));
+        }
+        if self.health.status_ms == 0 {
+            return Err(bad("health.status_ms".into(), "must be positive"));
+        }
+        self.zenoh_config()
+            .map_err(|e| bad("zenoh".into(), &e.to_string()))?;
+        Ok(())
+    }
+
+    /// The zenoh configuration: the `[zenoh]` table as zenoh's JSON5, with multicast scouting
+    /// off unless the table says otherwise.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, zenoh::Error> {
+        let mut value = serde_json::to_value(&self.zenoh)?;
+        let scouting = value
+            .as_object_mut()
+            .expect("a table")
+            .entry("scouting")
+            .or_insert_with(|| serde_json::json!({}));
+        if let Some(s) = scouting.as_object_mut() {
+            let multicast = s
+                .entry("multicast")
+                .or_insert_with(|| serde_json::json!({}));
+            if let Some(m) = multicast.as_object_mut() {
+                m.entry("enabled").or_insert(serde_json::Value::Bool(false));
+            }
+        }
+        zenoh::Config::from_json5(&value.to_string())
+    }
+}
+
+/// A name usable as one chunk of a key expression.
+pub fn is_key_chunk(s: &str) -> bool {
+    !s.is_empty() && !s.contains(['/', '*', '$', '?', '#'])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<Config, ConfigError> {
+        Config::parse(s, Path::new("t.toml"))
+    }
+
+    #[test]
+    fn a_full_file_parses() {
+        let c = parse(
+            r#"
+name = "boat"
+[[input.mavlink_serial]]
+name = "radio"
+path = "/dev/ttyUSB0"
+baud = [57600, 115200]
+[[input.mavlink_udp]]
+name = "udp"
+listen = "127.0.0.1:14551"
+[[input.can]]
+name = "can0"
+address = "socketcand:127.0.0.1:29536/can0"
+[output.zenoh]
+prefix = "boat/"
+[output.mcap]
+dir = "logs"
+[zenoh]
+mode = "peer"
+listen.endpoints = ["tcp/127.0.0.1:17447"]
+"#,
+        )
+        .unwrap();
+        assert_eq!(c.input.mavlink_serial[0].baud.list(), vec![57600, 115200]);
+        assert_eq!(c.output.zenoh.prefix, "boat/");
+        assert_eq!(c.output.mcap.unwrap().rotate_size_mb, 512);
+    }
+
+    #[test]
+    fn the_example_files_are_valid() {
+        for (name, text) in [
+            ("boat.toml", include_str!("../config/boat.toml")),
+            ("loopback.toml", include_str!("../config/loopback.toml")),
+        ] {
+            Config::parse(text, Path::new(name)).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = parse("[[input.mavlink_serial]]\nname = \"a\"\npath = \"/x\"\nbuad = 9600\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("buad"), "{e}");
+        let e = parse("[output.mcap]\ndir = \"x\"\nflush_ms = 5000\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mcap.flush_ms"), "{e}");
+        let e = parse("[[input.can]]\nname = \"c\"\naddress = \"bogus:1\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("input.can[0].address"), "{e}");
+        let e = parse("[output.zenoh]\nprefix = \"x\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.zenoh.prefix"), "{e}");
+        let e = parse("[zenoh]\nmode = \"wizard\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("zenoh"), "{e}");
+        let e = parse("[[input.mavlink_udp]]\nname = \"a\"\nlisten = \"127.0.0.1:1\"\n[[input.mavlink_tcp]]\nname = \"a\"\nconnect = \"127.0.0.1:2\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("input.mavlink_tcp[0].name"), "{e}");
+    }
+}

@@ -1,0 +1,159 @@
+//! The gateway's health: what every link, the publisher and the recorder report, gathered into
+//! the periodic status message (JSON on `gateway/<name>/status`).
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+/// One input link's state.
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+pub struct LinkStatus {
+    /// `mavlink_serial`, `mavlink_udp`, `mavlink_tcp`, `can`, `nmea_serial`.
+    pub kind: &'static str,
+    /// Whether the port/socket is open.
+    pub open: bool,
+    /// Whether valid traffic arrived recently (see `health.link_timeout_ms`).
+    pub up: bool,
+    /// Times the port was (re)opened.
+    pub opens: u64,
+    /// The baud rate in use (serial).
+    pub baud: Option<u32>,
+    /// Bytes received.
+    pub bytes: u64,
+    /// Frames (messages, sentences) received intact.
+    pub frames: u64,
+    /// Frames per second over the last status period.
+    pub rate_hz: f64,
+    /// Frames dropped for a bad checksum.
+    pub bad_crc: u64,
+    /// Frames dropped for a bad length / malformed.
+    pub malformed: u64,
+    /// Bytes skipped between frames.
+    pub garbage_bytes: u64,
+    /// Frames that did not decode (kept raw).
+    pub undecoded: u64,
+    /// Per source (`sysid/compid`): frames and sequence losses.
+    pub sources: BTreeMap<String, crate::link::SourceCounts>,
+    /// The last error, if any.
+    pub last_error: Option<String>,
+    /// Receive time of the last frame, ns since the epoch.
+    #[serde(skip)]
+    pub last_frame_ns: u64,
+    #[serde(skip)]
+    pub(crate) frames_at_last_status: u64,
+}
+
+/// The recorder's state.
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+pub struct RecorderStatus {
+    /// Whether a file is open and being written.
+    pub writing: bool,
+    /// The current file.
+    pub file: Option<String>,
+    /// Its size, bytes.
+    pub file_bytes: u64,
+    /// Files written since start.
+    pub files: u64,
+    /// Free space where the logs go, bytes.
+    pub free_bytes: Option<u64>,
+    /// Records written.
+    pub records: u64,
+    /// Records lost because the recorder's queue was full.
+    pub queue_drops: u64,
+    /// Records lost because no file could be written (disk full, I/O error).
+    pub unwritten: u64,
+    /// Why the recorder is not writing, if it is not (e.g. the disk is full).
+    pub error: Option<String>,
+}
+
+/// The publisher's state.
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+pub struct PublisherStatus {
+    /// Samples put.
+    pub samples: u64,
+    /// Puts that failed.
+    pub errors: u64,
+    /// The last error.
+    pub last_error: Option<String>,
+}
+
+/// The whole status message.
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+pub struct Status {
+    /// Gateway name.
+    pub gateway: String,
+    /// Time of this status, ns since the epoch.
+    pub time_ns: u64,
+    /// Seconds since start.
+    pub uptime_s: f64,
+    /// Links by name.
+    pub links: BTreeMap<String, LinkStatus>,
+    /// The MCAP recorder, if configured.
+    pub recorder: Option<RecorderStatus>,
+    /// The Zenoh publisher.
+    pub publisher: PublisherStatus,
+}
+
+/// Shared, cheaply cloned handle on the status.
+#[derive(Debug, Clone, Default)]
+pub struct Health {
+    inner: Arc<Mutex<Status>>,
+}
+
+impl Health {
+    /// A status for gateway `name`.
+    pub fn new(name: &str) -> Health {
+        let h = Health::default();
+        h.inner.lock().expect("health lock").gateway = name.into();
+        h
+    }
+
+    /// Updates link `name`.
+    pub fn link(&self, name: &str, kind: &'static str, f: impl FnOnce(&mut LinkStatus)) {
+        let mut s = self.inner.lock().expect("health lock");
+        let l = s
+            .links
+            .entry(name.to_owned())
+            .or_insert_with(|| LinkStatus {
+                kind,
+                ..Default::default()
+            });
+        f(l);
+    }
+
+    /// Updates the recorder's part.
+    pub fn recorder(&self, f: impl FnOnce(&mut RecorderStatus)) {
+        let mut s = self.inner.lock().expect("health lock");
+        f(s.recorder.get_or_insert_with(Default::default));
+    }
+
+    /// Updates the publisher's part.
+    pub fn publisher(&self, f: impl FnOnce(&mut PublisherStatus)) {
+        f(&mut self.inner.lock().expect("health lock").publisher);
+    }
+
+    /// A snapshot for publication at `now_ns`, `period_s` after the previous one: rates over
+    /// the period, links with no frame for `timeout_ns` marked down.
+    pub fn snapshot(&self, now_ns: u64, uptime_s: f64, period_s: f64, timeout_ns: u64) -> Status {
+        let mut s = self.inner.lock().expect("health lock");
+        s.time_ns = now_ns;
+        s.uptime_s = uptime_s;
+        for l in s.links.values_mut() {
+            l.rate_hz = if period_s > 0.0 {
+                (l.frames - l.frames_at_last_status) as f64 / period_s
+            } else {
+                0.0
+            };
+            l.frames_at_last_status = l.frames;
+            l.up = l.open
+                && l.last_frame_ns > 0
+                && now_ns.saturating_sub(l.last_frame_ns) < timeout_ns;
+        }
+        s.clone()
+    }
+
+    /// The current status without touching rates.
+    pub fn peek(&self) -> Status {
+        self.inner.lock().expect("health lock").clone()
+    }
+}

@@ -1,0 +1,591 @@
+//! The input drivers: thin tokio tasks around the sans-IO decoders. A port that vanishes is
+//! reopened with backoff; the tasks end only when cancelled.
+
+use crate::Cancel;
+use crate::config::{CanInput, MavlinkSerial, MavlinkTcp, MavlinkUdp, NmeaSerial};
+use crate::keys::{self, chunk};
+use crate::link::MavlinkLink;
+use crate::now_ns;
+use crate::outputs::{Outputs, Sink};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncReadExt};
+use transport::CanInterface;
+
+/// Exponential backoff between reopen attempts: 50 ms doubling to 2 s.
+struct Backoff(Duration);
+
+impl Backoff {
+    fn new() -> Backoff {
+        Backoff(Duration::from_millis(50))
+    }
+    fn reset(&mut self) {
+        self.0 = Duration::from_millis(50);
+    }
+    async fn wait(&mut self, cancel: &mut Cancel) -> bool {
+        let d = self.0;
+        self.0 = (self.0 * 2).min(Duration::from_secs(2));
+        tokio::select! {
+            _ = tokio::time::sleep(d) => true,
+            _ = cancel.cancelled() => false,
+        }
+    }
+}
+
+/// Feeds `link` from `io` until EOF, an error, cancellation, or (when `probe` is set) no valid
+/// frame within the probe time. Returns why it stopped.
+async fn pump<R: AsyncRead + Unpin>(
+    io: &mut R,
+    link: &mut MavlinkLink,
+    sink: &mut Sink,
+    name: &str,
+    kind: &'static str,
+    probe: Option<Duration>,
+    cancel: &mut Cancel,
+) -> Stop {
+    let mut buf = vec![0u8; 16 * 1024];
+    let started = tokio::time::Instant::now();
+    let catalogue = sink.outputs().catalogue.clone();
+    let health = sink.outputs().health.clone();
+    let mut any_frame = false;
+    loop {
+        let read = tokio::select! {
+            r = io.read(&mut buf) => r,
+            _ = cancel.cancelled() => return Stop::Cancelled,
+            _ = tokio::time::sleep_until(started + probe.unwrap_or(Duration::ZERO)), if probe.is_some() && !any_frame => {
+                return Stop::NoFrames;
+            }
+        };
+        let n = match read {
+            Ok(0) => return Stop::Closed("end of file".into()),
+            Ok(n) => n,
+            Err(e) => return Stop::Closed(e.to_string()),
+        };
+        let rx = now_ns();
+        let mut frames = 0u64;
+        link.push(&buf[..n], rx, &catalogue, |f| {
+            frames += 1;
+            sink.mavlink(&f);
+        });
+        if frames > 0 {
+            any_frame = true;
+        }
+        let counts = link.scan_counts();
+        let undecoded = link.undecoded();
+        let sources: Vec<_> = link.sources().collect();
+        health.link(name, kind, |l| {
+            l.bytes += n as u64;
+            l.frames += frames;
+            if frames > 0 {
+                l.last_frame_ns = rx;
+            }
+            l.bad_crc = counts.bad_crc;
+            l.malformed = counts.bad_length;
+            l.garbage_bytes = counts.garbage_bytes;
+            l.undecoded = undecoded;
+            for ((s, c), v) in sources {
+                l.sources.insert(format!("{s}/{c}"), v);
+            }
+        });
+    }
+}
+
+enum Stop {
+    Cancelled,
+    NoFrames,
+    Closed(String),
+}
+
+/// MAVLink on a serial port: opened at each configured baud rate in turn until valid frames
+/// arrive (the probe), then read until the port fails, then reopened with backoff.
+pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel) {
+    const KIND: &str = "mavlink_serial";
+    let mut sink = Sink::new(
+        out.clone(),
+        &cfg.name,
+        format!("/mavlink_raw/{}", cfg.name),
+        "mavlink",
+    );
+    let mut link = MavlinkLink::new(true);
+    let bauds = cfg.baud.list();
+    let mut which = 0usize;
+    let mut locked = bauds.len() == 1;
+    let mut backoff = Backoff::new();
+    loop {
+        let baud = bauds[which % bauds.len()];
+        let opened =
+            tokio_serial::SerialStream::open(&tokio_serial::new(cfg.path.to_string_lossy(), baud));
+        let mut port = match opened {
+            Ok(p) => p,
+            Err(e) => {
+                let msg = format!("opening {}: {e}", cfg.path.display());
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                if !backoff.wait(&mut cancel).await {
+                    return;
+                }
+                continue;
+            }
+        };
+        out.health.link(&cfg.name, KIND, |l| {
+            l.open = true;
+            l.opens += 1;
+            l.baud = Some(baud);
+        });
+        link.reset_stream();
+        let probe = (!locked).then(|| Duration::from_millis(cfg.probe_ms));
+        let before = link.scan_counts().frames();
+        let stop = pump(
+            &mut port,
+            &mut link,
+            &mut sink,
+            &cfg.name,
+            KIND,
+            probe,
+            &mut cancel,
+        )
+        .await;
+        if link.scan_counts().frames() > before {
+            locked = true;
+            backoff.reset();
+        }
+        drop(port);
+        match stop {
+            Stop::Cancelled => return,
+            Stop::NoFrames => {
+                which += 1;
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(format!("no valid frames at {baud} baud"));
+                });
+            }
+            Stop::Closed(why) => {
+                let msg = format!("{}: {why}", cfg.path.display());
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                if !backoff.wait(&mut cancel).await {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// MAVLink datagrams on a bound UDP socket.
+pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
+    const KIND: &str = "mavlink_udp";
+    let mut sink = Sink::new(
+        out.clone(),
+        &cfg.name,
+        format!("/mavlink_raw/{}", cfg.name),
+        "mavlink",
+    );
+    let mut link = MavlinkLink::new(true);
+    let mut backoff = Backoff::new();
+    let catalogue = out.catalogue.clone();
+    loop {
+        let sock = match tokio::net::UdpSocket::bind(cfg.listen).await {
+            Ok(s) => s,
+            Err(e) => {
+                let msg = format!("binding {}: {e}", cfg.listen);
+                out.health
+                    .link(&cfg.name, KIND, |l| l.last_error = Some(msg));
+                if !backoff.wait(&mut cancel).await {
+                    return;
+                }
+                continue;
+            }
+        };
+        out.health.link(&cfg.name, KIND, |l| {
+            l.open = true;
+            l.opens += 1;
+        });
+        let mut buf = vec![0u8; 65536];
+        loop {
+            let r = tokio::select! {
+                r = sock.recv_from(&mut buf) => r,
+                _ = cancel.cancelled() => return,
+            };
+            let n = match r {
+                Ok((n, _)) => n,
+                Err(e) => {
+                    let msg = e.to_string();
+                    out.health
+                        .link(&cfg.name, KIND, |l| l.last_error = Some(msg));
+                    continue;
+                }
+            };
+            let rx = now_ns();
+            let mut frames = 0;
+            link.push(&buf[..n], rx, &catalogue, |f| {
+                frames += 1;
+                sink.mavlink(&f);
+            });
+            // A datagram holds whole frames: drop any partial rest.
+            link.reset_stream();
+            let counts = link.scan_counts();
+            let sources: Vec<_> = link.sources().collect();
+            out.health.link(&cfg.name, KIND, |l| {
+                l.bytes += n as u64;
+                l.frames += frames;
+                if frames > 0 {
+                    l.last_frame_ns = rx;
+                }
+                l.bad_crc = counts.bad_crc;
+                l.malformed = counts.bad_length;
+                l.garbage_bytes = counts.garbage_bytes;
+                for ((s, c), v) in sources {
+                    l.sources.insert(format!("{s}/{c}"), v);
+                }
+            });
+        }
+    }
+}
+
+/// MAVLink from a TCP server, reconnected with backoff.
+pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, mut cancel: Cancel) {
+    const KIND: &str = "mavlink_tcp";
+    let mut sink = Sink::new(
+        out.clone(),
+        &cfg.name,
+        format!("/mavlink_raw/{}", cfg.name),
+        "mavlink",
+    );
+    let mut link = MavlinkLink::new(true);
+    let mut backoff = Backoff::new();
+    loop {
+        let conn = tokio::select! {
+            c = tokio::net::TcpStream::connect(cfg.connect) => c,
+            _ = cancel.cancelled() => return,
+        };
+        match conn {
+            Ok(mut s) => {
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = true;
+                    l.opens += 1;
+                });
+                link.reset_stream();
+                let stop = pump(
+                    &mut s,
+                    &mut link,
+                    &mut sink,
+                    &cfg.name,
+                    KIND,
+                    None,
+                    &mut cancel,
+                )
+                .await;
+                if let Stop::Cancelled = stop {
+                    return;
+                }
+                if let Stop::Closed(why) = stop {
+                    out.health.link(&cfg.name, KIND, |l| {
+                        l.open = false;
+                        l.last_error = Some(why);
+                    });
+                }
+                backoff.reset();
+            }
+            Err(e) => {
+                let msg = format!("connecting {}: {e}", cfg.connect);
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+            }
+        }
+        if !backoff.wait(&mut cancel).await {
+            return;
+        }
+    }
+}
+
+/// A CAN frame as one candump line body, `ID#DATA` (`ID#R` for remote frames).
+fn candump_text(f: &transport::CanFrame) -> String {
+    use std::fmt::Write as _;
+    let id = f.id();
+    let mut s = if id.is_extended() {
+        format!("{:08X}#", id.raw())
+    } else {
+        format!("{:03X}#", id.raw())
+    };
+    if f.is_remote() {
+        s.push('R');
+    } else {
+        for b in f.data() {
+            let _ = write!(s, "{b:02X}");
+        }
+    }
+    s
+}
+
+/// The JSON Schema of a DBC message's JSON on Zenoh and in MCAP.
+fn dbc_schema(m: &protocols::dbc::MessageDef) -> String {
+    let mut signals = serde_json::Map::new();
+    for s in &m.signals {
+        let mut d = s.comment.clone().unwrap_or_default();
+        if !s.unit.is_empty() {
+            d = format!("{d} [{}]", s.unit);
+        }
+        signals.insert(
+            s.name.clone(),
+            serde_json::json!({"type": "number", "description": d.trim()}),
+        );
+    }
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": m.name,
+        "description": m.comment.clone().unwrap_or_default(),
+        "type": "object",
+        "properties": {
+            "id": {"type": "integer"},
+            "extended": {"type": "boolean"},
+            "name": {"const": m.name},
+            "signals": {"type": "object", "properties": signals},
+            "labels": {"type": "object", "additionalProperties": {"type": "string"}},
+        },
+        "required": ["id", "extended", "name", "signals"],
+    })
+    .to_string()
+}
+
+/// A CAN bus on any transport address, decoded through a DBC file.
+pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut cancel: Cancel) {
+    const KIND: &str = "can";
+    let mut sink = Sink::new(
+        out.clone(),
+        &cfg.name,
+        format!("/can_raw/{}", cfg.name),
+        "candump",
+    );
+    let mut backoff = Backoff::new();
+    let keys = out.keys.clone();
+    let raw_key = keys.can_raw(&cfg.name);
+    loop {
+        let bus = tokio::select! {
+            b = transport::CanBus::open(&cfg.address) => b,
+            _ = cancel.cancelled() => return,
+        };
+        let bus = match bus {
+            Ok(b) => b,
+            Err(e) => {
+                let msg = format!("opening {}: {e}", cfg.address);
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                if !backoff.wait(&mut cancel).await {
+                    return;
+                }
+                continue;
+            }
+        };
+        out.health.link(&cfg.name, KIND, |l| {
+            l.open = true;
+            l.opens += 1;
+        });
+        backoff.reset();
+        loop {
+            let r = tokio::select! {
+                r = bus.recv() => r,
+                _ = cancel.cancelled() => return,
+            };
+            let frame = match r {
+                Ok(f) => f,
+                Err(e) => {
+                    let lost = e.is_link_lost();
+                    let msg = e.to_string();
+                    out.health.link(&cfg.name, KIND, |l| {
+                        l.last_error = Some(msg);
+                        if lost {
+                            l.open = false;
+                        }
+                    });
+                    if lost {
+                        break;
+                    }
+                    continue;
+                }
+            };
+            let rx = now_ns();
+            let text = candump_text(&frame);
+            sink.raw(
+                &raw_key,
+                keys::RAW_CAN_ENCODING,
+                text.as_bytes(),
+                rx,
+                false,
+                rx,
+            );
+            let decoded = dbc.decode(&frame);
+            let ok = decoded.is_ok();
+            if let Ok(d) = decoded {
+                let mut signals = serde_json::Map::new();
+                let mut labels = serde_json::Map::new();
+                for s in &d.signals {
+                    signals.insert(s.signal.name.clone(), serde_json::json!(s.value));
+                    if let Some(l) = s.label() {
+                        labels.insert(s.signal.name.clone(), l.into());
+                    }
+                }
+                let json = serde_json::json!({
+                    "id": frame.id().raw(),
+                    "extended": frame.id().is_extended(),
+                    "name": d.message.name,
+                    "signals": signals,
+                    "labels": labels,
+                })
+                .to_string();
+                let name = chunk(&d.message.name);
+                let message = d.message;
+                sink.json(
+                    &keys.can_message(&cfg.name, &name),
+                    &format!("/can/{}/{name}", cfg.name),
+                    &format!("dbc.{name}"),
+                    || dbc_schema(message),
+                    json.as_bytes(),
+                    rx,
+                    false,
+                    rx,
+                );
+            }
+            out.health.link(&cfg.name, KIND, |l| {
+                l.frames += 1;
+                l.last_frame_ns = rx;
+                if !ok {
+                    l.undecoded += 1;
+                }
+            });
+        }
+        if !backoff.wait(&mut cancel).await {
+            return;
+        }
+    }
+}
+
+/// NMEA 0183 on a serial port, reopened with backoff.
+pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
+    const KIND: &str = "nmea_serial";
+    let mut sink = Sink::new(
+        out.clone(),
+        &cfg.name,
+        format!("/nmea/{}", cfg.name),
+        "nmea0183",
+    );
+    let keys = out.keys.clone();
+    let raw_key = keys.nmea_raw(&cfg.name);
+    let mut backoff = Backoff::new();
+    loop {
+        let opened = tokio_serial::SerialStream::open(&tokio_serial::new(
+            cfg.path.to_string_lossy(),
+            cfg.baud,
+        ));
+        let mut port = match opened {
+            Ok(p) => p,
+            Err(e) => {
+                let msg = format!("opening {}: {e}", cfg.path.display());
+                out.health.link(&cfg.name, KIND, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                if !backoff.wait(&mut cancel).await {
+                    return;
+                }
+                continue;
+            }
+        };
+        out.health.link(&cfg.name, KIND, |l| {
+            l.open = true;
+            l.opens += 1;
+            l.baud = Some(cfg.baud);
+        });
+        let mut decoder = protocols::nmea::Decoder::new();
+        let mut buf = vec![0u8; 4096];
+        let why = loop {
+            let r = tokio::select! {
+                r = port.read(&mut buf) => r,
+                _ = cancel.cancelled() => return,
+            };
+            let n = match r {
+                Ok(0) => break "end of file".to_string(),
+                Ok(n) => n,
+                Err(e) => break e.to_string(),
+            };
+            let rx = now_ns();
+            decoder.push(&buf[..n]);
+            let mut frames = 0;
+            while let Some(s) = decoder.next_sentence() {
+                frames += 1;
+                let text = s.as_str().to_owned();
+                let talker = s
+                    .talker()
+                    .map(|t| String::from_utf8_lossy(&t.as_bytes()).into_owned());
+                let formatter = s.formatter().to_owned();
+                let fields: Vec<String> = s.fields().map(str::to_owned).collect();
+                sink.raw(
+                    &raw_key,
+                    keys::RAW_NMEA_ENCODING,
+                    text.as_bytes(),
+                    rx,
+                    false,
+                    rx,
+                );
+                let talker = talker.unwrap_or_else(|| s.address().to_owned());
+                let json = serde_json::json!({
+                    "talker": talker,
+                    "sentence": formatter,
+                    "fields": fields,
+                    "text": text,
+                })
+                .to_string();
+                let (t, f) = (chunk(&talker), chunk(&formatter));
+                sink.json(
+                    &keys.nmea(&t, &f),
+                    &format!("/nmea/{t}/{f}"),
+                    "nmea.Sentence",
+                    || {
+                        serde_json::json!({
+                            "$schema": "https://json-schema.org/draft/2020-12/schema",
+                            "title": "NMEA 0183 sentence",
+                            "type": "object",
+                            "properties": {
+                                "talker": {"type": "string"},
+                                "sentence": {"type": "string"},
+                                "fields": {"type": "array", "items": {"type": "string"}},
+                                "text": {"type": "string"},
+                            },
+                            "required": ["talker", "sentence", "fields", "text"],
+                        })
+                        .to_string()
+                    },
+                    json.as_bytes(),
+                    rx,
+                    false,
+                    rx,
+                );
+            }
+            let st = decoder.stats().clone();
+            out.health.link(&cfg.name, KIND, |l| {
+                l.bytes += n as u64;
+                l.frames += frames;
+                if frames > 0 {
+                    l.last_frame_ns = rx;
+                }
+                l.bad_crc = st.bad_checksum;
+                l.malformed = st.malformed + st.overlong;
+                l.garbage_bytes = st.noise_bytes;
+            });
+        };
+        let msg = format!("{}: {why}", cfg.path.display());
+        out.health.link(&cfg.name, KIND, |l| {
+            l.open = false;
+            l.last_error = Some(msg);
+        });
+        if !backoff.wait(&mut cancel).await {
+            return;
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! Every Zenoh key expression the gateway uses, in one place (nothing else in the workspace
+//! knows them). The MAVLink keys follow BlueOS' mavlink-server, so Cockpit and
+//! blueos-recorder work unchanged when the prefix is empty.
+
+/// The key builder, holding the configured prefix (empty, or ending in `/`).
+#[derive(Debug, Clone)]
+pub struct Keys {
+    prefix: String,
+}
+
+/// Encoding of raw MAVLink frames (BlueOS' `mavlink_raw/out`).
+pub const RAW_MAVLINK_ENCODING: &str = "application/octet-stream;mavlink";
+/// Encoding of raw CAN frames: one candump-style line `ID#DATA`.
+pub const RAW_CAN_ENCODING: &str = "text/plain;candump";
+/// Encoding of raw NMEA sentences.
+pub const RAW_NMEA_ENCODING: &str = "text/plain;nmea0183";
+
+impl Keys {
+    /// Keys under `prefix`.
+    pub fn new(prefix: &str) -> Keys {
+        Keys {
+            prefix: prefix.to_owned(),
+        }
+    }
+
+    /// Every decoded MAVLink message, mavlink2rest JSON.
+    pub fn mavlink_out(&self) -> String {
+        format!("{}mavlink/out", self.prefix)
+    }
+
+    /// Messages to send to the board (BlueOS' way to send), mavlink2rest JSON.
+    pub fn mavlink_in(&self) -> String {
+        format!("{}mavlink/in", self.prefix)
+    }
+
+    /// One message type of one component.
+    pub fn mavlink_message(&self, sysid: u8, compid: u8, name: &str) -> String {
+        format!("{}mavlink/{sysid}/{compid}/{name}", self.prefix)
+    }
+
+    /// Every raw frame, as received.
+    pub fn mavlink_raw_out(&self) -> String {
+        format!("{}mavlink_raw/out", self.prefix)
+    }
+
+    /// Decoded signals of one CAN message.
+    pub fn can_message(&self, bus: &str, name: &str) -> String {
+        format!("{}can/{bus}/{name}", self.prefix)
+    }
+
+    /// Raw frames of a CAN bus.
+    pub fn can_raw(&self, bus: &str) -> String {
+        format!("{}can_raw/{bus}", self.prefix)
+    }
+
+    /// One NMEA sentence type of one talker.
+    pub fn nmea(&self, talker: &str, sentence: &str) -> String {
+        format!("{}nmea/{talker}/{sentence}", self.prefix)
+    }
+
+    /// Raw NMEA sentences of one input.
+    pub fn nmea_raw(&self, link: &str) -> String {
+        format!("{}nmea_raw/{link}", self.prefix)
+    }
+
+    /// The gateway's liveliness token.
+    pub fn alive(&self, gateway: &str) -> String {
+        format!("{}gateway/{gateway}/alive", self.prefix)
+    }
+
+    /// Every gateway's liveliness token (for `watch`).
+    pub fn alive_any(&self) -> String {
+        format!("{}gateway/*/alive", self.prefix)
+    }
+
+    /// The gateway's periodic status.
+    pub fn status(&self, gateway: &str) -> String {
+        format!("{}gateway/{gateway}/status", self.prefix)
+    }
+
+    /// Every gateway's status.
+    pub fn status_any(&self) -> String {
+        format!("{}gateway/*/status", self.prefix)
+    }
+
+    /// Everything the gateway publishes below the prefix.
+    pub fn everything(&self) -> String {
+        format!("{}**", self.prefix)
+    }
+}
+
+/// A string safe as one key chunk (NMEA talkers/sentences, DBC names): anything outside
+/// `[A-Za-z0-9_-]` becomes `_`.
+pub fn chunk(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blueos_keys_with_and_without_prefix() {
+        let k = Keys::new("");
+        assert_eq!(k.mavlink_out(), "mavlink/out");
+        assert_eq!(k.mavlink_raw_out(), "mavlink_raw/out");
+        assert_eq!(
+            k.mavlink_message(1, 1, "HEARTBEAT"),
+            "mavlink/1/1/HEARTBEAT"
+        );
+        let k = Keys::new("boat/");
+        assert_eq!(k.can_message("can0", "Depth"), "boat/can/can0/Depth");
+        assert_eq!(chunk("a/b*c"), "a_b_c");
+    }
+}

@@ -1,0 +1,271 @@
+//! Where every input's traffic goes: Zenoh (telemetry with congestion control `Drop`, stamped
+//! with the source's clock or the receive time) and the MCAP recorder's queue.
+//!
+//! Each input task owns a [`Sink`] (its own caches of declared publishers and MCAP channels);
+//! they share the session, the recorder queue and the health through [`Outputs`].
+
+use crate::health::Health;
+use crate::keys::{self, Keys};
+use crate::link::LinkFrame;
+use crate::mavjson::{self, Catalogue};
+use crate::recorder::{ChannelKind, ChannelSpec, Record, RecorderTx};
+use std::collections::HashMap;
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+use zenoh::Wait;
+use zenoh::bytes::{Encoding, ZBytes};
+use zenoh::qos::CongestionControl;
+use zenoh::time::{NTP64, Timestamp};
+
+/// Shared by every input.
+#[derive(Clone)]
+pub struct Outputs {
+    /// The Zenoh session, once open (opening is retried in the background; recording does not
+    /// wait for it).
+    pub session: Arc<OnceLock<zenoh::Session>>,
+    /// Key builder.
+    pub keys: Keys,
+    /// Recorder queue, if recording.
+    pub recorder: Option<RecorderTx>,
+    /// Health.
+    pub health: Health,
+    /// MAVLink definitions.
+    pub catalogue: Arc<Catalogue>,
+}
+
+/// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
+/// "rx_ns": receive time}`.
+fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
+    format!(
+        "{{\"t_ns\":{time_ns},\"clock\":\"{}\",\"rx_ns\":{rx_ns}}}",
+        if source { "source" } else { "receive" }
+    )
+    .into_bytes()
+}
+
+/// One input's handle on the outputs.
+pub struct Sink {
+    out: Outputs,
+    link: String,
+    publishers: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+    mav_channels: HashMap<u32, Arc<ChannelSpec>>,
+    other_channels: HashMap<String, Arc<ChannelSpec>>,
+    raw_channel: Arc<ChannelSpec>,
+    json: Vec<u8>,
+    raw_mavlink: Encoding,
+}
+
+impl Sink {
+    /// A sink for input `link`, whose raw traffic goes to MCAP topic `raw_topic` in
+    /// `raw_encoding`.
+    pub fn new(out: Outputs, link: &str, raw_topic: String, raw_encoding: &'static str) -> Sink {
+        Sink {
+            out,
+            link: link.into(),
+            publishers: HashMap::new(),
+            mav_channels: HashMap::new(),
+            other_channels: HashMap::new(),
+            raw_channel: Arc::new(ChannelSpec {
+                topic: raw_topic,
+                kind: ChannelKind::Raw(raw_encoding),
+            }),
+            json: Vec::with_capacity(1024),
+            raw_mavlink: Encoding::from(keys::RAW_MAVLINK_ENCODING),
+        }
+    }
+
+    /// The shared outputs.
+    pub fn outputs(&self) -> &Outputs {
+        &self.out
+    }
+
+    fn put(
+        &mut self,
+        key: &str,
+        payload: ZBytes,
+        encoding: Encoding,
+        time_ns: u64,
+        source: bool,
+        rx_ns: u64,
+    ) {
+        let Some(session) = self.out.session.get() else {
+            return;
+        };
+        if !self.publishers.contains_key(key) {
+            match session
+                .declare_publisher(key.to_owned())
+                .congestion_control(CongestionControl::Drop)
+                .wait()
+            {
+                Ok(p) => {
+                    self.publishers.insert(key.to_owned(), p);
+                }
+                Err(e) => {
+                    let msg = format!("declaring {key}: {e}");
+                    self.out.health.publisher(|p| {
+                        p.errors += 1;
+                        p.last_error = Some(msg);
+                    });
+                    return;
+                }
+            }
+        }
+        let p = &self.publishers[key];
+        let ts = Timestamp::new(
+            NTP64::from(Duration::from_nanos(time_ns)),
+            session.zid().into(),
+        );
+        let r = p
+            .put(payload)
+            .encoding(encoding)
+            .timestamp(ts)
+            .attachment(time_attachment(time_ns, source, rx_ns))
+            .wait();
+        match r {
+            Ok(()) => self.out.health.publisher(|p| p.samples += 1),
+            Err(e) => {
+                let msg = format!("{key}: {e}");
+                self.out.health.publisher(|p| {
+                    p.errors += 1;
+                    p.last_error = Some(msg);
+                })
+            }
+        }
+    }
+
+    fn record(&self, channel: Arc<ChannelSpec>, log_ns: u64, publish_ns: u64, data: Vec<u8>) {
+        if let Some(r) = &self.out.recorder {
+            r.send(Record {
+                channel,
+                log_ns,
+                publish_ns,
+                data,
+            });
+        }
+    }
+
+    /// One MAVLink frame: raw and decoded, to Zenoh (BlueOS keys) and MCAP.
+    pub fn mavlink(&mut self, f: &LinkFrame<'_>) {
+        let raw = f.frame.as_bytes();
+        let t = f.time_ns();
+        let source = f.source_ns.is_some();
+        let keys = self.out.keys.clone();
+        self.put(
+            &keys.mavlink_raw_out(),
+            ZBytes::from(raw.to_vec()),
+            self.raw_mavlink.clone(),
+            t,
+            source,
+            f.rx_ns,
+        );
+        self.record(self.raw_channel.clone(), f.rx_ns, t, raw.to_vec());
+        let Some(m) = &f.message else {
+            return;
+        };
+        let mut json = std::mem::take(&mut self.json);
+        json.clear();
+        mavjson::write_json(f.frame, m, &mut json);
+        let h = f.frame.header();
+        let payload = ZBytes::from(json.clone());
+        self.put(
+            &keys.mavlink_out(),
+            payload.clone(),
+            Encoding::APPLICATION_JSON,
+            t,
+            source,
+            f.rx_ns,
+        );
+        self.put(
+            &keys.mavlink_message(h.sysid, h.compid, m.name()),
+            payload,
+            Encoding::APPLICATION_JSON,
+            t,
+            source,
+            f.rx_ns,
+        );
+        let id = f.frame.msgid();
+        let ch = match self.mav_channels.get(&id) {
+            Some(c) => c.clone(),
+            None => {
+                let schema: Arc<str> = self
+                    .out
+                    .catalogue
+                    .get(id)
+                    .map(|i| Arc::from(i.schema.as_str()))
+                    .unwrap_or_else(|| Arc::from("{}"));
+                let c = Arc::new(ChannelSpec {
+                    topic: format!("/mavlink/{}", m.name()),
+                    kind: ChannelKind::Json(format!("mavlink.{}", m.name()), schema),
+                });
+                self.mav_channels.insert(id, c.clone());
+                c
+            }
+        };
+        self.record(ch, f.rx_ns, t, json.clone());
+        self.json = json;
+    }
+
+    /// A raw record of this input (CAN frame line, NMEA sentence) to MCAP and to `key`.
+    pub fn raw(
+        &mut self,
+        key: &str,
+        encoding: &'static str,
+        data: &[u8],
+        time_ns: u64,
+        source: bool,
+        rx_ns: u64,
+    ) {
+        self.put(
+            key,
+            ZBytes::from(data.to_vec()),
+            Encoding::from(encoding),
+            time_ns,
+            source,
+            rx_ns,
+        );
+        self.record(self.raw_channel.clone(), rx_ns, time_ns, data.to_vec());
+    }
+
+    /// A decoded JSON message on `key`, logged on MCAP `topic` with the given schema.
+    #[allow(clippy::too_many_arguments)]
+    pub fn json(
+        &mut self,
+        key: &str,
+        topic: &str,
+        schema_name: &str,
+        schema: impl FnOnce() -> String,
+        json: &[u8],
+        time_ns: u64,
+        source: bool,
+        rx_ns: u64,
+    ) {
+        self.put(
+            key,
+            ZBytes::from(json.to_vec()),
+            Encoding::APPLICATION_JSON,
+            time_ns,
+            source,
+            rx_ns,
+        );
+        if self.out.recorder.is_none() {
+            return;
+        }
+        let ch = match self.other_channels.get(topic) {
+            Some(c) => c.clone(),
+            None => {
+                let c = Arc::new(ChannelSpec {
+                    topic: topic.to_owned(),
+                    kind: ChannelKind::Json(schema_name.to_owned(), Arc::from(schema().as_str())),
+                });
+                self.other_channels.insert(topic.to_owned(), c.clone());
+                c
+            }
+        };
+        self.record(ch, rx_ns, time_ns, json.to_vec());
+    }
+
+    /// The input's name.
+    pub fn link(&self) -> &str {
+        &self.link
+    }
+}
