@@ -1,0 +1,158 @@
+//! Helpers of the gateway's end-to-end tests: a gateway run in-process from a TOML text, a Zenoh
+//! peer of the test's own on a loopback port (multicast scouting off), subscribers that collect
+//! every sample, and waiting on conditions with generous timeouts.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::Wait;
+
+/// The repository's root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// The real field log.
+pub fn field_log() -> PathBuf {
+    workspace().join("../shared/data/ardusub-small.tlog")
+}
+
+/// The Python interpreter with pymavlink, eclipse-zenoh, mcap and python-can.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = workspace().join(".venv/bin/python");
+    assert!(
+        venv.is_file(),
+        "set SALVAGE_PYTHON or run ./scripts/setup-python (eclipse-zenoh, mcap are needed)"
+    );
+    venv
+}
+
+/// A loopback TCP port free right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A Zenoh peer listening on `tcp/127.0.0.1:port`, no scouting.
+pub async fn listening_session(port: u16) -> zenoh::Session {
+    let cfg = format!(
+        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
+            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
+    );
+    zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
+        .await
+        .unwrap()
+}
+
+/// Every sample received on a key expression, in arrival order.
+#[derive(Clone, Default)]
+pub struct Collected(pub Arc<Mutex<Vec<zenoh::sample::Sample>>>);
+
+impl Collected {
+    /// How many so far.
+    pub fn len(&self) -> usize {
+        self.0.lock().unwrap().len()
+    }
+    /// A copy of the samples.
+    pub fn samples(&self) -> Vec<zenoh::sample::Sample> {
+        self.0.lock().unwrap().clone()
+    }
+}
+
+/// Subscribes to `key`, collecting into memory (callback: nothing is dropped on our side).
+pub fn collect(session: &zenoh::Session, key: &str) -> (Collected, zenoh::pubsub::Subscriber<()>) {
+    let c = Collected::default();
+    let c2 = c.clone();
+    let sub = session
+        .declare_subscriber(key.to_owned())
+        .callback(move |s| c2.0.lock().unwrap().push(s))
+        .wait()
+        .unwrap();
+    (c, sub)
+}
+
+/// Waits until `cond` holds, polling every 20 ms, failing after `secs` seconds with `what`.
+pub async fn wait_until(secs: u64, what: &str, mut cond: impl FnMut() -> bool) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(secs);
+    while !cond() {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "timed out after {secs} s waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// Waits until the gateway `name`'s liveliness token is visible from `session`.
+pub async fn wait_alive(session: &zenoh::Session, name: &str) {
+    let key = gateway::keys::Keys::new("").alive(name);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let replies = session.liveliness().get(key.as_str()).await.unwrap();
+        if replies.recv_async().await.is_ok() {
+            return;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "gateway {name} never became alive"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// A gateway running in this process.
+pub struct Gateway {
+    stop: tokio::sync::watch::Sender<bool>,
+    task: tokio::task::JoinHandle<Result<(), gateway::run::RunError>>,
+}
+
+impl Gateway {
+    /// Parses `toml` and runs it.
+    pub fn start(toml: &str) -> Gateway {
+        let cfg = gateway::config::Config::parse(toml, Path::new("test.toml")).unwrap();
+        let (stop, rx) = tokio::sync::watch::channel(false);
+        let task = tokio::spawn(gateway::run::run(cfg, toml.to_owned(), gateway::Cancel(rx)));
+        Gateway { stop, task }
+    }
+
+    /// Cancels it and waits until its log is finished.
+    pub async fn stop(self) {
+        let _ = self.stop.send(true);
+        tokio::time::timeout(Duration::from_secs(30), self.task)
+            .await
+            .expect("the gateway stops within 30 s")
+            .unwrap()
+            .unwrap();
+    }
+}
+
+/// The MCAP files in `dir`, sorted by name.
+pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The latest status message the collector holds, as JSON.
+pub fn last_status(c: &Collected) -> Option<serde_json::Value> {
+    c.samples()
+        .last()
+        .map(|s| serde_json::from_slice(&s.payload().to_bytes()).unwrap())
+}
