@@ -567,7 +567,7 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                     rx,
                 );
             }
-            let st = decoder.stats().clone();
+            let st = *decoder.stats();
             out.health.link(&cfg.name, KIND, |l| {
                 l.bytes += n as u64;
                 l.frames += frames;

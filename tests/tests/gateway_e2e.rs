@@ -49,8 +49,8 @@ async fn field_log_at_ten_times_its_pace_arrives_frame_for_frame_on_zenoh_and_in
     let written = records.clone();
     let records: Vec<_> = written
         .iter()
-        .cloned()
         .filter(|(_, f)| protocols::mavlink::FrameRef::parse(f.as_bytes()).is_ok())
+        .cloned()
         .collect();
     assert_eq!(
         written.len() - records.len(),
