@@ -654,7 +654,34 @@ pub mod link {
             timing: Timing,
             /// The state at the end.
             truth: Truth,
+            /// The hosted bus's drop counts (`plant-sim --host-bus`), else absent.
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            bus: Option<HubReport>,
         },
+        /// First on the link when the plant hosts the CAN bus (`--host-bus`): its address,
+        /// `socketcand:HOST:PORT/BUS`, for the board and the bench to join.
+        Bus {
+            /// The address.
+            address: String,
+        },
+    }
+
+    /// What a bus hosted by the plant dropped.
+    #[derive(Debug, Clone, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
+    pub struct HubReport {
+        /// Frames dropped for any member.
+        pub dropped: u64,
+        /// Each member's drops, by peer address (`local` for the plant's own member).
+        pub members: Vec<MemberDrops>,
+    }
+
+    /// One member's drops on a hosted bus.
+    #[derive(Debug, Clone, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
+    pub struct MemberDrops {
+        /// The member's TCP peer address.
+        pub peer: String,
+        /// Frames it lost because its queue was full.
+        pub dropped: u64,
     }
 
     /// Appends a step record.

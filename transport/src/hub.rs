@@ -9,6 +9,8 @@
 //!
 //! * Order: frames are broadcast one at a time under one lock, so every member sees every
 //!   sender's frames in the order they were sent, and all members see the same interleaving.
+//!   In-process members are served first, then TCP members newest first (so a host's logging
+//!   member, joined before the programs, comes last).
 //! * Back-pressure: each member has a bounded queue ([`VirtualBusConfig::queue_depth`]). A
 //!   member that does not keep up loses the frames that find its queue full — counted in
 //!   [`MemberStats::dropped`] and [`HubStats::dropped`] — and never slows the bus or the other
@@ -39,6 +41,9 @@ use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 use tokio::task::JoinSet;
+
+/// The peer name of an in-process member.
+const LOCAL_PEER: &str = "local";
 
 /// Default per-member queue, in frames.
 pub const DEFAULT_QUEUE_DEPTH: usize = 4096;
@@ -104,6 +109,8 @@ struct Counters {
     sent: AtomicU64,
     delivered: AtomicU64,
     dropped: AtomicU64,
+    /// Frames queued to a TCP member and not yet written to its socket.
+    unwritten: AtomicU64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -186,23 +193,41 @@ impl Shared {
     }
 
     fn broadcast(&self, bus: &str, from: u64, frame: CanFrame) {
-        self.frames.fetch_add(1, Ordering::Relaxed);
+        self.broadcast_batch(bus, from, std::slice::from_ref(&frame));
+    }
+
+    fn broadcast_batch(&self, bus: &str, from: u64, frames: &[CanFrame]) {
+        self.frames
+            .fetch_add(frames.len() as u64, Ordering::Relaxed);
         let buses = self.lock();
         // Stamped under the lock, so timestamps rise in the order members receive frames.
         let ts = now();
         let Some(slots) = buses.get(bus) else { return };
-        for s in slots {
+        for &frame in frames {
+            Self::deliver(slots, from, frame, ts, self);
+        }
+    }
+
+    fn deliver(slots: &[Slot], from: u64, frame: CanFrame, ts: Timestamp, shared: &Shared) {
+        // In-process members first (a queue push), then TCP members newest first: their writers
+        // are woken, and on one thread run, in this order. A host joins its logging member
+        // before the programs on the bus, so the programs' frames go out before the log's.
+        // Every member still sees the same order of frames.
+        let local = slots.iter().filter(|s| s.peer == LOCAL_PEER);
+        let tcp = slots.iter().rev().filter(|s| s.peer != LOCAL_PEER);
+        for s in local.chain(tcp) {
             if s.id == from && !s.loopback {
                 continue;
             }
             match s.tx.try_send(Delivery::Frame(frame, ts)) {
                 Ok(()) => {
+                    s.counters.unwritten.fetch_add(1, Ordering::Relaxed);
                     s.counters.delivered.fetch_add(1, Ordering::Relaxed);
-                    self.delivered.fetch_add(1, Ordering::Relaxed);
+                    shared.delivered.fetch_add(1, Ordering::Relaxed);
                 }
                 Err(mpsc::error::TrySendError::Full(_)) => {
                     s.counters.dropped.fetch_add(1, Ordering::Relaxed);
-                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                    shared.dropped.fetch_add(1, Ordering::Relaxed);
                 }
                 // A member on its way out; its session removes the slot.
                 Err(mpsc::error::TrySendError::Closed(_)) => {}
@@ -294,7 +319,7 @@ impl VirtualBus {
         let counters = Arc::new(Counters::default());
         let rx = self
             .shared
-            .join(bus, id, "local".into(), loopback, counters.clone());
+            .join(bus, id, LOCAL_PEER.into(), loopback, counters.clone());
         Ok(LocalMember {
             membership: Membership {
                 shared: self.shared.clone(),
@@ -338,6 +363,30 @@ impl VirtualBus {
         out
     }
 
+    /// Waits until every frame queued to a TCP member has been written to its socket, at most
+    /// `timeout`; `false` when some were still unwritten. A process that hosts the bus calls
+    /// this before it ends, so its last frames reach the members.
+    pub async fn flush(&self, timeout: std::time::Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let unwritten: u64 = self
+                .shared
+                .lock()
+                .values()
+                .flatten()
+                .filter(|s| s.peer != LOCAL_PEER)
+                .map(|s| s.counters.unwritten.load(Ordering::Relaxed))
+                .sum();
+            if unwritten == 0 {
+                return true;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+        }
+    }
+
     /// Stops the hub and disconnects every member.
     pub fn shutdown(self) {}
 }
@@ -362,6 +411,16 @@ impl LocalMember {
     /// Frames this member lost because its queue was full.
     pub fn dropped(&self) -> u64 {
         self.counters.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Sends several frames in order, under one lock of the bus: no other member's frame
+    /// falls between them.
+    pub fn send_batch(&self, frames: &[CanFrame]) {
+        let m = &self.membership;
+        self.counters
+            .sent
+            .fetch_add(frames.len() as u64, Ordering::Relaxed);
+        m.shared.broadcast_batch(&m.bus, m.id, frames);
     }
 }
 
@@ -521,10 +580,14 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         let mut out = Vec::with_capacity(WRITE_BATCH_BYTES + 64);
         while let Some(first) = rx.recv().await {
             out.clear();
+            let mut frames = 0u64;
             let mut next = Some(first);
             while let Some(delivery) = next {
                 let msg = match delivery {
-                    Delivery::Frame(frame, timestamp) => ServerMessage::Frame { frame, timestamp },
+                    Delivery::Frame(frame, timestamp) => {
+                        frames += 1;
+                        ServerMessage::Frame { frame, timestamp }
+                    }
                     Delivery::Echo => ServerMessage::Echo,
                 };
                 if !encode(&msg, &mut out) {
@@ -539,6 +602,7 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
             if w.write_all(&out).await.is_err() {
                 return;
             }
+            counters.unwritten.fetch_sub(frames, Ordering::Relaxed);
         }
     };
     let reader = async {

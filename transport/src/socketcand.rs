@@ -28,7 +28,10 @@ const READ_CHUNK: usize = 16 * 1024;
 #[derive(Debug)]
 pub struct SocketcandBus {
     peer: String,
-    reader: Mutex<(OwnedReadHalf, ServerDecoder)>,
+    local: Option<std::net::SocketAddr>,
+    /// The read half, its decoder and a read buffer kept between receives (a receive neither
+    /// allocates nor clears a buffer).
+    reader: Mutex<(OwnedReadHalf, ServerDecoder, Vec<u8>)>,
     /// The write half and a buffer kept between sends, so a send allocates nothing.
     writer: Mutex<(OwnedWriteHalf, Vec<u8>)>,
     server_errors: AtomicU64,
@@ -39,10 +42,10 @@ pub struct SocketcandBus {
 async fn next_message(
     r: &mut OwnedReadHalf,
     d: &mut ServerDecoder,
+    buf: &mut [u8],
     peer: &str,
     strict: bool,
 ) -> Result<ServerMessage, TransportError> {
-    let mut buf = [0u8; READ_CHUNK];
     loop {
         let m = d.next_message();
         let st = d.stats();
@@ -55,7 +58,7 @@ async fn next_message(
         if let Some(m) = m {
             return Ok(m);
         }
-        match r.read(&mut buf).await {
+        match r.read(buf).await {
             Ok(0) => return Err(disconnected(peer, None)),
             Ok(n) => d.push(&buf[..n]),
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
@@ -97,8 +100,10 @@ impl SocketcandBus {
         stream
             .set_nodelay(true)
             .map_err(|e| TransportError::io("setting TCP_NODELAY", e))?;
+        let local = stream.local_addr().ok();
         let (mut r, mut w) = stream.into_split();
         let mut d = ServerDecoder::new();
+        let mut buf = vec![0u8; READ_CHUNK];
         let fail = |reason: String| TransportError::Handshake {
             addr: server.to_owned(),
             reason,
@@ -113,7 +118,7 @@ impl SocketcandBus {
             }
         };
         expect(
-            next_message(&mut r, &mut d, server, true).await?,
+            next_message(&mut r, &mut d, &mut buf, server, true).await?,
             ServerMessage::Hi,
             "greeting",
         )?;
@@ -128,17 +133,23 @@ impl SocketcandBus {
                 .await
                 .map_err(|e| disconnected(server, Some(e)))?;
             expect(
-                next_message(&mut r, &mut d, server, true).await?,
+                next_message(&mut r, &mut d, &mut buf, server, true).await?,
                 ServerMessage::Ok,
                 &step,
             )?;
         }
         Ok(SocketcandBus {
             peer: server.to_owned(),
-            reader: Mutex::new((r, d)),
+            local,
+            reader: Mutex::new((r, d, buf)),
             writer: Mutex::new((w, Vec::with_capacity(1024))),
             server_errors: AtomicU64::new(0),
         })
+    }
+
+    /// This end's address of the connection (how the server names this member).
+    pub fn local_addr(&self) -> Option<std::net::SocketAddr> {
+        self.local
     }
 
     /// `< error ... >` messages received in raw mode.
@@ -178,9 +189,9 @@ impl CanInterface for SocketcandBus {
 
     async fn recv(&self) -> Result<CanFrame, TransportError> {
         let mut guard = self.reader.lock().await;
-        let (r, d) = &mut *guard;
+        let (r, d, buf) = &mut *guard;
         loop {
-            match next_message(r, d, &self.peer, false).await? {
+            match next_message(r, d, buf, &self.peer, false).await? {
                 ServerMessage::Frame { frame, .. } => return Ok(frame),
                 ServerMessage::Error(_) => {
                     self.server_errors.fetch_add(1, Ordering::Relaxed);

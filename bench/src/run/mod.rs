@@ -435,35 +435,32 @@ async fn wait_child(c: &mut Option<Child>) -> std::io::Result<std::process::Exit
 /// Runs one scenario. `sink` gets the truth, readings and events, as in `bench sim`.
 pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> {
     let file = &setup.file;
-    // The bus.
-    let (hub, can_address) = match &setup.hardware {
-        Some(hw) => (None, hw.can.clone()),
+    // The bus. In lockstep with no kernel vcan the plant hosts the userspace bus
+    // (`plant-sim --host-bus`): a step's round trip is then plant -> board -> plant, two TCP
+    // hops, and the bench's member is off that path. In real time the bench hosts it, so the
+    // plant's sleeping between steps never holds up the forwarding.
+    let (hub, mut can_address, plant_hosts) = match &setup.hardware {
+        Some(hw) => (None, hw.can.clone(), false),
         None => match kernel_vcan() {
-            Some(a) => (None, a),
+            Some(a) => (None, a, false),
+            None if setup.mode == Mode::Lockstep => (None, String::new(), true),
             None => {
                 let hub = VirtualBus::start("127.0.0.1:0")
                     .await
                     .context("starting the virtual CAN bus")?;
                 let a = hub.address("can0");
-                (Some(hub), a)
+                (Some(hub), a, false)
             }
         },
-    };
-    let monitor = match &hub {
-        Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
-        None => Monitor::Bus(
-            CanBus::open(&can_address)
-                .await
-                .with_context(|| format!("opening {can_address}"))?,
-        ),
     };
     let truth_listener = TcpListener::bind("127.0.0.1:0")
         .await
         .context("listening for the truth link")?;
     let truth_addr = truth_listener.local_addr()?.to_string();
+    let mut decoder = Decoder::new();
+    let mut buf = vec![0u8; 256 * 1024];
 
-    // The board: virtual (a process of ours on ptys) or real.
-    let mut controller = None;
+    // The serial lines: the board's end of each, and the path the plant drives.
     let mut mavlink_task = None;
     let mut nmea_task = None;
     let mavlink_count = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
@@ -483,10 +480,87 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         let port = transport::serial::open_serial(&addr).with_context(|| format!("opening {m}"))?;
         mavlink_task = Some(tokio::spawn(drain_reader(port, mavlink_count.clone())));
     }
+    let mut virtual_lines = None;
     if setup.hardware.is_none() {
         let plant_nmea = Pty::open().context("making the NMEA pty (plant end)")?;
         let board_nmea = Pty::open().context("making the NMEA pty (board end)")?;
         let board_mav = Pty::open().context("making the MAVLink pty")?;
+        plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
+        virtual_lines = Some((plant_nmea, board_nmea, board_mav));
+    }
+
+    let mut plant_args = vec![
+        "--scenario".to_string(),
+        setup.scenario_path.display().to_string(),
+        "--seed".into(),
+        file.scenario.seed.to_string(),
+        "--truth".into(),
+        truth_addr,
+        "--truth-rate".into(),
+        setup.truth_rate.to_string(),
+        "--answer-timeout-ms".into(),
+        setup.answer_timeout_ms.to_string(),
+    ];
+    if let Some(p) = &plant_nmea_path {
+        plant_args.push("--nmea".into());
+        plant_args.push(p.clone());
+    }
+    plant_args.push(match setup.mode {
+        Mode::Lockstep => "--lockstep".into(),
+        Mode::Realtime => "--realtime".into(),
+    });
+    let truth_listener = &truth_listener;
+    let start_plant = |args: Vec<String>| async move {
+        let mut plant = spawn(&setup.plant_exe, &args, "plant-sim")?;
+        let (stream, _) = tokio::select! {
+            a = truth_listener.accept() => a.context("accepting the truth link")?,
+            st = plant.wait() => bail!("plant-sim exited before connecting its truth link ({})", st?),
+            () = tokio::time::sleep(Duration::from_secs(30)) => bail!("plant-sim did not connect its truth link within 30 s"),
+        };
+        anyhow::Ok((plant, stream))
+    };
+
+    // A hosting plant goes first: the bus address is the first record on its truth link, and
+    // it waits for the board and the bench to join before its first frame.
+    let mut started_plant = None;
+    if plant_hosts {
+        let mut args = plant_args.clone();
+        args.extend(["--host-bus".into(), "127.0.0.1:0".into()]);
+        args.extend(["--bus-members".into(), "2".into()]);
+        let (mut plant, mut stream) = start_plant(args).await?;
+        can_address = loop {
+            if let Some(rec) = decoder.next_record()? {
+                match rec {
+                    Record::Report(r) => match *r {
+                        Report::Bus { address } => break address,
+                        other => bail!("plant-sim sent {other:?} before its bus address"),
+                    },
+                    Record::Step(..) => bail!("plant-sim stepped before sending its bus address"),
+                }
+            }
+            let n = tokio::select! {
+                n = stream.read(&mut buf) => n.context("reading the truth link")?,
+                st = plant.wait() => bail!("plant-sim exited before hosting its bus ({})", st?),
+            };
+            if n == 0 {
+                bail!("plant-sim closed its truth link before sending its bus address");
+            }
+            decoder.push(&buf[..n]);
+        };
+        started_plant = Some((plant, stream));
+    }
+    let monitor = match &hub {
+        Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
+        None => Monitor::Bus(
+            CanBus::open(&can_address)
+                .await
+                .with_context(|| format!("opening {can_address}"))?,
+        ),
+    };
+
+    // The board: virtual (a process of ours on ptys) or real.
+    let mut controller = None;
+    if let Some((plant_nmea, board_nmea, board_mav)) = virtual_lines {
         let mut args = vec![
             "controller".to_string(),
             "--scenario".into(),
@@ -505,7 +579,6 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
         controller = Some(child);
         mavlink_task = Some(tokio::spawn(drain_reader(board_mav, mavlink_count.clone())));
-        plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
         nmea_task = Some(tokio::spawn(pipe(
             plant_nmea,
             board_nmea,
@@ -527,33 +600,12 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
             }
         }
     }
-    let mut plant_args = vec![
-        "--scenario".to_string(),
-        setup.scenario_path.display().to_string(),
-        "--can".into(),
-        can_address.clone(),
-        "--seed".into(),
-        file.scenario.seed.to_string(),
-        "--truth".into(),
-        truth_addr,
-        "--truth-rate".into(),
-        setup.truth_rate.to_string(),
-        "--answer-timeout-ms".into(),
-        setup.answer_timeout_ms.to_string(),
-    ];
-    if let Some(p) = &plant_nmea_path {
-        plant_args.push("--nmea".into());
-        plant_args.push(p.clone());
-    }
-    plant_args.push(match setup.mode {
-        Mode::Lockstep => "--lockstep".into(),
-        Mode::Realtime => "--realtime".into(),
-    });
-    let mut plant = spawn(&setup.plant_exe, &plant_args, "plant-sim")?;
-    let (mut truth_stream, _) = tokio::select! {
-        a = truth_listener.accept() => a.context("accepting the truth link")?,
-        st = plant.wait() => bail!("plant-sim exited before connecting its truth link ({})", st?),
-        () = tokio::time::sleep(Duration::from_secs(30)) => bail!("plant-sim did not connect its truth link within 30 s"),
+    let (mut plant, mut truth_stream) = match started_plant {
+        Some(p) => p,
+        None => {
+            plant_args.extend(["--can".into(), can_address.clone()]);
+            start_plant(plant_args).await?
+        }
     };
 
     let mut judge = Judge::new(file);
@@ -571,12 +623,11 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         command_ch: sink.channel::<CommandRecord>(topics::COMMAND, "salvage.HilCommand")?,
     };
     let device_ch = sink.channel::<DeviceEvent>(topics::DEVICE_EVENTS, "salvage.DeviceEvent")?;
-    let mut decoder = Decoder::new();
-    let mut buf = vec![0u8; 256 * 1024];
     let mut truth = Vec::new();
     let mut device_events = Vec::new();
     let mut steps = 0u64;
     let mut end = None;
+    let mut hosted_bus = None;
     let mut link_open = true;
     let mut bus_open = true;
     let mut board_alive = controller.is_some();
@@ -628,9 +679,11 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                                 sink.log_line(e.time, 4, "plant", msg.into());
                                 device_events.push(e);
                             }
-                            Report::End { stats, timing, truth: last } => {
+                            Report::End { stats, timing, truth: last, bus } => {
                                 end = Some((stats, timing, last));
+                                hosted_bus = bus;
                             }
+                            Report::Bus { .. } => {}
                         },
                     }
                 }
@@ -677,6 +730,16 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     }
     if let Some(h) = &hub {
         view.counts.dropped_total = h.stats().dropped;
+    }
+    if let (Some(b), Monitor::Bus(CanBus::Socketcand(m))) = (&hosted_bus, &monitor) {
+        let me = m.local_addr().map(|a| a.to_string());
+        view.counts.dropped_total = b.dropped;
+        view.counts.dropped_for_bench = b
+            .members
+            .iter()
+            .filter(|x| Some(&x.peer) == me.as_ref())
+            .map(|x| x.dropped)
+            .sum();
     }
     drop(monitor);
     drop(hub);

@@ -22,7 +22,56 @@ use protocols::can::CanFrame;
 use protocols::time::SimTime;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
-use transport::{CanBus, CanInterface};
+use transport::{CanBus, CanInterface, LocalMember, VirtualBus};
+
+/// The plant's CAN endpoint: a bus it joined, or the userspace bus it hosts.
+enum PlantBus {
+    Open(CanBus),
+    Hosted {
+        hub: VirtualBus,
+        member: LocalMember,
+    },
+}
+
+impl PlantBus {
+    async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), transport::TransportError> {
+        match self {
+            PlantBus::Open(b) => b.send_batch(frames).await,
+            PlantBus::Hosted { member, .. } => {
+                member.send_batch(frames);
+                Ok(())
+            }
+        }
+    }
+
+    async fn send(&self, frame: &CanFrame) -> Result<(), transport::TransportError> {
+        self.send_batch(std::slice::from_ref(frame)).await
+    }
+
+    async fn recv(&self) -> Result<CanFrame, transport::TransportError> {
+        match self {
+            PlantBus::Open(b) => b.recv().await,
+            PlantBus::Hosted { member, .. } => member.recv().await,
+        }
+    }
+
+    fn hub_report(&self) -> Option<link::HubReport> {
+        match self {
+            PlantBus::Open(_) => None,
+            PlantBus::Hosted { hub, .. } => Some(link::HubReport {
+                dropped: hub.stats().dropped,
+                members: hub
+                    .member_stats()
+                    .into_iter()
+                    .map(|m| link::MemberDrops {
+                        peer: m.peer,
+                        dropped: m.dropped,
+                    })
+                    .collect(),
+            }),
+        }
+    }
+}
 
 #[derive(Parser)]
 #[command(
@@ -35,8 +84,20 @@ struct Cli {
     #[arg(long)]
     scenario: PathBuf,
     /// CAN bus address: socketcand:HOST:PORT/BUS, slcan:PATH@BAUD or socketcan:IF.
-    #[arg(long)]
-    can: String,
+    #[arg(
+        long,
+        required_unless_present = "host_bus",
+        conflicts_with = "host_bus"
+    )]
+    can: Option<String>,
+    /// Lockstep: host the userspace CAN bus (a transport::VirtualBus) in this process on
+    /// HOST:PORT (loopback; port 0 picks one) and join it in-process, so a step's round trip
+    /// to the board is two TCP hops, not four. The bus address goes first on the truth link.
+    #[arg(long, conflicts_with = "realtime")]
+    host_bus: Option<String>,
+    /// With --host-bus: the TCP members (board, bench) to wait for before the first frame.
+    #[arg(long, default_value_t = 0, requires = "host_bus")]
+    bus_members: usize,
     /// Serial line of the NMEA 0183 backup sensors, PATH[@BAUD] (38400 baud by default; a pty
     /// ignores the rate). Without it the backup readings are not sent.
     #[arg(long)]
@@ -64,6 +125,12 @@ struct Cli {
     #[arg(long, default_value_t = 1000)]
     answer_timeout_ms: u64,
 }
+
+/// The bus name of a hosted bus.
+const HOSTED_BUS: &str = "can0";
+
+/// How long a hosted bus waits for its members.
+const MEMBERS_TIMEOUT: Duration = Duration::from_secs(30);
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -119,9 +186,21 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         file.scenario.seed = seed;
     }
     let realtime = cli.realtime;
-    let bus = CanBus::open(&cli.can)
-        .await
-        .with_context(|| format!("opening the CAN bus {}", cli.can))?;
+    let bus = match (&cli.can, &cli.host_bus) {
+        (Some(can), _) => PlantBus::Open(
+            CanBus::open(can)
+                .await
+                .with_context(|| format!("opening the CAN bus {can}"))?,
+        ),
+        (None, Some(listen)) => {
+            let hub = VirtualBus::start(listen)
+                .await
+                .with_context(|| format!("hosting the CAN bus on {listen}"))?;
+            let member = hub.join(HOSTED_BUS, false)?;
+            PlantBus::Hosted { hub, member }
+        }
+        (None, None) => bail!("give --can or --host-bus"),
+    };
     let stream = match &cli.truth {
         Some(addr) => {
             let s = TcpStream::connect(addr)
@@ -151,6 +230,28 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         buf: Vec::with_capacity(128 * 1024),
     };
     let mut device = Device::new(&file);
+    if let PlantBus::Hosted { hub, .. } = &bus {
+        let address = hub.address(HOSTED_BUS);
+        eprintln!("plant-sim: hosting the CAN bus {address}");
+        if out.enabled() {
+            link::put_report(&mut out.buf, &Report::Bus { address });
+            out.flush_if(0).await?;
+        }
+        // Every member joins before traffic starts (see transport::hub); the plant's own
+        // member is one of them.
+        let deadline = Instant::now() + MEMBERS_TIMEOUT;
+        while hub.stats().members < cli.bus_members + 1 {
+            if Instant::now() > deadline {
+                bail!(
+                    "{} of {} bus members joined within {} s",
+                    hub.stats().members - 1,
+                    cli.bus_members,
+                    MEMBERS_TIMEOUT.as_secs()
+                );
+            }
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+    }
     if out.enabled() {
         link::put_report(
             &mut out.buf,
@@ -263,6 +364,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let wall = started.elapsed().as_secs_f64();
     let stop = device.stop_frame();
     bus.send(&stop).await.context("sending on the CAN bus")?;
+    if let PlantBus::Hosted { hub, .. } = &bus
+        && !hub.flush(Duration::from_secs(2)).await
+    {
+        eprintln!("plant-sim: the hosted bus's last frames were not all written");
+    }
     let timing = Timing {
         realtime,
         wall_seconds: wall,
@@ -277,6 +383,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         stats: device.stats(),
         timing,
         truth: device.truth(),
+        bus: bus.hub_report(),
     };
     if out.enabled() {
         link::put_report(&mut out.buf, &end);
@@ -292,26 +399,29 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
 /// Lockstep: reads frames until the command answering the last Sync. `false` when the
 /// wall-clock timeout passed first.
 async fn await_answer(
-    bus: &CanBus,
+    bus: &PlantBus,
     device: &mut Device,
     timeout: Duration,
 ) -> anyhow::Result<bool> {
-    let deadline = tokio::time::Instant::now() + timeout;
+    // One timer for the whole wait, not one per frame received.
+    let expired = tokio::time::sleep(timeout);
+    tokio::pin!(expired);
     loop {
-        match tokio::time::timeout_at(deadline, bus.recv()).await {
-            Ok(Ok(f)) => {
+        tokio::select! {
+            biased;
+            r = bus.recv() => {
+                let f = r.context("receiving from the CAN bus")?;
                 if device.on_frame(&f) {
                     return Ok(true);
                 }
             }
-            Ok(Err(e)) => return Err(e).context("receiving from the CAN bus"),
-            Err(_) => return Ok(false),
+            () = &mut expired => return Ok(false),
         }
     }
 }
 
 /// Real time: takes every frame already received, without waiting.
-async fn drain(bus: &CanBus, device: &mut Device) -> anyhow::Result<()> {
+async fn drain(bus: &PlantBus, device: &mut Device) -> anyhow::Result<()> {
     loop {
         tokio::select! {
             biased;
