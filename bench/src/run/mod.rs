@@ -383,30 +383,46 @@ pub struct NmeaCounts {
 /// set and the line has been quiet.
 async fn pipe(from: Pty, to: Pty, counts: std::sync::Arc<std::sync::Mutex<NmeaCounts>>) {
     let (mut a, mut b) = (from, to);
-    let mut buf = [0u8; 4096];
-    let mut d = protocols::nmea::Decoder::new();
-    loop {
-        match a.read(&mut buf).await {
-            Ok(0) | Err(_) => return,
-            Ok(n) => {
-                d.push(&buf[..n]);
-                while d.next_sentence().is_some() {}
-                let st = *d.stats();
-                if let Ok(mut c) = counts.lock() {
-                    c.bytes += n as u64;
-                    c.sentences = st.decoded;
-                    c.bad_checksum = st.bad_checksum;
-                    c.malformed = st.malformed;
-                }
-                if tokio::io::AsyncWriteExt::write_all(&mut b, &buf[..n])
-                    .await
-                    .is_err()
-                {
-                    return;
+    // Reading and counting never wait for the board's end: a board that has stopped reading
+    // (it ends on the plant's Stopping heartbeat, which can overtake the bench's relay now that
+    // the bench is off the lockstep path) must not stop the count of what the plant sent.
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
+    let reader = async move {
+        let mut buf = [0u8; 4096];
+        let mut d = protocols::nmea::Decoder::new();
+        loop {
+            match a.read(&mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(n) => {
+                    d.push(&buf[..n]);
+                    while d.next_sentence().is_some() {}
+                    let st = *d.stats();
+                    if let Ok(mut c) = counts.lock() {
+                        c.bytes += n as u64;
+                        c.sentences = st.decoded;
+                        c.bad_checksum = st.bad_checksum;
+                        c.malformed = st.malformed;
+                    }
+                    if tx.send(buf[..n].to_vec()).is_err() {
+                        return;
+                    }
                 }
             }
         }
-    }
+    };
+    let writer = async move {
+        while let Some(bytes) = rx.recv().await {
+            if tokio::io::AsyncWriteExt::write_all(&mut b, &bytes)
+                .await
+                .is_err()
+            {
+                // The board's end is gone: keep draining so the reader goes on counting.
+                while rx.recv().await.is_some() {}
+                return;
+            }
+        }
+    };
+    tokio::join!(reader, writer);
 }
 
 /// Reads (and counts) what the board sends on its telemetry line until the line closes.
