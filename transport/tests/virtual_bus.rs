@@ -274,3 +274,41 @@ async fn socketcand_handshake_failures_are_typed() {
         .unwrap_err();
     assert!(matches!(e, TransportError::Handshake { .. }), "{e}");
 }
+
+/// A process hosting the bus (plant-sim --host-bus): its in-process member's batch reaches a
+/// TCP member whole and in order, the TCP member's answer comes back, and `flush` reports
+/// every queued frame written (also to a member that is not reading yet).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hosts_batch_reaches_tcp_members_in_order_and_flush_waits_for_the_writes() {
+    timeout(Duration::from_secs(15), async {
+        let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+        let host = hub.join("can0", false).unwrap();
+        let addr = hub.addr().to_string();
+        let board = SocketcandBus::connect(&addr, "can0").await.unwrap();
+        let log = SocketcandBus::connect(&addr, "can0").await.unwrap();
+        assert!(log.local_addr().is_some());
+        assert_eq!(hub.stats().members, 3);
+        let batch: Vec<CanFrame> = (0..20).map(|i| numbered(0, i)).collect();
+        host.send_batch(&batch);
+        assert!(hub.flush(T).await, "frames left unwritten");
+        for want in &batch {
+            assert_eq!(&board.recv().await.unwrap(), want);
+        }
+        board.send(&numbered(1, 7)).await.unwrap();
+        assert_eq!(host.recv().await.unwrap(), numbered(1, 7));
+        // The log member sees the batch and the answer in the same order.
+        for want in batch.iter().chain([&numbered(1, 7)]) {
+            assert_eq!(&log.recv().await.unwrap(), want);
+        }
+        assert!(hub.flush(T).await);
+        let st = hub.stats();
+        assert_eq!((st.frames, st.delivered, st.dropped), (21, 42, 0));
+        let peers: Vec<String> = hub.member_stats().into_iter().map(|m| m.peer).collect();
+        assert!(
+            peers.contains(&log.local_addr().unwrap().to_string()),
+            "{peers:?}"
+        );
+    })
+    .await
+    .unwrap();
+}
