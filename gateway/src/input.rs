@@ -97,6 +97,41 @@ enum Stop {
 
 /// MAVLink on a serial port: opened at each configured baud rate in turn until valid frames
 /// arrive (the probe), then read until the port fails, then reopened with backoff.
+/// Opens a serial input, reporting each failure in the link's health and retrying with backoff;
+/// `None` once the gateway is cancelled.
+async fn open_serial(
+    out: &Outputs,
+    name: &str,
+    kind: &'static str,
+    path: &std::path::Path,
+    baud: u32,
+    backoff: &mut Backoff,
+    cancel: &mut Cancel,
+) -> Option<tokio_serial::SerialStream> {
+    loop {
+        match tokio_serial::SerialStream::open(&tokio_serial::new(path.to_string_lossy(), baud)) {
+            Ok(port) => {
+                out.health.link(name, kind, |l| {
+                    l.open = true;
+                    l.opens += 1;
+                    l.baud = Some(baud);
+                });
+                return Some(port);
+            }
+            Err(e) => {
+                let msg = format!("opening {}: {e}", path.display());
+                out.health.link(name, kind, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                if !backoff.wait(cancel).await {
+                    return None;
+                }
+            }
+        }
+    }
+}
+
 pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel) {
     const KIND: &str = "mavlink_serial";
     let mut sink = Sink::new(
@@ -112,27 +147,19 @@ pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel
     let mut backoff = Backoff::new();
     loop {
         let baud = bauds[which % bauds.len()];
-        let opened =
-            tokio_serial::SerialStream::open(&tokio_serial::new(cfg.path.to_string_lossy(), baud));
-        let mut port = match opened {
-            Ok(p) => p,
-            Err(e) => {
-                let msg = format!("opening {}: {e}", cfg.path.display());
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-                if !backoff.wait(&mut cancel).await {
-                    return;
-                }
-                continue;
-            }
+        let Some(mut port) = open_serial(
+            &out,
+            &cfg.name,
+            KIND,
+            &cfg.path,
+            baud,
+            &mut backoff,
+            &mut cancel,
+        )
+        .await
+        else {
+            return;
         };
-        out.health.link(&cfg.name, KIND, |l| {
-            l.open = true;
-            l.opens += 1;
-            l.baud = Some(baud);
-        });
         link.reset_stream();
         let probe = (!locked).then(|| Duration::from_millis(cfg.probe_ms));
         let before = link.scan_counts().frames();
@@ -479,29 +506,19 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
     let raw_key = keys.nmea_raw(&cfg.name);
     let mut backoff = Backoff::new();
     loop {
-        let opened = tokio_serial::SerialStream::open(&tokio_serial::new(
-            cfg.path.to_string_lossy(),
+        let Some(mut port) = open_serial(
+            &out,
+            &cfg.name,
+            KIND,
+            &cfg.path,
             cfg.baud,
-        ));
-        let mut port = match opened {
-            Ok(p) => p,
-            Err(e) => {
-                let msg = format!("opening {}: {e}", cfg.path.display());
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-                if !backoff.wait(&mut cancel).await {
-                    return;
-                }
-                continue;
-            }
+            &mut backoff,
+            &mut cancel,
+        )
+        .await
+        else {
+            return;
         };
-        out.health.link(&cfg.name, KIND, |l| {
-            l.open = true;
-            l.opens += 1;
-            l.baud = Some(cfg.baud);
-        });
         let mut decoder = protocols::nmea::Decoder::new();
         let mut buf = vec![0u8; 4096];
         let why = loop {
