@@ -75,6 +75,9 @@ pub struct Config {
     /// Health reporting.
     #[serde(default)]
     pub health: Health,
+    /// The gateway's MAVLink identity and command settings.
+    #[serde(default)]
+    pub command: Command,
     /// Zenoh's own configuration (mode, connect/listen endpoints, TLS, access control, ...),
     /// passed through. When it does not say, multicast scouting is turned off.
     #[serde(default)]
@@ -140,6 +143,12 @@ pub struct MavlinkSerial {
     /// How long to listen at one baud rate for valid frames before trying the next, ms.
     #[serde(default = "default_probe_ms")]
     pub probe_ms: u64,
+    /// Routing filters of the link.
+    #[serde(default)]
+    pub filters: crate::route::LinkFilters,
+    /// MAVLink 2 signing of the link (a signed link refuses unsigned or badly signed frames).
+    #[serde(default)]
+    pub signing: Option<crate::signing::SigningConfig>,
 }
 
 fn default_baud() -> Bauds {
@@ -208,9 +217,106 @@ pub struct Outputs {
     pub zenoh: ZenohOut,
     /// MCAP recording (none when absent).
     pub mcap: Option<McapOut>,
-    /// MAVLink forwarding endpoints (not implemented yet: refused by validation when given).
+    /// MAVLink forwarding endpoints (QGroundControl, MAVProxy): links of the router.
     #[serde(default)]
-    pub mavlink_forward: Vec<toml::Table>,
+    pub mavlink_forward: Vec<MavlinkForward>,
+}
+
+/// A MAVLink forwarding endpoint: exactly one of `udp` (datagrams sent to that address, and
+/// whatever it sends back taken in) or `tcp_connect` (a client connection, reconnected).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkForward {
+    /// Link name (health, router counts).
+    pub name: String,
+    /// Address to send datagrams to, e.g. `127.0.0.1:14550`.
+    #[serde(default)]
+    pub udp: Option<SocketAddr>,
+    /// Local address of the UDP socket (default `127.0.0.1:0`).
+    #[serde(default)]
+    pub bind: Option<SocketAddr>,
+    /// TCP server to connect to, e.g. MAVProxy's `tcpin:127.0.0.1:5760`.
+    #[serde(default)]
+    pub tcp_connect: Option<SocketAddr>,
+    /// Routing filters of the link.
+    #[serde(default)]
+    pub filters: crate::route::LinkFilters,
+    /// MAVLink 2 signing of the link.
+    #[serde(default)]
+    pub signing: Option<crate::signing::SigningConfig>,
+}
+
+/// The gateway's own MAVLink identity and the command protocol's settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Command {
+    /// The gateway's system id (a ground station's: 245 by default).
+    #[serde(default = "default_gcs_sysid")]
+    pub system_id: u8,
+    /// The gateway's component id (190: `MAV_COMP_ID_MISSIONPLANNER`).
+    #[serde(default = "default_gcs_compid")]
+    pub component_id: u8,
+    /// The board's system id.
+    #[serde(default = "one")]
+    pub target_system: u8,
+    /// The board's component id.
+    #[serde(default = "one")]
+    pub target_component: u8,
+    /// Wait this long for an ACK before sending again, ms.
+    #[serde(default = "default_retry_ms")]
+    pub retry_ms: u64,
+    /// Retransmissions after the first send.
+    #[serde(default = "default_retries")]
+    pub retries: u8,
+    /// After `MAV_RESULT_IN_PROGRESS`, wait this long for the final ACK, ms.
+    #[serde(default = "default_in_progress_ms")]
+    pub in_progress_ms: u64,
+}
+
+fn default_gcs_sysid() -> u8 {
+    245
+}
+fn default_gcs_compid() -> u8 {
+    190
+}
+fn one() -> u8 {
+    1
+}
+fn default_retry_ms() -> u64 {
+    1000
+}
+fn default_retries() -> u8 {
+    3
+}
+fn default_in_progress_ms() -> u64 {
+    10_000
+}
+
+impl Default for Command {
+    fn default() -> Self {
+        Command {
+            system_id: default_gcs_sysid(),
+            component_id: default_gcs_compid(),
+            target_system: one(),
+            target_component: one(),
+            retry_ms: default_retry_ms(),
+            retries: default_retries(),
+            in_progress_ms: default_in_progress_ms(),
+        }
+    }
+}
+
+impl Command {
+    /// The commander's settings.
+    pub fn commander(&self) -> crate::command::CommandConfig {
+        crate::command::CommandConfig {
+            target_system: self.target_system,
+            target_component: self.target_component,
+            retry_ms: self.retry_ms,
+            retries: self.retries,
+            in_progress_ms: self.in_progress_ms,
+        }
+    }
 }
 
 /// Zenoh publication settings.
@@ -359,6 +465,14 @@ impl Config {
                     "must be positive",
                 ));
             }
+            s.filters
+                .validate()
+                .map_err(|e| bad(format!("input.mavlink_serial[{i}].filters"), &e.to_string()))?;
+            if let Some(sg) = &s.signing {
+                sg.key().map_err(|e| {
+                    bad(format!("input.mavlink_serial[{i}].signing"), &e.to_string())
+                })?;
+            }
         }
         for (i, s) in self.input.mavlink_udp.iter().enumerate() {
             link(format!("input.mavlink_udp[{i}].name"), &s.name)?;
@@ -407,11 +521,31 @@ impl Config {
                 return Err(bad("output.mcap.flush_ms".into(), "must be in 1..=1000"));
             }
         }
-        if !self.output.mavlink_forward.is_empty() {
-            return Err(bad(
-                "output.mavlink_forward".into(),
-                "MAVLink forwarding is not implemented in this version",
-            ));
+        for (i, f) in self.output.mavlink_forward.iter().enumerate() {
+            link(format!("output.mavlink_forward[{i}].name"), &f.name)?;
+            if f.udp.is_some() == f.tcp_connect.is_some() {
+                return Err(bad(
+                    format!("output.mavlink_forward[{i}]"),
+                    "give exactly one of udp, tcp_connect",
+                ));
+            }
+            if f.bind.is_some() && f.udp.is_none() {
+                return Err(bad(
+                    format!("output.mavlink_forward[{i}].bind"),
+                    "only with udp",
+                ));
+            }
+            f.filters
+                .validate()
+                .map_err(|e| bad(format!("output.mavlink_forward[{i}].filters"), &e.to_string()))?;
+            if let Some(s) = &f.signing {
+                s.key().map_err(|e| {
+                    bad(format!("output.mavlink_forward[{i}].signing"), &e.to_string())
+                })?;
+            }
+        }
+        if let Err(e) = self.command.commander().validate() {
+            return Err(bad(format!("command.{e}"), "invalid"));
         }
         if self.health.status_ms == 0 {
             return Err(bad("health.status_ms".into(), "must be positive"));

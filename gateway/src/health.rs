@@ -34,6 +34,13 @@ pub struct LinkStatus {
     pub undecoded: u64,
     /// Per source (`sysid/compid`): frames and sequence losses.
     pub sources: BTreeMap<String, crate::link::SourceCounts>,
+    /// MAVLink 2 signing of the link (frames refused unsigned or badly signed, ...), when the
+    /// link is a MAVLink link of the router.
+    pub signing: Option<crate::signing::SigningCounts>,
+    /// Frames written out on the link by the router.
+    pub forwarded: u64,
+    /// Frames the router had for the link that its writer could not take (queue full).
+    pub forward_dropped: u64,
     /// The last error, if any.
     pub last_error: Option<String>,
     /// Receive time of the last frame, ns since the epoch.

@@ -7,8 +7,30 @@ use crate::keys::{self, chunk};
 use crate::link::MavlinkLink;
 use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
+use crate::hub::ToHub;
+use crate::route::LinkId;
+use protocols::mavlink::RawFrame;
 use std::time::Duration;
-use tokio::io::{AsyncRead, AsyncReadExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::sync::mpsc;
+
+/// A MAVLink link's connection to the [hub](crate::hub): where its frames go, and the queue of
+/// frames the router has for it.
+pub struct HubPort {
+    /// The link's id in the router.
+    pub id: LinkId,
+    /// To the hub.
+    pub tx: mpsc::Sender<ToHub>,
+    /// Frames to write on the link.
+    pub rx: mpsc::Receiver<RawFrame>,
+}
+
+async fn recv_opt(rx: Option<&mut mpsc::Receiver<RawFrame>>) -> Option<RawFrame> {
+    match rx {
+        Some(r) => r.recv().await,
+        None => std::future::pending().await,
+    }
+}
 use transport::CanInterface;
 
 /// Exponential backoff between reopen attempts: 50 ms doubling to 2 s.
@@ -33,8 +55,11 @@ impl Backoff {
 
 /// Feeds `link` from `io` until EOF, an error, cancellation, or (when `probe` is set) no valid
 /// frame within the probe time. Returns why it stopped.
+#[allow(clippy::too_many_arguments)]
 async fn pump<R: AsyncRead + Unpin>(
     io: &mut R,
+    mut writer: Option<&mut (dyn AsyncWrite + Unpin + Send)>,
+    hub: Option<&mut HubPort>,
     link: &mut MavlinkLink,
     sink: &mut Sink,
     name: &str,
@@ -47,9 +72,22 @@ async fn pump<R: AsyncRead + Unpin>(
     let catalogue = sink.outputs().catalogue.clone();
     let health = sink.outputs().health.clone();
     let mut any_frame = false;
+    let (hub_tx, mut hub_rx) = match hub {
+        Some(h) => (Some((h.id, h.tx.clone())), Some(&mut h.rx)),
+        None => (None, None),
+    };
+    let mut got: Vec<RawFrame> = Vec::new();
     loop {
         let read = tokio::select! {
             r = io.read(&mut buf) => r,
+            Some(f) = recv_opt(hub_rx.as_deref_mut()), if writer.is_some() => {
+                if let Some(w) = writer.as_mut()
+                    && let Err(e) = w.write_all(f.as_bytes()).await
+                {
+                    return Stop::Closed(format!("writing: {e}"));
+                }
+                continue;
+            }
             _ = cancel.cancelled() => return Stop::Cancelled,
             _ = tokio::time::sleep_until(started + probe.unwrap_or(Duration::ZERO)), if probe.is_some() && !any_frame => {
                 return Stop::NoFrames;
@@ -62,12 +100,21 @@ async fn pump<R: AsyncRead + Unpin>(
         };
         let rx = now_ns();
         let mut frames = 0u64;
+        let to_hub = hub_tx.is_some();
         link.push(&buf[..n], rx, &catalogue, |f| {
             frames += 1;
             sink.mavlink(&f);
+            if to_hub {
+                got.push(f.frame.to_owned());
+            }
         });
         if frames > 0 {
             any_frame = true;
+        }
+        if let Some((id, tx)) = &hub_tx {
+            for f in got.drain(..) {
+                let _ = tx.send(ToHub::Frame(*id, f)).await;
+            }
         }
         let counts = link.scan_counts();
         let undecoded = link.undecoded();
@@ -97,7 +144,12 @@ enum Stop {
 
 /// MAVLink on a serial port: opened at each configured baud rate in turn until valid frames
 /// arrive (the probe), then read until the port fails, then reopened with backoff.
-pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel) {
+pub async fn mavlink_serial(
+    cfg: MavlinkSerial,
+    out: Outputs,
+    mut hub: Option<HubPort>,
+    mut cancel: Cancel,
+) {
     const KIND: &str = "mavlink_serial";
     let mut sink = Sink::new(
         out.clone(),
@@ -114,7 +166,7 @@ pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel
         let baud = bauds[which % bauds.len()];
         let opened =
             tokio_serial::SerialStream::open(&tokio_serial::new(cfg.path.to_string_lossy(), baud));
-        let mut port = match opened {
+        let port = match opened {
             Ok(p) => p,
             Err(e) => {
                 let msg = format!("opening {}: {e}", cfg.path.display());
@@ -136,8 +188,11 @@ pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel
         link.reset_stream();
         let probe = (!locked).then(|| Duration::from_millis(cfg.probe_ms));
         let before = link.scan_counts().frames();
+        let (mut rd, mut wr) = tokio::io::split(port);
         let stop = pump(
-            &mut port,
+            &mut rd,
+            Some(&mut wr),
+            hub.as_mut(),
             &mut link,
             &mut sink,
             &cfg.name,
@@ -150,7 +205,7 @@ pub async fn mavlink_serial(cfg: MavlinkSerial, out: Outputs, mut cancel: Cancel
             locked = true;
             backoff.reset();
         }
-        drop(port);
+        drop((rd, wr));
         match stop {
             Stop::Cancelled => return,
             Stop::NoFrames => {
@@ -270,6 +325,8 @@ pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, mut cancel: Cancel) {
                 link.reset_stream();
                 let stop = pump(
                     &mut s,
+                    None,
+                    None,
                     &mut link,
                     &mut sink,
                     &cfg.name,

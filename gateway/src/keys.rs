@@ -83,6 +83,11 @@ impl Keys {
         format!("{}gateway/*/status", self.prefix)
     }
 
+    /// The queryable of one salvage command (`start`, `set_target_depth`, `hold`, `abort`).
+    pub fn command(&self, name: &str) -> String {
+        format!("{}salvage/command/{name}", self.prefix)
+    }
+
     /// Everything the gateway publishes below the prefix.
     pub fn everything(&self) -> String {
         format!("{}**", self.prefix)

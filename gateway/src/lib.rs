@@ -11,14 +11,18 @@
 //! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
 //!   thread (flush, rotation, free-disk floor).
 //! * [`health`]: the status message and liveliness token.
-//! * [`run`]: wires it all together until cancelled.
+//! * [`hub`]: the task owning the router, the links' signing and the commander;
+//!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
+//! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
 //! * [`route`], [`command`], [`signing`]: sans-IO MAVLink routing (mavlink-router rules), the
 //!   salvage command protocol (COMMAND_LONG, retries, COMMAND_ACK) and the per-link signing
 //!   policy.
 
 pub mod command;
 pub mod config;
+pub mod forward;
 pub mod health;
+pub mod hub;
 pub mod input;
 pub mod keys;
 pub mod link;

@@ -3,6 +3,12 @@
 //! stops the inputs and finishes the current MCAP file.
 
 use crate::Cancel;
+use crate::command::{CommandKind, Commander, SalvageCommand};
+use crate::forward;
+use crate::hub::{HubBuilder, ToHub};
+use crate::input::HubPort;
+use crate::route::LinkId;
+use crate::signing::{LinkSigning, SigningConfig};
 use crate::config::Config;
 use crate::health::Health;
 use crate::input;
@@ -39,6 +45,9 @@ pub enum RunError {
         /// Why.
         source: std::io::Error,
     },
+    /// A MAVLink link could not be set up (filters, signing key).
+    #[error("{0}")]
+    Link(String),
     /// The zenoh configuration was refused.
     #[error("zenoh: {0}")]
     Zenoh(String),
@@ -136,14 +145,97 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         catalogue,
     };
 
+    let mut tasks = Vec::new();
+    // The MAVLink hub: router, signing, commander.
+    let mut hub = HubBuilder::new(cfg.command.system_id, cfg.command.component_id);
+    let signing_of = |s: &Option<SigningConfig>| -> Result<LinkSigning, RunError> {
+        match s {
+            None => Ok(LinkSigning::unsigned()),
+            Some(c) => Ok(LinkSigning::signed(
+                c.key().map_err(|e| RunError::Link(e.to_string()))?,
+                c,
+            )),
+        }
+    };
+    for c in cfg.input.mavlink_serial.clone() {
+        let (id, rx) = hub
+            .add_link(
+                &c.name,
+                "mavlink_serial",
+                c.filters.clone(),
+                signing_of(&c.signing)?,
+                true,
+            )
+            .map_err(|e| RunError::Link(format!("input.mavlink_serial {}: {e}", c.name)))?;
+        let port = HubPort {
+            id,
+            tx: hub.sender(),
+            rx: rx.expect("writable"),
+        };
+        tasks.push(tokio::spawn(input::mavlink_serial(
+            c,
+            outputs.clone(),
+            Some(port),
+            cancel.clone(),
+        )));
+    }
+    for c in cfg.output.mavlink_forward.clone() {
+        let kind = if c.udp.is_some() {
+            "mavlink_forward_udp"
+        } else {
+            "mavlink_forward_tcp"
+        };
+        let (id, rx) = hub
+            .add_link(
+                &c.name,
+                kind,
+                c.filters.clone(),
+                signing_of(&c.signing)?,
+                true,
+            )
+            .map_err(|e| RunError::Link(format!("output.mavlink_forward {}: {e}", c.name)))?;
+        let port = HubPort {
+            id,
+            tx: hub.sender(),
+            rx: rx.expect("writable"),
+        };
+        tasks.push(tokio::spawn(forward::endpoint(
+            c,
+            port,
+            outputs.catalogue.clone(),
+            health.clone(),
+            cancel.clone(),
+        )));
+    }
+    let (zenoh_in, _) = hub
+        .add_link(
+            "zenoh_mavlink_in",
+            "zenoh",
+            Default::default(),
+            LinkSigning::unsigned(),
+            false,
+        )
+        .map_err(|e| RunError::Link(e.to_string()))?;
+    let hub_tx = hub.sender();
+    tasks.push(tokio::spawn(hub.run(
+        Commander::new(
+            cfg.command.system_id,
+            cfg.command.component_id,
+            cfg.command.commander(),
+        ),
+        health.clone(),
+        cancel.clone(),
+    )));
+
     // Zenoh: opened in the background, retried until it opens; the liveliness token is held
     // by that task until cancellation.
-    let mut tasks = Vec::new();
     {
         let session = outputs.session.clone();
         let mut cancel = cancel.clone();
         let alive = keys.alive(&cfg.name);
         let health = health.clone();
+        let keys_z = keys.clone();
+        let hub_tx = hub_tx.clone();
         tasks.push(tokio::spawn(async move {
             let mut wait = Duration::from_millis(100);
             let s = loop {
@@ -169,19 +261,14 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 let msg = format!("liveliness token: {e}");
                 health.publisher(|p| p.last_error = Some(msg));
             }
+            let served = serve_commands(&s, &keys_z, hub_tx, zenoh_in, health.clone()).await;
             let _ = session.set(s);
             cancel.cancelled().await;
+            drop(served);
             drop(token);
         }));
     }
 
-    for c in cfg.input.mavlink_serial.clone() {
-        tasks.push(tokio::spawn(input::mavlink_serial(
-            c,
-            outputs.clone(),
-            cancel.clone(),
-        )));
-    }
     for c in cfg.input.mavlink_udp.clone() {
         tasks.push(tokio::spawn(input::mavlink_udp(
             c,
@@ -280,4 +367,100 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         let _ = s.close().await;
     }
     Ok(())
+}
+
+/// What keeps the command queryables and the `mavlink/in` subscriber alive.
+struct Served {
+    _tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        for t in &self._tasks {
+            t.abort();
+        }
+    }
+}
+
+/// Declares a queryable per salvage command and the `mavlink/in` subscriber on `s`. A query
+/// becomes a command to the hub; its reply is the board's answer as JSON (the
+/// [`crate::command::Outcome`]), or an error reply naming what was wrong. Replies are sent
+/// with the query's congestion control (a querier asking `Block` gets them never dropped).
+async fn serve_commands(
+    s: &zenoh::Session,
+    keys: &Keys,
+    hub: tokio::sync::mpsc::Sender<ToHub>,
+    zenoh_in: LinkId,
+    health: Health,
+) -> Served {
+    let mut tasks = Vec::new();
+    for kind in CommandKind::ALL {
+        let key = keys.command(kind.name());
+        let q = match s.declare_queryable(key.as_str()).await {
+            Ok(q) => q,
+            Err(e) => {
+                let msg = format!("queryable {key}: {e}");
+                health.publisher(|p| p.last_error = Some(msg));
+                continue;
+            }
+        };
+        let hub = hub.clone();
+        tasks.push(tokio::spawn(async move {
+            while let Ok(query) = q.recv_async().await {
+                let hub = hub.clone();
+                let key = key.clone();
+                tokio::spawn(async move {
+                    let params = query.parameters().as_str().to_owned();
+                    let body = query.payload().map(|p| p.to_bytes().into_owned());
+                    let answer = match SalvageCommand::from_query(kind, &params, body.as_deref()) {
+                        Err(e) => Err(e.to_string()),
+                        Ok(cmd) => {
+                            let (tx, rx) = tokio::sync::oneshot::channel();
+                            if hub.send(ToHub::Command(cmd, tx)).await.is_err() {
+                                Err("the gateway is stopping".to_owned())
+                            } else {
+                                rx.await.unwrap_or_else(|_| Err("the gateway is stopping".into()))
+                            }
+                        }
+                    };
+                    match answer.and_then(|o| serde_json::to_vec(&o).map_err(|e| e.to_string())) {
+                        Ok(json) => {
+                            let _ = query
+                                .reply(key.as_str(), json)
+                                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                                .await;
+                        }
+                        Err(e) => {
+                            let _ = query.reply_err(e).await;
+                        }
+                    }
+                });
+            }
+        }));
+    }
+    let key = keys.mavlink_in();
+    match s.declare_subscriber(key.as_str()).await {
+        Ok(sub) => tasks.push(tokio::spawn(async move {
+            while let Ok(sample) = sub.recv_async().await {
+                let bytes = sample.payload().to_bytes();
+                match crate::command::mavlink_in_frame(&bytes) {
+                    Ok(f) => {
+                        let _ = hub.send(ToHub::Frame(zenoh_in, f)).await;
+                    }
+                    Err(e) => {
+                        let msg = e.to_string();
+                        health.link("zenoh_mavlink_in", "zenoh", |l| {
+                            l.malformed += 1;
+                            l.last_error = Some(msg);
+                        });
+                    }
+                }
+            }
+        })),
+        Err(e) => {
+            let msg = format!("subscriber {key}: {e}");
+            health.publisher(|p| p.last_error = Some(msg));
+        }
+    }
+    Served { _tasks: tasks }
 }

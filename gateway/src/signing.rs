@@ -176,7 +176,7 @@ pub enum Admit {
 }
 
 /// Counts of one link's signing.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct SigningCounts {
     /// Frames admitted with a good signature.
     pub authenticated: u64,

@@ -1,0 +1,250 @@
+//! The MAVLink hub: one tokio task owning the sans-IO [`Router`], each link's [`LinkSigning`],
+//! the [`Commander`] and the gateway's own [`Sequence`]. Link drivers (the board's serial
+//! port, forwarding endpoints, Zenoh `mavlink/in`) send it what they receive; it answers by
+//! writing frames to the links' writer queues.
+//!
+//! For each received frame: [`LinkSigning::incoming`] (a refused frame is counted in the link's
+//! health and goes nowhere), then [`Router::route`], then [`LinkSigning::forward`] per
+//! destination; a frame for the gateway itself ([`crate::route::Route::local`]) goes to
+//! [`Commander::on_frame`]. The commander's frames are routed from the gateway's own link (to
+//! the links where the board was seen) and signed with [`LinkSigning::own`].
+
+use crate::Cancel;
+use crate::command::{Commander, Event, Outcome, SalvageCommand, Sequence, Ticket};
+use crate::health::Health;
+use crate::route::{LinkFilters, LinkId, Router};
+use crate::signing::{Admit, LinkSigning};
+use protocols::mavlink::RawFrame;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot};
+
+/// What a link driver or the Zenoh side tells the hub.
+pub enum ToHub {
+    /// A frame received on a link.
+    Frame(LinkId, RawFrame),
+    /// A salvage command to send to the board; the answer comes back on the channel.
+    Command(SalvageCommand, oneshot::Sender<Result<Outcome, String>>),
+}
+
+/// A link as the hub sees it.
+struct HubLink {
+    id: LinkId,
+    name: String,
+    kind: &'static str,
+    signing: LinkSigning,
+    /// The driver's write queue; `None` for links nothing is written to.
+    writer: Option<mpsc::Sender<RawFrame>>,
+}
+
+/// Builds the hub before the drivers start.
+pub struct HubBuilder {
+    router: Router,
+    links: Vec<HubLink>,
+    own: LinkId,
+    tx: mpsc::Sender<ToHub>,
+    rx: mpsc::Receiver<ToHub>,
+}
+
+/// Capacity of each link's write queue, frames.
+pub const WRITE_QUEUE: usize = 4096;
+
+impl HubBuilder {
+    /// A hub whose commands go out as `sysid`/`compid`.
+    pub fn new(sysid: u8, compid: u8) -> HubBuilder {
+        let mut router = Router::new();
+        router.add_local(sysid, compid);
+        let own = router
+            .add_link("gateway", LinkFilters::default())
+            .expect("default filters are valid");
+        let (tx, rx) = mpsc::channel(WRITE_QUEUE);
+        HubBuilder {
+            router,
+            links: Vec::new(),
+            own,
+            tx,
+            rx,
+        }
+    }
+
+    /// The channel drivers send to.
+    pub fn sender(&self) -> mpsc::Sender<ToHub> {
+        self.tx.clone()
+    }
+
+    /// Adds a link; with `writable`, the receiver its driver writes from.
+    pub fn add_link(
+        &mut self,
+        name: &str,
+        kind: &'static str,
+        filters: LinkFilters,
+        signing: LinkSigning,
+        writable: bool,
+    ) -> Result<(LinkId, Option<mpsc::Receiver<RawFrame>>), crate::route::FilterError> {
+        let id = self.router.add_link(name, filters)?;
+        let (writer, rx) = if writable {
+            let (t, r) = mpsc::channel(WRITE_QUEUE);
+            (Some(t), Some(r))
+        } else {
+            (None, None)
+        };
+        self.links.push(HubLink {
+            id,
+            name: name.to_owned(),
+            kind,
+            signing,
+            writer,
+        });
+        Ok((id, rx))
+    }
+
+    /// Runs the hub until cancelled.
+    pub async fn run(
+        self,
+        mut commander: Commander,
+        health: Health,
+        mut cancel: Cancel,
+    ) {
+        let HubBuilder {
+            mut router,
+            mut links,
+            own,
+            tx,
+            mut rx,
+        } = self;
+        drop(tx);
+        let started = Instant::now();
+        let mono_ns = move || u64::try_from(started.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let now_us = || crate::now_ns() / 1000;
+        let mut seq = Sequence::default();
+        let mut waiting: HashMap<Ticket, oneshot::Sender<Result<Outcome, String>>> =
+            HashMap::new();
+        for l in &links {
+            let signed = l.signing.is_signed();
+            health.link(&l.name, l.kind, |s| {
+                if signed {
+                    s.signing = Some(Default::default());
+                }
+            });
+        }
+
+        // Writes one of the gateway's own frames to wherever the router sends it.
+        async fn send_own(
+            router: &mut Router,
+            links: &mut [HubLink],
+            own: LinkId,
+            frame: RawFrame,
+            now_us: u64,
+            health: &Health,
+        ) {
+            let dests: Vec<LinkId> = router.route(own, frame.as_frame()).links.to_vec();
+            for d in dests {
+                let Some(l) = links.iter_mut().find(|l| l.id == d) else {
+                    continue;
+                };
+                let Ok(signed) = l.signing.own(frame.clone(), now_us) else {
+                    continue;
+                };
+                if let Some(w) = &l.writer {
+                    // Commands are never dropped: wait for room.
+                    if w.send(signed).await.is_ok() {
+                        let counts = l.signing.counts();
+                        let is_signed = l.signing.is_signed();
+                        health.link(&l.name, l.kind, |s| {
+                            s.forwarded += 1;
+                            if is_signed {
+                                s.signing = Some(counts);
+                            }
+                        });
+                    }
+                }
+            }
+        }
+
+        loop {
+            let deadline = commander.next_deadline();
+            let sleep = async {
+                match deadline {
+                    Some(d) => {
+                        let now = mono_ns();
+                        tokio::time::sleep(Duration::from_nanos(d.saturating_sub(now))).await
+                    }
+                    None => std::future::pending().await,
+                }
+            };
+            let msg = tokio::select! {
+                m = rx.recv() => match m { Some(m) => m, None => return },
+                _ = sleep => {
+                    for e in commander.poll(mono_ns(), &mut seq) {
+                        match e {
+                            Event::Send(f) => send_own(&mut router, &mut links, own, f, now_us(), &health).await,
+                            Event::Done(t, o) => {
+                                if let Some(r) = waiting.remove(&t) {
+                                    let _ = r.send(Ok(o));
+                                }
+                            }
+                            Event::Progress(..) => {}
+                        }
+                    }
+                    continue;
+                }
+                _ = cancel.cancelled() => return,
+            };
+            match msg {
+                ToHub::Command(cmd, reply) => match commander.submit(cmd, mono_ns(), &mut seq) {
+                    Ok((ticket, frame)) => {
+                        waiting.insert(ticket, reply);
+                        send_own(&mut router, &mut links, own, frame, now_us(), &health).await;
+                    }
+                    Err(e) => {
+                        let _ = reply.send(Err(e.to_string()));
+                    }
+                },
+                ToHub::Frame(from, frame) => {
+                    let Some(src) = links.iter_mut().find(|l| l.id == from) else {
+                        continue;
+                    };
+                    let admit = src.signing.incoming(frame.as_frame(), now_us());
+                    if src.signing.is_signed() {
+                        let counts = src.signing.counts();
+                        health.link(&src.name, src.kind, |s| s.signing = Some(counts));
+                    }
+                    let authenticated = match admit {
+                        Admit::Accepted { authenticated } => authenticated,
+                        Admit::Refused(_) => continue,
+                    };
+                    let route = router.route(from, frame.as_frame());
+                    let local = route.local;
+                    let dests: Vec<LinkId> = route.links.to_vec();
+                    for d in dests {
+                        if d == own {
+                            continue;
+                        }
+                        let Some(l) = links.iter_mut().find(|l| l.id == d) else {
+                            continue;
+                        };
+                        let Some(out) = l.signing.forward(frame.as_frame(), authenticated) else {
+                            continue;
+                        };
+                        let Some(w) = &l.writer else { continue };
+                        let ok = w.try_send(out.to_owned()).is_ok();
+                        health.link(&l.name, l.kind, |s| {
+                            if ok {
+                                s.forwarded += 1;
+                            } else {
+                                s.forward_dropped += 1;
+                            }
+                        });
+                    }
+                    if local
+                        && let Some(Event::Done(t, o)) =
+                            commander.on_frame(frame.as_frame(), mono_ns())
+                        && let Some(r) = waiting.remove(&t)
+                    {
+                        let _ = r.send(Ok(o));
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,256 @@
+//! The gateway's MAVLink hub end to end: salvage command queryables answered by a board played
+//! by the test on a pty, a UDP forwarding endpoint, and a signed link refusing unsigned frames.
+
+mod gateway_support;
+
+use gateway_support::*;
+use protocols::mavlink::dialect::{self, salvage};
+use protocols::mavlink::{Header, RawFrame, Scanner, Version};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a";
+
+fn config(name: &str, pty: &std::path::Path, port: u16, extra: &str) -> String {
+    format!(
+        r#"
+name = "{name}"
+[[input.mavlink_serial]]
+name = "radio"
+path = "{}"
+baud = 115200
+{extra}
+[command]
+retry_ms = 200
+retries = 1
+[health]
+status_ms = 200
+[zenoh]
+mode = "peer"
+connect.endpoints = ["tcp/127.0.0.1:{port}"]
+scouting.gossip.enabled = false
+"#,
+        pty.display(),
+    )
+}
+
+fn frame(seq: u8, m: &salvage::MavMessage) -> RawFrame {
+    dialect::encode(
+        Version::V2,
+        Header {
+            seq,
+            sysid: 1,
+            compid: 1,
+        },
+        m,
+    )
+    .unwrap()
+}
+
+fn heartbeat(seq: u8) -> RawFrame {
+    frame(
+        seq,
+        &salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA::default()),
+    )
+}
+
+fn ack(seq: u8, command: salvage::MavCmd) -> RawFrame {
+    frame(
+        seq,
+        &salvage::MavMessage::COMMAND_ACK(salvage::COMMAND_ACK_DATA {
+            command,
+            result: salvage::MavResult::MAV_RESULT_ACCEPTED,
+            target_system: 245,
+            target_component: 190,
+            ..Default::default()
+        }),
+    )
+}
+
+/// The board: heartbeats every 50 ms; a COMMAND_LONG `MAV_CMD_SALVAGE_START` is answered with
+/// an (unsigned) ACK; every frame received is kept.
+fn board(pty: transport::Pty, answer: bool) -> (Arc<Mutex<Vec<RawFrame>>>, tokio::task::JoinHandle<()>) {
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let g = got.clone();
+    let task = tokio::spawn(async move {
+        let (mut rd, mut wr) = tokio::io::split(pty);
+        let mut scanner = Scanner::new();
+        let mut buf = vec![0u8; 4096];
+        let mut seq = 0u8;
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    seq = seq.wrapping_add(1);
+                    let _ = wr.write_all(heartbeat(seq).as_bytes()).await;
+                }
+                r = rd.read(&mut buf) => {
+                    let Ok(n) = r else { continue };
+                    if n == 0 { continue; }
+                    scanner.push(&buf[..n]);
+                    let mut replies = Vec::new();
+                    while let Some(f) = scanner.next_frame() {
+                        if let Ok(salvage::MavMessage::COMMAND_LONG(c)) = dialect::decode_salvage(f)
+                            && answer
+                            && c.command == salvage::MavCmd::MAV_CMD_SALVAGE_START
+                        {
+                            seq = seq.wrapping_add(1);
+                            replies.push(ack(seq, c.command));
+                        }
+                        g.lock().unwrap().push(f.to_owned());
+                    }
+                    for r in replies {
+                        let _ = wr.write_all(r.as_bytes()).await;
+                    }
+                }
+            }
+        }
+    });
+    (got, task)
+}
+
+async fn query(session: &zenoh::Session, selector: &str) -> serde_json::Value {
+    let replies = session
+        .get(selector)
+        .timeout(Duration::from_secs(20))
+        .await
+        .unwrap();
+    let r = tokio::time::timeout(Duration::from_secs(20), replies.recv_async())
+        .await
+        .expect("a reply")
+        .expect("a reply");
+    let s = r.result().expect("an ok reply");
+    serde_json::from_slice(&s.payload().to_bytes()).unwrap()
+}
+
+fn commands(got: &Mutex<Vec<RawFrame>>) -> Vec<salvage::COMMAND_LONG_DATA> {
+    got.lock()
+        .unwrap()
+        .iter()
+        .filter_map(|f| match dialect::decode_salvage(f.as_frame()) {
+            Ok(salvage::MavMessage::COMMAND_LONG(c)) => Some(c),
+            _ => None,
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_start_query_reaches_the_board_and_its_ack_is_the_reply_and_hold_times_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, board) = board(pty, true);
+    let gw = Gateway::start(&config("cmd", &link, port, ""));
+    wait_alive(&session, "cmd").await;
+    // The router must have seen the board before it routes commands to it.
+    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+
+    let reply = query(&session, "salvage/command/start?depth=12.5").await;
+    assert_eq!(reply["outcome"], "ack", "{reply}");
+    assert_eq!(reply["result"], "MAV_RESULT_ACCEPTED", "{reply}");
+    let sent = commands(&got);
+    assert!(!sent.is_empty());
+    assert_eq!(sent[0].command, salvage::MavCmd::MAV_CMD_SALVAGE_START);
+    assert_eq!(sent[0].param1, 12.5);
+    assert_eq!((sent[0].target_system, sent[0].target_component), (1, 1));
+
+    // Nobody answers hold: the reply is a timeout after the retransmission.
+    let reply = query(&session, "salvage/command/hold").await;
+    assert_eq!(reply["outcome"], "timeout", "{reply}");
+    assert_eq!(reply["attempts"], 2, "{reply}");
+    let holds = commands(&got)
+        .iter()
+        .filter(|c| c.command == salvage::MavCmd::MAV_CMD_SALVAGE_HOLD)
+        .count();
+    assert_eq!(holds, 2, "the first send and one retransmission reached the board");
+    gw.stop().await;
+    board.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_udp_forward_endpoint_gets_the_boards_frames_and_its_own_reach_the_board_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let gcs_addr = gcs.local_addr().unwrap();
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, board) = board(pty, false);
+    let extra = format!(
+        "[[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n"
+    );
+    let gw = Gateway::start(&config("fwd", &link, port, &extra));
+    wait_alive(&session, "fwd").await;
+
+    // The board's heartbeats arrive at the endpoint.
+    let mut buf = vec![0u8; 2048];
+    let (n, from) = tokio::time::timeout(Duration::from_secs(20), gcs.recv_from(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    let f = protocols::mavlink::FrameRef::parse(&buf[..n]).unwrap();
+    assert_eq!((f.header().sysid, f.msgid()), (1, 0));
+
+    // A frame of the ground station (sysid 255) reaches the board, and an unknown message id
+    // passes untouched.
+    let hb = dialect::encode(
+        Version::V2,
+        Header { seq: 7, sysid: 255, compid: 190 },
+        &salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA::default()),
+    )
+    .unwrap();
+    let unknown = RawFrame::build(Version::V2, Header { seq: 8, sysid: 255, compid: 190 }, 60_000, &[1, 2, 3], 0).unwrap();
+    gcs.send_to(hb.as_bytes(), from).await.unwrap();
+    gcs.send_to(unknown.as_bytes(), from).await.unwrap();
+    wait_until(20, "the ground station's frames at the board", || {
+        let g = got.lock().unwrap();
+        g.iter().any(|f| f.as_bytes() == hb.as_bytes())
+            && g.iter().any(|f| f.as_bytes() == unknown.as_bytes())
+    })
+    .await;
+    // Nothing of its own comes back to the ground station: drain what it got for a moment and
+    // check every frame is the board's.
+    let mut back = 0;
+    while let Ok(Ok((n, _))) =
+        tokio::time::timeout(Duration::from_millis(300), gcs.recv_from(&mut buf)).await
+    {
+        let f = protocols::mavlink::FrameRef::parse(&buf[..n]).unwrap();
+        assert_eq!(f.header().sysid, 1, "only the board's frames come to the endpoint");
+        back += 1;
+    }
+    assert!(back > 0, "the board's frames keep coming");
+    gw.stop().await;
+    board.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_signed_link_refuses_the_boards_unsigned_ack_and_counts_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/sig/status");
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    // The board answers unsigned; the link requires signatures.
+    let (got, board) = board(pty, true);
+    let extra = format!("[input.mavlink_serial.signing]\nkey_hex = \"{KEY_HEX}\"\nlink_id = 1\n");
+    let gw = Gateway::start(&config("sig", &link, port, &extra));
+    wait_alive(&session, "sig").await;
+    wait_until(20, "refused heartbeats counted", || {
+        last_status(&status).is_some_and(|s| {
+            s["links"]["radio"]["signing"]["refused_unsigned"].as_u64() > Some(0)
+        })
+    })
+    .await;
+    // The board never becomes routable (its frames are refused), so nothing answers the query.
+    let reply = query(&session, "salvage/command/start?depth=3").await;
+    assert_eq!(reply["outcome"], "timeout", "{reply}");
+    let _ = got;
+    gw.stop().await;
+    board.abort();
+}
