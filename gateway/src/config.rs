@@ -535,12 +535,18 @@ impl Config {
                     "only with udp",
                 ));
             }
-            f.filters
-                .validate()
-                .map_err(|e| bad(format!("output.mavlink_forward[{i}].filters"), &e.to_string()))?;
+            f.filters.validate().map_err(|e| {
+                bad(
+                    format!("output.mavlink_forward[{i}].filters"),
+                    &e.to_string(),
+                )
+            })?;
             if let Some(s) = &f.signing {
                 s.key().map_err(|e| {
-                    bad(format!("output.mavlink_forward[{i}].signing"), &e.to_string())
+                    bad(
+                        format!("output.mavlink_forward[{i}].signing"),
+                        &e.to_string(),
+                    )
                 })?;
             }
         }

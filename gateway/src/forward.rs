@@ -42,7 +42,9 @@ async fn deliver(
     kind: &'static str,
 ) {
     let mut got = Vec::new();
-    link.push(bytes, crate::now_ns(), catalogue, |f| got.push(f.frame.to_owned()));
+    link.push(bytes, crate::now_ns(), catalogue, |f| {
+        got.push(f.frame.to_owned())
+    });
     let n = got.len() as u64;
     for f in got {
         let _ = hub.tx.send(ToHub::Frame(hub.id, f)).await;

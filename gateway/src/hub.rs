@@ -99,12 +99,7 @@ impl HubBuilder {
     }
 
     /// Runs the hub until cancelled.
-    pub async fn run(
-        self,
-        mut commander: Commander,
-        health: Health,
-        mut cancel: Cancel,
-    ) {
+    pub async fn run(self, mut commander: Commander, health: Health, mut cancel: Cancel) {
         let HubBuilder {
             mut router,
             mut links,
@@ -117,8 +112,7 @@ impl HubBuilder {
         let mono_ns = move || u64::try_from(started.elapsed().as_nanos()).unwrap_or(u64::MAX);
         let now_us = || crate::now_ns() / 1000;
         let mut seq = Sequence::default();
-        let mut waiting: HashMap<Ticket, oneshot::Sender<Result<Outcome, String>>> =
-            HashMap::new();
+        let mut waiting: HashMap<Ticket, oneshot::Sender<Result<Outcome, String>>> = HashMap::new();
         for l in &links {
             let signed = l.signing.is_signed();
             health.link(&l.name, l.kind, |s| {

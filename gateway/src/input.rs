@@ -3,11 +3,11 @@
 
 use crate::Cancel;
 use crate::config::{CanInput, MavlinkSerial, MavlinkTcp, MavlinkUdp, NmeaSerial};
+use crate::hub::ToHub;
 use crate::keys::{self, chunk};
 use crate::link::MavlinkLink;
 use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
-use crate::hub::ToHub;
 use crate::route::LinkId;
 use protocols::mavlink::RawFrame;
 use std::time::Duration;

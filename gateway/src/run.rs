@@ -4,19 +4,19 @@
 
 use crate::Cancel;
 use crate::command::{CommandKind, Commander, SalvageCommand};
-use crate::forward;
-use crate::hub::{HubBuilder, ToHub};
-use crate::input::HubPort;
-use crate::route::LinkId;
-use crate::signing::{LinkSigning, SigningConfig};
 use crate::config::Config;
+use crate::forward;
 use crate::health::Health;
+use crate::hub::{HubBuilder, ToHub};
 use crate::input;
+use crate::input::HubPort;
 use crate::keys::Keys;
 use crate::mavjson::Catalogue;
 use crate::now_ns;
 use crate::outputs::Outputs;
 use crate::recorder::{Attachment, ChannelKind, ChannelSpec, Record, Recorder};
+use crate::route::LinkId;
+use crate::signing::{LinkSigning, SigningConfig};
 use std::collections::BTreeMap;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
@@ -419,7 +419,8 @@ async fn serve_commands(
                             if hub.send(ToHub::Command(cmd, tx)).await.is_err() {
                                 Err("the gateway is stopping".to_owned())
                             } else {
-                                rx.await.unwrap_or_else(|_| Err("the gateway is stopping".into()))
+                                rx.await
+                                    .unwrap_or_else(|_| Err("the gateway is stopping".into()))
                             }
                         }
                     };
