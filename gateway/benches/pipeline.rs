@@ -11,7 +11,9 @@
 //! (VmRSS, VmHWM from /proc/PID/status).
 //!
 //! `cargo bench -p gateway --bench pipeline` (env `GATEWAY_BENCH_RATE` = ingest frames/s,
-//! default 100000; `GATEWAY_BENCH_SECS` = ingest seconds, default 5).
+//! default 100000; `GATEWAY_BENCH_SECS` = ingest seconds, default 5; `GATEWAY_BENCH_SPIN=1`
+//! paces the latency writer by spinning instead of sleeping; `GATEWAY_BENCH_ONLY=latency` or
+//! `=ingest` runs one half).
 
 use protocols::mavlink::{Header, Version, dialect};
 use std::collections::HashMap;
@@ -229,7 +231,7 @@ async fn ingest(rate: u64, secs: u64) {
     );
 }
 
-async fn latency(rate: u64, secs: u64) {
+async fn latency(rate: u64, secs: u64, spin: bool) {
     let dir = tempfile::tempdir().unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -260,18 +262,26 @@ async fn latency(rate: u64, secs: u64) {
     let t0 = Instant::now();
     for i in 0..total {
         let due = t0 + period * i;
-        // Sleep to within a millisecond, then spin: the frames go out one by one on time.
-        if let Some(d) = due.checked_duration_since(Instant::now())
-            && d > Duration::from_millis(1)
-        {
-            tokio::time::sleep(d - Duration::from_millis(1)).await;
-        }
-        while Instant::now() < due {
-            std::hint::spin_loop();
+        if spin {
+            // Sleep to within a millisecond, then spin: the frames go out one by one on time,
+            // but the spinning writer takes one of the machine's cores from the gateway.
+            if let Some(d) = due.checked_duration_since(Instant::now())
+                && d > Duration::from_millis(1)
+            {
+                tokio::time::sleep(d - Duration::from_millis(1)).await;
+            }
+            while Instant::now() < due {
+                std::hint::spin_loop();
+            }
+        } else if due > Instant::now() {
+            // The timer's 1 ms grain: the frames go out in bursts of rate/1000, each written
+            // (and timed) on its own; the writer leaves the cores to the gateway in between.
+            tokio::time::sleep_until(due.into()).await;
         }
         pty.write_all(&frame(i)).await.unwrap();
         sent_at.push(Instant::now());
     }
+    let sent_in = t0.elapsed();
     let deadline = Instant::now() + Duration::from_secs(10);
     while arrivals.lock().unwrap().len() < total as usize && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(20)).await;
@@ -287,8 +297,14 @@ async fn latency(rate: u64, secs: u64) {
         .collect();
     lat.sort();
     println!(
-        "latency at {rate} frames/s, {total} frames (serial write -> Zenoh subscriber): \
-         received {}, p50 {:?}, p99 {:?}, max {:?}",
+        "latency at {rate} frames/s ({}; {total} frames sent in {:.2} s), serial write -> \
+         Zenoh subscriber: received {}, p50 {:?}, p99 {:?}, max {:?}",
+        if spin {
+            "spinning writer, one frame per period"
+        } else {
+            "sleeping writer, 1 ms bursts"
+        },
+        sent_in.as_secs_f64(),
         lat.len(),
         percentile(&lat, 0.5),
         percentile(&lat, 0.99),
@@ -322,7 +338,16 @@ fn main() {
         .build()
         .unwrap();
     rt.block_on(async {
-        ingest(rate, secs).await;
-        latency(10_000, 3).await;
+        // GATEWAY_BENCH_ONLY=latency or =ingest runs one half.
+        let only = std::env::var("GATEWAY_BENCH_ONLY").unwrap_or_default();
+        if only != "latency" {
+            ingest(rate, secs).await;
+        }
+        if only == "ingest" {
+            return;
+        }
+        // GATEWAY_BENCH_SPIN=1: pace the latency writer by spinning (see `latency`).
+        let spin = std::env::var("GATEWAY_BENCH_SPIN").is_ok_and(|v| v == "1");
+        latency(10_000, 3, spin).await;
     });
 }
