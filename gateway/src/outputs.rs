@@ -1,5 +1,5 @@
-//! Where every input's traffic goes: Zenoh (telemetry with congestion control `Drop`, stamped
-//! with the source's clock or the receive time) and the MCAP recorder's queue.
+//! Where every input's traffic goes: Zenoh (telemetry with congestion control `Drop`, commands
+//! and acknowledgements `Block`, stamped with the source's clock or the receive time) and the MCAP recorder's queue.
 //!
 //! Each input task owns a [`Sink`] (its own caches of declared publishers and MCAP channels);
 //! they share the session, the recorder queue and the health through [`Outputs`].
@@ -14,7 +14,7 @@ use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::time::{NTP64, Timestamp};
 
 /// Shared by every input.
@@ -41,6 +41,26 @@ fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
         if source { "source" } else { "receive" }
     )
     .into_bytes()
+}
+
+/// How a sample travels on Zenoh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Class {
+    /// Telemetry: dropped under congestion (`CongestionControl::Drop`), the newest matters.
+    Telemetry,
+    /// Commands and acknowledgements: never dropped (`Block`), at `InteractiveHigh` priority.
+    Command,
+}
+
+impl Class {
+    /// MAVLink's command messages (COMMAND_INT, COMMAND_LONG, COMMAND_ACK, COMMAND_CANCEL)
+    /// are [`Class::Command`]; every other message is telemetry.
+    pub fn of_mavlink(msgid: u32) -> Class {
+        match msgid {
+            75..=77 | 80 => Class::Command,
+            _ => Class::Telemetry,
+        }
+    }
 }
 
 /// One input's handle on the outputs.
@@ -79,6 +99,7 @@ impl Sink {
         &self.out
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn put(
         &mut self,
         key: &str,
@@ -87,10 +108,30 @@ impl Sink {
         time_ns: u64,
         source: bool,
         rx_ns: u64,
+        class: Class,
     ) {
         let Some(session) = self.out.session.get() else {
             return;
         };
+        let ts = Timestamp::new(
+            NTP64::from(Duration::from_nanos(time_ns)),
+            session.zid().into(),
+        );
+        if class == Class::Command {
+            // Commands and their acknowledgements are never dropped under congestion: each
+            // goes out on its own, blocking, ahead of the telemetry.
+            let r = session
+                .put(key, payload)
+                .encoding(encoding)
+                .timestamp(ts)
+                .attachment(time_attachment(time_ns, source, rx_ns))
+                .congestion_control(CongestionControl::Block)
+                .priority(Priority::InteractiveHigh)
+                .express(true)
+                .wait();
+            self.count_put(key, r);
+            return;
+        }
         if !self.publishers.contains_key(key) {
             match session
                 .declare_publisher(key.to_owned())
@@ -111,16 +152,16 @@ impl Sink {
             }
         }
         let p = &self.publishers[key];
-        let ts = Timestamp::new(
-            NTP64::from(Duration::from_nanos(time_ns)),
-            session.zid().into(),
-        );
         let r = p
             .put(payload)
             .encoding(encoding)
             .timestamp(ts)
             .attachment(time_attachment(time_ns, source, rx_ns))
             .wait();
+        self.count_put(key, r);
+    }
+
+    fn count_put(&self, key: &str, r: zenoh::Result<()>) {
         match r {
             Ok(()) => self.out.health.publisher(|p| p.samples += 1),
             Err(e) => {
@@ -150,6 +191,7 @@ impl Sink {
         let t = f.time_ns();
         let source = f.source_ns.is_some();
         let keys = self.out.keys.clone();
+        let class = Class::of_mavlink(f.frame.msgid());
         self.put(
             &keys.mavlink_raw_out(),
             ZBytes::from(raw.to_vec()),
@@ -157,6 +199,7 @@ impl Sink {
             t,
             source,
             f.rx_ns,
+            class,
         );
         self.record(self.raw_channel.clone(), f.rx_ns, t, raw.to_vec());
         let Some(m) = &f.message else {
@@ -174,6 +217,7 @@ impl Sink {
             t,
             source,
             f.rx_ns,
+            class,
         );
         self.put(
             &keys.mavlink_message(h.sysid, h.compid, m.name()),
@@ -182,6 +226,7 @@ impl Sink {
             t,
             source,
             f.rx_ns,
+            class,
         );
         let id = f.frame.msgid();
         let ch = match self.mav_channels.get(&id) {
@@ -222,6 +267,7 @@ impl Sink {
             time_ns,
             source,
             rx_ns,
+            Class::Telemetry,
         );
         self.record(self.raw_channel.clone(), rx_ns, time_ns, data.to_vec());
     }
@@ -246,6 +292,7 @@ impl Sink {
             time_ns,
             source,
             rx_ns,
+            Class::Telemetry,
         );
         if self.out.recorder.is_none() {
             return;
@@ -267,5 +314,33 @@ impl Sink {
     /// The input's name.
     pub fn link(&self) -> &str {
         &self.link
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Class;
+    use mavlink::MessageData;
+    use mavlink::dialects::common as c;
+
+    #[test]
+    fn commands_and_acks_are_the_command_class_and_telemetry_is_not() {
+        for id in [
+            c::COMMAND_LONG_DATA::ID,
+            c::COMMAND_INT_DATA::ID,
+            c::COMMAND_ACK_DATA::ID,
+            c::COMMAND_CANCEL_DATA::ID,
+        ] {
+            assert_eq!(Class::of_mavlink(id), Class::Command, "id {id}");
+        }
+        for id in [
+            c::HEARTBEAT_DATA::ID,
+            c::ATTITUDE_DATA::ID,
+            c::STATUSTEXT_DATA::ID,
+            c::SYSTEM_TIME_DATA::ID,
+            53200, // SALVAGE_TELEMETRY
+        ] {
+            assert_eq!(Class::of_mavlink(id), Class::Telemetry, "id {id}");
+        }
     }
 }
