@@ -20,6 +20,8 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
 
 /// What a link driver or the Zenoh side tells the hub.
+// Frames are the hot path and are kept inline (no allocation each); commands are rare.
+#[allow(clippy::large_enum_variant)]
 pub enum ToHub {
     /// A frame received on a link.
     Frame(LinkId, RawFrame),
