@@ -262,3 +262,123 @@ async fn a_signed_link_refuses_the_boards_unsigned_ack_and_counts_it() {
     gw.stop().await;
     board.abort();
 }
+
+/// A Zenoh peer with a fixed id connecting to `tcp/127.0.0.1:port`, no scouting.
+async fn peer_with_id(zid: &str, port: u16) -> zenoh::Session {
+    let cfg = format!(
+        r#"{{id: "{zid}", mode: "peer", connect: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
+            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
+    );
+    zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
+        .await
+        .unwrap()
+}
+
+/// The gateway's `[zenoh.access_control]` (passed to Zenoh as it is) lets everybody see the
+/// telemetry but only the crew's peer query the command keys: a stranger's start never reaches
+/// the board, the crew's is acknowledged. Zenoh ids stand for the subject here because they
+/// need no certificates; on a boat the subject is a TLS certificate's common name
+/// (`cert_common_names`) or a user name, which Zenoh authenticates and a zid is not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn zenoh_access_control_lets_only_the_crew_send_commands() {
+    const CREW: &str = "c4e3";
+    const STRANGER: &str = "5e1f";
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, board) = board(pty, true);
+    let toml = format!(
+        r#"
+name = "acl"
+[[input.mavlink_serial]]
+name = "radio"
+path = "{}"
+baud = 115200
+[command]
+retry_ms = 200
+retries = 1
+[zenoh]
+mode = "peer"
+listen.endpoints = ["tcp/127.0.0.1:{port}"]
+scouting.multicast.enabled = false
+scouting.gossip.enabled = false
+[zenoh.access_control]
+enabled = true
+default_permission = "deny"
+[[zenoh.access_control.rules]]
+id = "telemetry"
+messages = ["put", "delete", "declare_subscriber", "reply", "declare_queryable",
+            "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
+flows = ["ingress", "egress"]
+permission = "allow"
+key_exprs = ["**"]
+[[zenoh.access_control.rules]]
+id = "commands"
+messages = ["query"]
+flows = ["ingress"]
+permission = "allow"
+key_exprs = ["salvage/command/**"]
+[[zenoh.access_control.subjects]]
+id = "anyone"
+[[zenoh.access_control.subjects]]
+id = "crew"
+zids = ["{CREW}"]
+[[zenoh.access_control.policies]]
+rules = ["telemetry"]
+subjects = ["anyone"]
+[[zenoh.access_control.policies]]
+rules = ["commands"]
+subjects = ["crew"]
+"#,
+        link.display()
+    );
+    let gw = Gateway::start(&toml);
+    // Wait for the gateway's listener before connecting.
+    wait_until(20, "the gateway's Zenoh listener", || {
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+    })
+    .await;
+    let crew = peer_with_id(CREW, port).await;
+    let stranger = peer_with_id(STRANGER, port).await;
+    wait_alive(&crew, "acl").await;
+    wait_alive(&stranger, "acl").await;
+    // Both see the telemetry.
+    let (hb_crew, _s1) = collect(&crew, "mavlink/1/1/HEARTBEAT");
+    let (hb_stranger, _s2) = collect(&stranger, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "heartbeats at both peers", || {
+        hb_crew.len() > 2 && hb_stranger.len() > 2
+    })
+    .await;
+
+    // The stranger's query is dropped on the gateway's ingress: no reply, nothing sent.
+    let replies = stranger
+        .get("salvage/command/start?depth=7")
+        .timeout(Duration::from_secs(3))
+        .await
+        .unwrap();
+    let mut answered = 0;
+    while let Ok(r) = replies.recv_async().await {
+        if r.result().is_ok() {
+            answered += 1;
+        }
+    }
+    assert_eq!(answered, 0, "the stranger's command was answered");
+    assert!(
+        commands(&got).is_empty(),
+        "the stranger's command reached the board"
+    );
+
+    // The crew's is sent and acknowledged.
+    let reply = query(&crew, "salvage/command/start?depth=7").await;
+    assert_eq!(reply["outcome"], "ack", "{reply}");
+    let sent = commands(&got);
+    assert_eq!(
+        sent.len(),
+        1,
+        "exactly the crew's command reached the board"
+    );
+    assert_eq!(sent[0].param1, 7.0);
+    gw.stop().await;
+    board.abort();
+}
