@@ -382,3 +382,62 @@ subjects = ["crew"]
     gw.stop().await;
     board.abort();
 }
+
+/// The BlueOS way to send: mavlink2rest JSON put on `mavlink/in` reaches the board as the
+/// sender's own (unsigned) frame; a put that is not a message is counted and goes nowhere.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_message_put_on_mavlink_in_reaches_the_board_and_a_bad_one_is_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/in/status");
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, board) = board(pty, false);
+    let gw = Gateway::start(&config("in", &link, port, ""));
+    wait_alive(&session, "in").await;
+    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+
+    let msg = serde_json::json!({
+        "header": {"system_id": 255, "component_id": 190, "sequence": 9},
+        "message": {
+            "type": "COMMAND_LONG",
+            "target_system": 1, "target_component": 1,
+            "command": {"type": "MAV_CMD_SALVAGE_SET_TARGET_DEPTH"},
+            "confirmation": 0,
+            "param1": 4.5, "param2": 0.0, "param3": 0.0, "param4": 0.0,
+            "param5": 0.0, "param6": 0.0, "param7": 0.0
+        }
+    });
+    session
+        .put("mavlink/in", serde_json::to_vec(&msg).unwrap())
+        .await
+        .unwrap();
+    session.put("mavlink/in", "not a message").await.unwrap();
+    wait_until(20, "the command at the board", || {
+        !commands(&got).is_empty()
+    })
+    .await;
+    let c = commands(&got)[0].clone();
+    assert_eq!(c.command, salvage::MavCmd::MAV_CMD_SALVAGE_SET_TARGET_DEPTH);
+    assert_eq!(c.param1, 4.5);
+    let frames = got.lock().unwrap().clone();
+    let f = frames
+        .iter()
+        .find(|f| f.as_frame().msgid() == 76)
+        .expect("the frame");
+    let h = f.as_frame().header();
+    assert_eq!(
+        (h.sysid, h.compid, h.seq),
+        (255, 190, 9),
+        "the sender's header"
+    );
+    wait_until(20, "the bad put counted", || {
+        last_status(&status)
+            .is_some_and(|s| s["links"]["zenoh_mavlink_in"]["malformed"].as_u64() >= Some(1))
+    })
+    .await;
+    gw.stop().await;
+    board.abort();
+}
