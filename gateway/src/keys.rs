@@ -23,6 +23,11 @@ impl Keys {
         }
     }
 
+    /// The prefix (empty, or ending in `/`).
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
     /// Every decoded MAVLink message, mavlink2rest JSON.
     pub fn mavlink_out(&self) -> String {
         format!("{}mavlink/out", self.prefix)
@@ -46,6 +51,11 @@ impl Keys {
     /// Decoded signals of one CAN message.
     pub fn can_message(&self, bus: &str, name: &str) -> String {
         format!("{}can/{bus}/{name}", self.prefix)
+    }
+
+    /// Decoded signals of every CAN message of every bus (for `watch`).
+    pub fn can_message_any(&self) -> String {
+        format!("{}can/*/*", self.prefix)
     }
 
     /// Raw frames of a CAN bus.
@@ -92,6 +102,38 @@ impl Keys {
     pub fn everything(&self) -> String {
         format!("{}**", self.prefix)
     }
+
+    /// What a key built by these keys names (the inverse of the builders `watch` subscribes
+    /// with); `None` for a key outside the prefix or of another kind.
+    pub fn parse<'k>(&self, key: &'k str) -> Option<KeyKind<'k>> {
+        let rest = key.strip_prefix(self.prefix.as_str())?;
+        let parts: Vec<&str> = rest.split('/').collect();
+        match parts.as_slice() {
+            ["mavlink", "out"] => Some(KeyKind::MavlinkOut),
+            ["gateway", name, "status"] => Some(KeyKind::Status(name)),
+            ["gateway", name, "alive"] => Some(KeyKind::Alive(name)),
+            ["can", bus, message] => Some(KeyKind::CanMessage { bus, message }),
+            _ => None,
+        }
+    }
+}
+
+/// The kinds of key [`Keys::parse`] recognises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyKind<'k> {
+    /// `mavlink/out`.
+    MavlinkOut,
+    /// `gateway/<name>/status`.
+    Status(&'k str),
+    /// `gateway/<name>/alive`.
+    Alive(&'k str),
+    /// `can/<bus>/<message>`.
+    CanMessage {
+        /// The bus (input name).
+        bus: &'k str,
+        /// The DBC message name (as a key chunk).
+        message: &'k str,
+    },
 }
 
 /// A string safe as one key chunk (NMEA talkers/sentences, DBC names): anything outside
@@ -124,5 +166,26 @@ mod tests {
         let k = Keys::new("boat/");
         assert_eq!(k.can_message("can0", "Depth"), "boat/can/can0/Depth");
         assert_eq!(chunk("a/b*c"), "a_b_c");
+    }
+
+    #[test]
+    fn parse_inverts_the_builders_under_the_prefix() {
+        for prefix in ["", "boat/"] {
+            let k = Keys::new(prefix);
+            assert_eq!(k.parse(&k.mavlink_out()), Some(KeyKind::MavlinkOut));
+            assert_eq!(k.parse(&k.status("gw1")), Some(KeyKind::Status("gw1")));
+            assert_eq!(k.parse(&k.alive("gw1")), Some(KeyKind::Alive("gw1")));
+            assert_eq!(
+                k.parse(&k.can_message("can0", "HullPressure")),
+                Some(KeyKind::CanMessage {
+                    bus: "can0",
+                    message: "HullPressure"
+                })
+            );
+            assert_eq!(k.parse(&k.mavlink_message(1, 1, "HEARTBEAT")), None);
+            assert_eq!(k.parse(&k.mavlink_raw_out()), None);
+        }
+        assert_eq!(Keys::new("boat/").parse("mavlink/out"), None);
+        assert_eq!(Keys::new("").parse("boat/mavlink/out"), None);
     }
 }

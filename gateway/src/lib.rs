@@ -14,6 +14,8 @@
 //! * [`hub`]: the task owning the router, the links' signing and the commander;
 //!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
+//! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
+//!   its plain-text table, sans-IO.
 //! * [`route`], [`command`], [`signing`]: sans-IO MAVLink routing (mavlink-router rules), the
 //!   salvage command protocol (COMMAND_LONG, retries, COMMAND_ACK) and the per-link signing
 //!   policy.
@@ -32,6 +34,7 @@ pub mod recorder;
 pub mod route;
 pub mod run;
 pub mod signing;
+pub mod watch;
 
 /// Nanoseconds since the Unix epoch, now.
 pub fn now_ns() -> u64 {
