@@ -1,10 +1,14 @@
 //! `gateway run --config FILE` bridges the board's traffic to Zenoh and MCAP until SIGINT or
 //! SIGTERM; `gateway recover BROKEN.mcap OUT.mcap` rebuilds a complete log from a damaged one;
-//! `gateway check --config FILE` validates a configuration.
+//! `gateway check --config FILE` validates a configuration; `gateway watch` shows what the
+//! gateways publish (boards' live values, alarms, the gateways' health) as a table in the
+//! terminal, redrawn until Ctrl-C, or once (`--once`) for scripts and tests.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(version, about = "MAVLink, CAN and NMEA to Zenoh and MCAP")]
@@ -27,6 +31,9 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
     },
+    /// Subscribes to the gateways' Zenoh keys and shows the boards' live values, the alarms and
+    /// the gateways' health as a table.
+    Watch(WatchArgs),
     /// Rebuilds a complete MCAP file from a truncated or damaged one.
     Recover {
         /// The damaged log.
@@ -36,13 +43,56 @@ enum Command {
     },
 }
 
-fn main() -> anyhow::Result<()> {
+#[derive(clap::Args)]
+struct WatchArgs {
+    /// A Zenoh endpoint to connect to (repeat for several); default tcp/127.0.0.1:7447, or the
+    /// `[zenoh]` section's `connect.endpoints` when `--config` gives some.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// The session's mode; default client, or the `[zenoh]` section's `mode`.
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    /// The gateways' key prefix (empty, or ending in `/`); default the file's
+    /// `output.zenoh.prefix`, else empty.
+    #[arg(long)]
+    prefix: Option<String>,
+    /// A gateway configuration file: only its `[zenoh]` section (mode, connect endpoints, TLS,
+    /// access control, ...) and `output.zenoh.prefix` are used. The watch listens nowhere and
+    /// multicast scouting stays off whatever the file says.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Redraw period.
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..))]
+    interval_ms: u64,
+    /// Print one table (no terminal codes) once a board and a gateway status were seen, one
+    /// interval later, and exit 0; exit 1 if none were seen within `--wait-ms`.
+    #[arg(long)]
+    once: bool,
+    /// With `--once`: how long to wait for a board and a gateway.
+    #[arg(long, default_value_t = 10_000)]
+    wait_ms: u64,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Mode {
+    Client,
+    Peer,
+}
+
+fn main() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Check { config } => {
             gateway::config::Config::load(&config)?;
             println!("{}: ok", config.display());
-            Ok(())
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Watch(args) => {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("starting the runtime")?;
+            rt.block_on(watch(args))
         }
         Command::Recover { input, output } => {
             let r = logbook::recover(&input, &output)?;
@@ -59,7 +109,7 @@ fn main() -> anyhow::Result<()> {
                     ""
                 }
             );
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
         Command::Run { config } => {
             let cfg = gateway::config::Config::load(&config)?;
@@ -81,8 +131,281 @@ fn main() -> anyhow::Result<()> {
                 }
                 let _ = tx.send(true);
                 gw.await.context("the gateway task")??;
-                anyhow::Ok(())
+                anyhow::Ok(ExitCode::SUCCESS)
             })
         }
     }
+}
+
+/// The session's configuration and the key prefix, from the arguments and the optional file;
+/// also the endpoints in words for messages.
+fn watch_setup(args: &WatchArgs) -> anyhow::Result<(zenoh::Config, String, String)> {
+    let (mut table, file_prefix) = match &args.config {
+        None => (serde_json::json!({}), None),
+        Some(path) => read_watch_file(path)?,
+    };
+    let obj = table
+        .as_object_mut()
+        .context("the [zenoh] section is a table")?;
+    match args.mode {
+        Some(Mode::Client) => {
+            obj.insert("mode".into(), "client".into());
+        }
+        Some(Mode::Peer) => {
+            obj.insert("mode".into(), "peer".into());
+        }
+        None => {
+            obj.entry("mode").or_insert("client".into());
+        }
+    }
+    let file_endpoints: Vec<String> = obj
+        .get("connect")
+        .and_then(|c| c.get("endpoints"))
+        .and_then(|e| e.as_array())
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| e.as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default();
+    let endpoints = if !args.connect.is_empty() {
+        args.connect.clone()
+    } else if !file_endpoints.is_empty() {
+        file_endpoints
+    } else {
+        vec!["tcp/127.0.0.1:7447".to_owned()]
+    };
+    let connect = obj
+        .entry("connect")
+        .or_insert_with(|| serde_json::json!({}));
+    connect
+        .as_object_mut()
+        .context("zenoh.connect is a table")?
+        .insert("endpoints".into(), serde_json::json!(endpoints));
+    // The watch only connects: it listens nowhere (a peer would otherwise listen on every
+    // interface), whatever the file says (a gateway's file may listen on a port of its own).
+    obj.insert("listen".into(), serde_json::json!({"endpoints": []}));
+    // No multicast scouting, whatever the file says; no gossip unless the file asks for it.
+    let scouting = obj
+        .entry("scouting")
+        .or_insert_with(|| serde_json::json!({}));
+    let scouting = scouting
+        .as_object_mut()
+        .context("zenoh.scouting is a table")?;
+    scouting.insert("multicast".into(), serde_json::json!({"enabled": false}));
+    scouting
+        .entry("gossip")
+        .or_insert_with(|| serde_json::json!({"enabled": false}));
+    let config = zenoh::Config::from_json5(&table.to_string())
+        .map_err(anyhow::Error::from_boxed)
+        .context("the zenoh configuration")?;
+    let prefix = args.prefix.clone().or(file_prefix).unwrap_or_default();
+    if !prefix.is_empty()
+        && (!prefix.ends_with('/')
+            || prefix.starts_with('/')
+            || prefix.contains(['*', '$', '?', '#']))
+    {
+        anyhow::bail!(
+            "--prefix {prefix:?}: must be empty or end with '/' (no leading '/', no wildcards)"
+        );
+    }
+    Ok((config, prefix, endpoints.join(", ")))
+}
+
+/// The `[zenoh]` section (as JSON for zenoh's parser) and `output.zenoh.prefix` of a gateway
+/// configuration file.
+fn read_watch_file(path: &Path) -> anyhow::Result<(serde_json::Value, Option<String>)> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut file: toml::Table =
+        toml::from_str(&text).with_context(|| format!("{}: not TOML", path.display()))?;
+    let zenoh = match file.remove("zenoh") {
+        None => toml::Table::new(),
+        Some(toml::Value::Table(t)) => t,
+        Some(_) => anyhow::bail!("{}: zenoh: must be a table", path.display()),
+    };
+    let prefix = match file
+        .get("output")
+        .and_then(|o| o.get("zenoh"))
+        .and_then(|z| z.get("prefix"))
+    {
+        None => None,
+        Some(toml::Value::String(s)) => Some(s.clone()),
+        Some(_) => anyhow::bail!("{}: output.zenoh.prefix: must be a string", path.display()),
+    };
+    let zenoh = serde_json::to_value(zenoh).context("the [zenoh] section")?;
+    Ok((zenoh, prefix))
+}
+
+enum Event {
+    Sample(String, Vec<u8>, u64),
+    Alive(String, bool, u64),
+}
+
+/// `gateway watch`: the session, the subscriptions feeding a [`gateway::watch::Watch`], and the
+/// redraws (or the one table of `--once`).
+async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
+    use std::io::Write as _;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let (config, prefix, endpoints) = watch_setup(&args)?;
+    let mut model = gateway::watch::Watch::new(&prefix);
+    let keys = model.keys().clone();
+    // Live, a session that does not open yet (no router there) is retried until Ctrl-C;
+    // once open, zenoh reconnects by itself.
+    let session = loop {
+        match zenoh::open(config.clone()).await {
+            Ok(s) => break s,
+            Err(e) if args.once => {
+                eprintln!("no gateway seen on {endpoints}: the session did not open: {e}");
+                return Ok(ExitCode::FAILURE);
+            }
+            Err(e) => {
+                eprintln!("waiting for {endpoints}: {e}");
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                    _ = tokio::signal::ctrl_c() => return Ok(ExitCode::SUCCESS),
+                }
+            }
+        }
+    };
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Event>(16_384);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let mut subscribers = Vec::new();
+    for key in [
+        keys.mavlink_out(),
+        keys.status_any(),
+        keys.can_message_any(),
+    ] {
+        let tx = tx.clone();
+        let dropped = dropped.clone();
+        let sub = session
+            .declare_subscriber(key.as_str())
+            .callback(move |s| {
+                let ev = Event::Sample(
+                    s.key_expr().as_str().to_owned(),
+                    s.payload().to_bytes().into_owned(),
+                    gateway::now_ns(),
+                );
+                if tx.try_send(ev).is_err() {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(anyhow::Error::from_boxed)
+            .with_context(|| format!("subscribing to {key}"))?;
+        subscribers.push(sub);
+    }
+    let alive_tx = tx.clone();
+    let alive_dropped = dropped.clone();
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive_any())
+        .history(true)
+        .callback(move |s| {
+            let ev = Event::Alive(
+                s.key_expr().as_str().to_owned(),
+                s.kind() == zenoh::sample::SampleKind::Put,
+                gateway::now_ns(),
+            );
+            if alive_tx.try_send(ev).is_err() {
+                alive_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .await
+        .map_err(anyhow::Error::from_boxed)
+        .context("subscribing to the gateways' liveliness")?;
+    drop(tx);
+
+    let interval = Duration::from_millis(args.interval_ms);
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(args.wait_ms);
+    let mut tick = tokio::time::interval(interval);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut print_at: Option<tokio::time::Instant> = None;
+    let mut code = ExitCode::SUCCESS;
+    let mut stdout = std::io::stdout();
+    let mut first = true;
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    loop {
+        tokio::select! {
+            ev = rx.recv() => {
+                // Bad samples are counted by the model and shown in the table.
+                let _ = match ev {
+                    Some(Event::Sample(key, payload, at)) => model.sample(&key, &payload, at),
+                    Some(Event::Alive(key, alive, at)) => model.liveliness(&key, alive, at),
+                    None => break,
+                };
+                continue;
+            }
+            _ = tick.tick() => {}
+            _ = &mut ctrl_c => break,
+        }
+        let now = gateway::now_ns();
+        let lost = dropped.load(Ordering::Relaxed);
+        if args.once {
+            let seen = model.seen();
+            let ready = seen.boards > 0 && seen.gateway_statuses > 0;
+            if ready && print_at.is_none() {
+                // One more interval, so the table holds a whole moment of traffic.
+                print_at = Some(tokio::time::Instant::now() + interval);
+            }
+            if let Some(at) = print_at
+                && tokio::time::Instant::now() >= at
+            {
+                let mut text = model.render(now);
+                if lost > 0 {
+                    text.push_str(&format!(
+                        "\n{lost} samples not shown (the watch fell behind)\n"
+                    ));
+                }
+                stdout.write_all(text.as_bytes())?;
+                stdout.flush()?;
+                break;
+            }
+            if print_at.is_none() && tokio::time::Instant::now() >= deadline {
+                if seen.gateway_statuses == 0 {
+                    eprintln!(
+                        "no gateway seen on {endpoints} within {} ms (no status on {}{})",
+                        args.wait_ms,
+                        keys.status_any(),
+                        if seen.boards > 0 {
+                            "; boards were seen"
+                        } else {
+                            ""
+                        }
+                    );
+                } else {
+                    eprintln!(
+                        "no board seen on {endpoints} within {} ms (gateway status arrived, \
+                         but no HEARTBEAT or SALVAGE_TELEMETRY on {})",
+                        args.wait_ms,
+                        keys.mavlink_out()
+                    );
+                }
+                code = ExitCode::FAILURE;
+                break;
+            }
+        } else {
+            // Home, the table with each line's rest cleared, then the rest of the screen.
+            let mut frame = String::from(if first { "\x1b[2J\x1b[H" } else { "\x1b[H" });
+            first = false;
+            for line in model.render(now).lines() {
+                frame.push_str(line);
+                frame.push_str("\x1b[K\n");
+            }
+            if lost > 0 {
+                frame.push_str(&format!(
+                    "{lost} samples not shown (the watch fell behind)\x1b[K\n"
+                ));
+            }
+            frame.push_str("Ctrl-C to quit\x1b[K\n\x1b[J");
+            stdout.write_all(frame.as_bytes())?;
+            stdout.flush()?;
+        }
+    }
+    drop(alive);
+    drop(subscribers);
+    let _ = session.close().await;
+    Ok(code)
 }
