@@ -14,7 +14,7 @@ use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
-use zenoh::qos::{CongestionControl, Priority};
+use zenoh::qos::CongestionControl;
 use zenoh::time::{NTP64, Timestamp};
 
 /// Shared by every input.
@@ -48,7 +48,7 @@ fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
 pub enum Class {
     /// Telemetry: dropped under congestion (`CongestionControl::Drop`), the newest matters.
     Telemetry,
-    /// Commands and acknowledgements: never dropped (`Block`), at `InteractiveHigh` priority.
+    /// Commands and acknowledgements: never dropped (`Block`), in order with the telemetry.
     Command,
 }
 
@@ -118,16 +118,15 @@ impl Sink {
             session.zid().into(),
         );
         if class == Class::Command {
-            // Commands and their acknowledgements are never dropped under congestion: each
-            // goes out on its own, blocking, ahead of the telemetry.
+            // Commands and their acknowledgements are never dropped under congestion: the put
+            // waits for room. Same priority as the telemetry, so a subscriber still gets the
+            // link's frames in their order (a higher priority would let an ACK overtake).
             let r = session
                 .put(key, payload)
                 .encoding(encoding)
                 .timestamp(ts)
                 .attachment(time_attachment(time_ns, source, rx_ns))
                 .congestion_control(CongestionControl::Block)
-                .priority(Priority::InteractiveHigh)
-                .express(true)
                 .wait();
             self.count_put(key, r);
             return;
