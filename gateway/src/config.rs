@@ -223,7 +223,10 @@ pub struct Outputs {
 }
 
 /// A MAVLink forwarding endpoint: exactly one of `udp` (datagrams sent to that address, and
-/// whatever it sends back taken in) or `tcp_connect` (a client connection, reconnected).
+/// whatever it sends back taken in), `tcp_connect` (a client connection, reconnected) or
+/// `tcp_listen` (a server that ground stations connect to; as in mavlink-router, each accepted
+/// connection is a link of the router of its own, so one client's frames reach the others and
+/// the board but never come back to it).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkForward {
@@ -238,6 +241,10 @@ pub struct MavlinkForward {
     /// TCP server to connect to, e.g. MAVProxy's `tcpin:127.0.0.1:5760`.
     #[serde(default)]
     pub tcp_connect: Option<SocketAddr>,
+    /// Address to listen on for TCP clients, e.g. `127.0.0.1:5760` (MAVProxy
+    /// `--master tcp:127.0.0.1:5760`, QGroundControl's TCP link).
+    #[serde(default)]
+    pub tcp_listen: Option<SocketAddr>,
     /// Routing filters of the link.
     #[serde(default)]
     pub filters: crate::route::LinkFilters,
@@ -523,10 +530,14 @@ impl Config {
         }
         for (i, f) in self.output.mavlink_forward.iter().enumerate() {
             link(format!("output.mavlink_forward[{i}].name"), &f.name)?;
-            if f.udp.is_some() == f.tcp_connect.is_some() {
+            let given = [f.udp, f.tcp_connect, f.tcp_listen]
+                .iter()
+                .filter(|a| a.is_some())
+                .count();
+            if given != 1 {
                 return Err(bad(
                     format!("output.mavlink_forward[{i}]"),
-                    "give exactly one of udp, tcp_connect",
+                    "give exactly one of udp, tcp_connect, tcp_listen",
                 ));
             }
             if f.bind.is_some() && f.udp.is_none() {
@@ -661,5 +672,16 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("input.mavlink_tcp[0].name"), "{e}");
+        let e = parse("[[output.mavlink_forward]]\nname = \"q\"\ntcp_listen = \"127.0.0.1:5760\"\nudp = \"127.0.0.1:14550\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mavlink_forward[0]"), "{e}");
+        let c =
+            parse("[[output.mavlink_forward]]\nname = \"q\"\ntcp_listen = \"127.0.0.1:5760\"\n")
+                .unwrap();
+        assert_eq!(
+            c.output.mavlink_forward[0].tcp_listen,
+            Some("127.0.0.1:5760".parse().unwrap())
+        );
     }
 }

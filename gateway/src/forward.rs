@@ -1,14 +1,20 @@
 //! MAVLink forwarding endpoints (`[[output.mavlink_forward]]`): links of the router towards
 //! QGroundControl or MAVProxy. What the router has for the link is written to it; what it
 //! sends is framed (checked, not decoded: unknown ids pass untouched) and given to the hub.
+//!
+//! A TCP server endpoint (`tcp_listen`) adds a link to the hub for each client it accepts and
+//! removes it when the client goes ([`ToHub::AddLink`], [`ToHub::RemoveLink`]), as
+//! mavlink-router does: clients see each other's frames, never their own. Their counts share
+//! the endpoint's health entry (`opens` counts accepted clients).
 
 use crate::Cancel;
 use crate::config::MavlinkForward;
 use crate::health::Health;
-use crate::hub::ToHub;
+use crate::hub::{NewLink, ToHub};
 use crate::input::HubPort;
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
+use crate::signing::LinkSigning;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -16,6 +22,8 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 const KIND_UDP: &str = "mavlink_forward_udp";
 const KIND_TCP: &str = "mavlink_forward_tcp";
+/// The health kind of a TCP server endpoint.
+pub const KIND_TCP_LISTEN: &str = "mavlink_forward_tcp_listen";
 
 /// Runs one endpoint until cancelled.
 pub async fn endpoint(
@@ -32,6 +40,22 @@ pub async fn endpoint(
     }
 }
 
+/// One datagram's frames to the hub (a frame of an unknown id at its end included).
+async fn deliver_datagram(
+    link: &mut MavlinkLink,
+    bytes: &[u8],
+    catalogue: &Catalogue,
+    hub: &HubPort,
+    health: &Health,
+    name: &str,
+) {
+    let mut got = Vec::new();
+    link.push_datagram(bytes, crate::now_ns(), catalogue, |f| {
+        got.push(f.frame.to_owned())
+    });
+    to_hub(link, got, bytes.len(), hub, health, name, KIND_UDP).await;
+}
+
 async fn deliver(
     link: &mut MavlinkLink,
     bytes: &[u8],
@@ -45,13 +69,25 @@ async fn deliver(
     link.push(bytes, crate::now_ns(), catalogue, |f| {
         got.push(f.frame.to_owned())
     });
+    to_hub(link, got, bytes.len(), hub, health, name, kind).await;
+}
+
+async fn to_hub(
+    link: &MavlinkLink,
+    got: Vec<protocols::mavlink::RawFrame>,
+    bytes: usize,
+    hub: &HubPort,
+    health: &Health,
+    name: &str,
+    kind: &'static str,
+) {
     let n = got.len() as u64;
     for f in got {
         let _ = hub.tx.send(ToHub::Frame(hub.id, f)).await;
     }
     let counts = link.scan_counts();
     health.link(name, kind, |l| {
-        l.bytes += bytes.len() as u64;
+        l.bytes += bytes as u64;
         l.frames += n;
         if n > 0 {
             l.last_frame_ns = crate::now_ns();
@@ -104,8 +140,7 @@ async fn udp(
                 r = sock.recv_from(&mut buf) => match r {
                     // Only the endpoint's own datagrams are taken in.
                     Ok((n, from)) if from == to => {
-                        deliver(&mut link, &buf[..n], &catalogue, &hub, &health, &name, KIND_UDP).await;
-                        link.reset_stream();
+                        deliver_datagram(&mut link, &buf[..n], &catalogue, &hub, &health, &name).await;
                     }
                     Ok(_) => {}
                     Err(e) => {
@@ -123,6 +158,40 @@ async fn udp(
                 }
                 _ = cancel.cancelled() => return,
             }
+        }
+    }
+}
+
+/// Reads and writes one TCP connection until it ends; the reason, or `None` when cancelled
+/// (or the hub is gone).
+#[allow(clippy::too_many_arguments)]
+async fn serve_stream(
+    s: tokio::net::TcpStream,
+    link: &mut MavlinkLink,
+    hub: &mut HubPort,
+    catalogue: &Catalogue,
+    health: &Health,
+    name: &str,
+    kind: &'static str,
+    cancel: &mut Cancel,
+) -> Option<String> {
+    link.reset_stream();
+    let (mut rd, mut wr) = s.into_split();
+    let mut buf = vec![0u8; 16 * 1024];
+    loop {
+        tokio::select! {
+            r = rd.read(&mut buf) => match r {
+                Ok(0) => return Some("closed by the peer".to_owned()),
+                Ok(n) => deliver(link, &buf[..n], catalogue, hub, health, name, kind).await,
+                Err(e) => return Some(e.to_string()),
+            },
+            f = hub.rx.recv() => {
+                let f = f?;
+                if let Err(e) = wr.write_all(f.as_bytes()).await {
+                    return Some(format!("writing: {e}"));
+                }
+            }
+            _ = cancel.cancelled() => return None,
         }
     }
 }
@@ -149,24 +218,19 @@ async fn tcp(
                     l.open = true;
                     l.opens += 1;
                 });
-                link.reset_stream();
-                let (mut rd, mut wr) = s.into_split();
-                let mut buf = vec![0u8; 16 * 1024];
-                let why = loop {
-                    tokio::select! {
-                        r = rd.read(&mut buf) => match r {
-                            Ok(0) => break "closed by the peer".to_owned(),
-                            Ok(n) => deliver(&mut link, &buf[..n], &catalogue, &hub, &health, &name, KIND_TCP).await,
-                            Err(e) => break e.to_string(),
-                        },
-                        f = hub.rx.recv() => {
-                            let Some(f) = f else { return };
-                            if let Err(e) = wr.write_all(f.as_bytes()).await {
-                                break format!("writing: {e}");
-                            }
-                        }
-                        _ = cancel.cancelled() => return,
-                    }
+                let Some(why) = serve_stream(
+                    s,
+                    &mut link,
+                    &mut hub,
+                    &catalogue,
+                    &health,
+                    &name,
+                    KIND_TCP,
+                    &mut cancel,
+                )
+                .await
+                else {
+                    return;
                 };
                 health.link(&name, KIND_TCP, |l| {
                     l.open = false;
@@ -187,4 +251,112 @@ async fn tcp(
         }
         wait = (wait * 2).min(Duration::from_secs(2));
     }
+}
+
+/// A TCP server endpoint: listens on `cfg.tcp_listen` (rebinding with backoff if the address
+/// is taken) and serves each client as a router link of its own, with a fresh `signing()`
+/// state, until cancelled.
+pub async fn tcp_listen(
+    cfg: MavlinkForward,
+    signing: impl Fn() -> LinkSigning + Send + 'static,
+    hub: tokio::sync::mpsc::Sender<ToHub>,
+    catalogue: Arc<Catalogue>,
+    health: Health,
+    mut cancel: Cancel,
+) {
+    let Some(at) = cfg.tcp_listen else { return };
+    let name = cfg.name.clone();
+    let mut clients = tokio::task::JoinSet::new();
+    let mut wait = Duration::from_millis(50);
+    let listener = loop {
+        match tokio::net::TcpListener::bind(at).await {
+            Ok(l) => break l,
+            Err(e) => {
+                let msg = format!("listening on {at}: {e}");
+                health.link(&name, KIND_TCP_LISTEN, |l| {
+                    l.open = false;
+                    l.last_error = Some(msg);
+                });
+                tokio::select! {
+                    _ = tokio::time::sleep(wait) => {},
+                    _ = cancel.cancelled() => return,
+                }
+                wait = (wait * 2).min(Duration::from_secs(2));
+            }
+        }
+    };
+    health.link(&name, KIND_TCP_LISTEN, |l| l.open = true);
+    loop {
+        let accepted = tokio::select! {
+            a = listener.accept() => a,
+            Some(_) = clients.join_next(), if !clients.is_empty() => continue,
+            _ = cancel.cancelled() => break,
+        };
+        let (stream, peer) = match accepted {
+            Ok(a) => a,
+            Err(e) => {
+                // Out of descriptors and the like: say so, breathe, go on listening.
+                let msg = format!("accepting on {at}: {e}");
+                health.link(&name, KIND_TCP_LISTEN, |l| l.last_error = Some(msg));
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_millis(100)) => {},
+                    _ = cancel.cancelled() => break,
+                }
+                continue;
+            }
+        };
+        let _ = stream.set_nodelay(true);
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let new = NewLink {
+            router_name: format!("{name}@{peer}"),
+            health_name: name.clone(),
+            kind: KIND_TCP_LISTEN,
+            filters: cfg.filters.clone(),
+            signing: signing(),
+        };
+        if hub.send(ToHub::AddLink(Box::new(new), tx)).await.is_err() {
+            break;
+        }
+        let (id, queue) = match rx.await {
+            Ok(Ok(x)) => x,
+            Ok(Err(e)) => {
+                health.link(&name, KIND_TCP_LISTEN, |l| l.last_error = Some(e));
+                continue;
+            }
+            Err(_) => break,
+        };
+        health.link(&name, KIND_TCP_LISTEN, |l| l.opens += 1);
+        let mut port = HubPort {
+            id,
+            tx: hub.clone(),
+            rx: queue,
+        };
+        let (catalogue, health, name, mut cancel) = (
+            catalogue.clone(),
+            health.clone(),
+            name.clone(),
+            cancel.clone(),
+        );
+        clients.spawn(async move {
+            let mut link = MavlinkLink::new(false);
+            let why = serve_stream(
+                stream,
+                &mut link,
+                &mut port,
+                &catalogue,
+                &health,
+                &name,
+                KIND_TCP_LISTEN,
+                &mut cancel,
+            )
+            .await;
+            let _ = port.tx.send(ToHub::RemoveLink(port.id)).await;
+            if let Some(why) = why {
+                health.link(&name, KIND_TCP_LISTEN, |l| {
+                    l.last_error = Some(format!("client {peer}: {why}"))
+                });
+            }
+        });
+    }
+    while clients.join_next().await.is_some() {}
 }

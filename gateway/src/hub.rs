@@ -20,11 +20,35 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
 
 /// What a link driver or the Zenoh side tells the hub.
+// Frames, the hot path, stay inline (no allocation per frame); the rare variants are small.
+#[allow(clippy::large_enum_variant)]
 pub enum ToHub {
     /// A frame received on a link.
     Frame(LinkId, RawFrame),
     /// A salvage command to send to the board; the answer comes back on the channel.
     Command(SalvageCommand, oneshot::Sender<Result<Outcome, String>>),
+    /// A link that came up while running (a client accepted by a TCP server endpoint): the
+    /// hub adds it to the router and answers with its id and write queue.
+    AddLink(
+        Box<NewLink>,
+        oneshot::Sender<Result<(LinkId, mpsc::Receiver<RawFrame>), String>>,
+    ),
+    /// A link that went away (its client disconnected): nothing is routed to it any more.
+    RemoveLink(LinkId),
+}
+
+/// A link added while the hub runs ([`ToHub::AddLink`]).
+pub struct NewLink {
+    /// Its name in the router (unique: e.g. the endpoint's name and the peer address).
+    pub router_name: String,
+    /// The health entry its counts go to (several links may share one: the endpoint's).
+    pub health_name: String,
+    /// Its kind in the health status.
+    pub kind: &'static str,
+    /// Routing filters.
+    pub filters: LinkFilters,
+    /// Signing.
+    pub signing: LinkSigning,
 }
 
 /// A link as the hub sees it.
@@ -194,6 +218,38 @@ impl HubBuilder {
                         let _ = reply.send(Err(e.to_string()));
                     }
                 },
+                ToHub::AddLink(new, reply) => {
+                    let new = *new;
+                    let answer = match router.add_link(new.router_name, new.filters) {
+                        Ok(id) => {
+                            let (t, r) = mpsc::channel(WRITE_QUEUE);
+                            if new.signing.is_signed() {
+                                let counts = new.signing.counts();
+                                health.link(&new.health_name, new.kind, |s| {
+                                    s.signing.get_or_insert(counts);
+                                });
+                            }
+                            links.push(HubLink {
+                                id,
+                                name: new.health_name,
+                                kind: new.kind,
+                                signing: new.signing,
+                                writer: Some(t),
+                            });
+                            Ok((id, r))
+                        }
+                        Err(e) => Err(e.to_string()),
+                    };
+                    if let Err(Ok((id, _))) = reply.send(answer) {
+                        // Nobody waits for the link any more: take it away again.
+                        router.remove_link(id);
+                        links.retain(|l| l.id != id);
+                    }
+                }
+                ToHub::RemoveLink(id) => {
+                    router.remove_link(id);
+                    links.retain(|l| l.id != id);
+                }
                 ToHub::Frame(from, frame) => {
                     let Some(src) = links.iter_mut().find(|l| l.id == from) else {
                         continue;

@@ -302,12 +302,10 @@ pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
             };
             let rx = now_ns();
             let mut frames = 0;
-            link.push(&buf[..n], rx, &catalogue, |f| {
+            link.push_datagram(&buf[..n], rx, &catalogue, |f| {
                 frames += 1;
                 sink.mavlink(&f);
             });
-            // A datagram holds whole frames: drop any partial rest.
-            link.reset_stream();
             let counts = link.scan_counts();
             let sources: Vec<_> = link.sources().collect();
             out.health.link(&cfg.name, KIND, |l| {

@@ -108,9 +108,29 @@ impl MavlinkLink {
         bytes: &[u8],
         rx_ns: u64,
         catalogue: &Catalogue,
+        each: impl FnMut(LinkFrame<'_>),
+    ) {
+        self.scanner.push(bytes);
+        self.drain(rx_ns, catalogue, each);
+    }
+
+    /// Feeds one datagram, which holds whole frames: every frame in it is delivered (a frame of
+    /// an unknown id at its end too, which a stream would hold until the next start byte), and
+    /// a partial rest is counted as garbage.
+    pub fn push_datagram(
+        &mut self,
+        bytes: &[u8],
+        rx_ns: u64,
+        catalogue: &Catalogue,
         mut each: impl FnMut(LinkFrame<'_>),
     ) {
         self.scanner.push(bytes);
+        self.scanner.finish();
+        self.drain(rx_ns, catalogue, &mut each);
+        self.reset_stream();
+    }
+
+    fn drain(&mut self, rx_ns: u64, catalogue: &Catalogue, mut each: impl FnMut(LinkFrame<'_>)) {
         while let Some(frame) = self.scanner.next_frame() {
             let h = frame.header();
             let src = self.sources.entry((h.sysid, h.compid)).or_default();
@@ -269,6 +289,34 @@ mod tests {
             )]
         );
         assert_eq!(link.scan_counts().garbage_bytes, 2);
+    }
+
+    #[test]
+    fn a_datagram_delivers_a_frame_of_an_unknown_id_at_its_end() {
+        let cat = Catalogue::load().unwrap();
+        let unknown = protocols::mavlink::RawFrame::build(
+            Version::V2,
+            Header {
+                seq: 0,
+                sysid: 1,
+                compid: 1,
+            },
+            42_424,
+            &[1, 2, 3],
+            0,
+        )
+        .unwrap();
+        let mut link = MavlinkLink::new(true);
+        let mut got = Vec::new();
+        let mut bytes = frame(0, &common::MavMessage::HEARTBEAT(Default::default()));
+        bytes.extend_from_slice(unknown.as_bytes());
+        link.push_datagram(&bytes, 0, &cat, |f| got.push(f.frame.as_bytes().to_vec()));
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[1], unknown.as_bytes());
+        // A stream holds it until the next start byte.
+        let mut held = 0;
+        link.push(&bytes, 0, &cat, |_| held += 1);
+        assert_eq!(held, 1);
     }
 
     #[test]

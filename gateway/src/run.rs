@@ -180,6 +180,29 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         )));
     }
     for c in cfg.output.mavlink_forward.clone() {
+        if c.tcp_listen.is_some() {
+            // Each accepted client becomes a link of its own, with fresh signing state.
+            let keyed = match &c.signing {
+                None => None,
+                Some(s) => Some((
+                    s.key().map_err(|e| RunError::Link(e.to_string()))?,
+                    s.clone(),
+                )),
+            };
+            let signing = move || match &keyed {
+                None => LinkSigning::unsigned(),
+                Some((k, s)) => LinkSigning::signed(k.clone(), s),
+            };
+            tasks.push(tokio::spawn(forward::tcp_listen(
+                c,
+                signing,
+                hub.sender(),
+                outputs.catalogue.clone(),
+                health.clone(),
+                cancel.clone(),
+            )));
+            continue;
+        }
         let kind = if c.udp.is_some() {
             "mavlink_forward_udp"
         } else {

@@ -1,0 +1,590 @@
+//! The gateway's links over real transports: the TCP server forward endpoint (each client its
+//! own router link), frames of unknown message ids forwarded untouched, a signed board, MAVLink
+//! over UDP and TCP inputs, a Zenoh router that goes away and comes back, baud probing, MCAP
+//! rotation and NMEA source timestamps.
+//!
+//! The board is played by the test on a pty; ground stations are loopback sockets of the
+//! test. No test asserts on timing: every wait is for a condition, with a generous timeout that
+//! only turns a hang into a failure.
+
+mod gateway_support;
+
+use gateway_support::*;
+use protocols::mavlink::dialect::{self, salvage};
+use protocols::mavlink::signing::SignatureBlock;
+use protocols::mavlink::{
+    FrameRef, Header, RawFrame, Scanner, Signer, SigningKey, Timestamp, Verdict, Verifier, Version,
+};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWriteExt};
+use tokio::sync::mpsc;
+
+const KEY: [u8; 32] = [0x5a; 32];
+const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a";
+/// `custom_mode` of the board's marker heartbeat: sent on demand, after which anything the
+/// gateway routed earlier has already been written.
+const MARKER: u32 = 0x4d41_524b;
+
+/// A gateway configuration: the radio on `pty`, Zenoh connecting to the test's peer on
+/// `port`, and `extra` TOML (input tables, forward endpoints, `[output.mcap]`, ...).
+fn config(name: &str, pty: &Path, port: u16, radio_extra: &str, extra: &str) -> String {
+    format!(
+        r#"
+name = "{name}"
+[[input.mavlink_serial]]
+name = "radio"
+path = "{}"
+baud = 115200
+{radio_extra}
+{extra}
+[command]
+retry_ms = 300
+retries = 2
+[health]
+status_ms = 100
+[zenoh]
+mode = "peer"
+connect.endpoints = ["tcp/127.0.0.1:{port}"]
+scouting.gossip.enabled = false
+"#,
+        pty.display(),
+    )
+}
+
+fn now_us() -> u64 {
+    gateway::now_ns() / 1000
+}
+
+fn encode(seq: u8, sysid: u8, compid: u8, m: &salvage::MavMessage) -> RawFrame {
+    dialect::encode(Version::V2, Header { seq, sysid, compid }, m).unwrap()
+}
+
+fn heartbeat(seq: u8, sysid: u8, compid: u8, custom_mode: u32) -> RawFrame {
+    encode(
+        seq,
+        sysid,
+        compid,
+        &salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA {
+            custom_mode,
+            ..Default::default()
+        }),
+    )
+}
+
+fn custom_mode(f: FrameRef<'_>) -> Option<u32> {
+    match dialect::decode_salvage(f) {
+        Ok(salvage::MavMessage::HEARTBEAT(h)) => Some(h.custom_mode),
+        _ => None,
+    }
+}
+
+/// A message id no dialect of the gateway knows.
+const UNKNOWN_ID: u32 = 42_424;
+
+fn unknown_frame(seq: u8) -> RawFrame {
+    assert!(protocols::mavlink::known::lookup(UNKNOWN_ID).is_none());
+    RawFrame::build(
+        Version::V2,
+        Header {
+            seq,
+            sysid: 1,
+            compid: 1,
+        },
+        UNKNOWN_ID,
+        &[0xde, 0xad, 0xbe, 0xef, 1, 2, 3, 4, 5, 6, 7],
+        0x77,
+    )
+    .unwrap()
+}
+
+/// The board as the test plays it: heartbeats (sysid 1, compid 1) every 50 ms, signed with
+/// `key` when it has one; frames given to `send` written as they are; every frame received
+/// kept with the verdict of the board's own verifier (with a key). A `MAV_CMD_SALVAGE_START`
+/// is answered with an ACK (signed with the key) when `answer` is set and, with a key, only
+/// when the command's signature checks out, as a real signed board does.
+/// What the board received, with its verifier's verdict (when it has a key).
+type Received = Arc<Mutex<Vec<(RawFrame, Option<Verdict>)>>>;
+
+struct Board {
+    got: Received,
+    send: mpsc::UnboundedSender<RawFrame>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Board {
+    fn start(pty: transport::Pty, key: Option<[u8; 32]>, answer: bool) -> Board {
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let (send, mut extra) = mpsc::unbounded_channel::<RawFrame>();
+        let g = got.clone();
+        let task = tokio::spawn(async move {
+            let (mut rd, mut wr) = tokio::io::split(pty);
+            let mut signer = key.map(|k| Signer::new(SigningKey(k), 1));
+            let mut verifier = key.map(|k| Verifier::new(SigningKey(k)));
+            let mut scanner = Scanner::new();
+            let mut buf = vec![0u8; 4096];
+            let mut seq = 0u8;
+            let mut tick = tokio::time::interval(Duration::from_millis(50));
+            let mut sign = |f: RawFrame| match signer.as_mut() {
+                Some(s) => s
+                    .sign(f.as_frame(), Timestamp::from_unix_micros(now_us()))
+                    .unwrap(),
+                None => f,
+            };
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {
+                        seq = seq.wrapping_add(1);
+                        let f = sign(heartbeat(seq, 1, 1, u32::from(seq)));
+                        let _ = wr.write_all(f.as_bytes()).await;
+                    }
+                    Some(f) = extra.recv() => {
+                        let _ = wr.write_all(f.as_bytes()).await;
+                    }
+                    r = rd.read(&mut buf) => {
+                        let Ok(n) = r else { continue };
+                        if n == 0 { continue; }
+                        scanner.push(&buf[..n]);
+                        let mut replies = Vec::new();
+                        while let Some(f) = scanner.next_frame() {
+                            let verdict = verifier.as_mut().map(|v| {
+                                v.observe_time(Timestamp::from_unix_micros(now_us()));
+                                v.verify(f)
+                            });
+                            if let Ok(salvage::MavMessage::COMMAND_LONG(c)) = dialect::decode_salvage(f)
+                                && answer
+                                && c.command == salvage::MavCmd::MAV_CMD_SALVAGE_START
+                                && verdict.is_none_or(|v| v == Verdict::Accepted)
+                            {
+                                seq = seq.wrapping_add(1);
+                                let ack = encode(seq, 1, 1, &salvage::MavMessage::COMMAND_ACK(
+                                    salvage::COMMAND_ACK_DATA {
+                                        command: c.command,
+                                        result: salvage::MavResult::MAV_RESULT_ACCEPTED,
+                                        target_system: 245,
+                                        target_component: 190,
+                                        ..Default::default()
+                                    },
+                                ));
+                                replies.push(sign(ack));
+                            }
+                            g.lock().unwrap().push((f.to_owned(), verdict));
+                        }
+                        for r in replies {
+                            let _ = wr.write_all(r.as_bytes()).await;
+                        }
+                    }
+                }
+            }
+        });
+        Board { got, send, task }
+    }
+
+    /// Whether the board received exactly these bytes.
+    fn received(&self, bytes: &[u8]) -> Option<Option<Verdict>> {
+        self.got
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(f, _)| f.as_bytes() == bytes)
+            .map(|(_, v)| *v)
+    }
+
+    fn marker(&self, seq: u8) -> RawFrame {
+        let f = heartbeat(seq, 1, 1, MARKER);
+        self.send.send(f.clone()).unwrap();
+        f
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Frames read off a byte stream (a TCP client's socket).
+struct FrameReader<R> {
+    r: R,
+    scanner: Scanner,
+    ready: std::collections::VecDeque<RawFrame>,
+}
+
+impl<R: AsyncRead + Unpin> FrameReader<R> {
+    fn new(r: R) -> Self {
+        FrameReader {
+            r,
+            scanner: Scanner::new(),
+            ready: Default::default(),
+        }
+    }
+
+    /// The next frame; fails after 30 s or at the end of the stream.
+    async fn next(&mut self) -> RawFrame {
+        let mut buf = [0u8; 4096];
+        loop {
+            if let Some(f) = self.ready.pop_front() {
+                return f;
+            }
+            let n = tokio::time::timeout(Duration::from_secs(30), self.r.read(&mut buf))
+                .await
+                .expect("a frame within 30 s")
+                .unwrap();
+            assert!(n > 0, "the stream ended");
+            self.scanner.push(&buf[..n]);
+            while let Some(f) = self.scanner.next_frame() {
+                self.ready.push_back(f.to_owned());
+            }
+        }
+    }
+
+    /// Reads frames until `stop` holds for one; returns every frame before it.
+    async fn until(&mut self, mut stop: impl FnMut(&RawFrame) -> bool) -> Vec<RawFrame> {
+        let mut before = Vec::new();
+        loop {
+            let f = self.next().await;
+            if stop(&f) {
+                return before;
+            }
+            before.push(f);
+        }
+    }
+}
+
+async fn connect_retry(port: u16) -> tokio::net::TcpStream {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        match tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+            Ok(s) => return s,
+            Err(e) => {
+                assert!(
+                    tokio::time::Instant::now() < deadline,
+                    "nothing listens on {port}: {e}"
+                );
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    }
+}
+
+/// Receives one datagram (30 s guard).
+async fn recv_datagram(sock: &tokio::net::UdpSocket) -> (Vec<u8>, std::net::SocketAddr) {
+    let mut buf = vec![0u8; 2048];
+    let (n, from) = tokio::time::timeout(Duration::from_secs(30), sock.recv_from(&mut buf))
+        .await
+        .expect("a datagram within 30 s")
+        .unwrap();
+    buf.truncate(n);
+    (buf, from)
+}
+
+async fn query(session: &zenoh::Session, selector: &str) -> serde_json::Value {
+    let replies = session
+        .get(selector)
+        .timeout(Duration::from_secs(30))
+        .await
+        .unwrap();
+    let r = tokio::time::timeout(Duration::from_secs(30), replies.recv_async())
+        .await
+        .expect("a reply")
+        .expect("a reply");
+    let s = r.result().expect("an ok reply");
+    serde_json::from_slice(&s.payload().to_bytes()).unwrap()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Forward endpoints
+
+/// `tcp_listen`: two ground stations connect; both get the board's frames; what one sends
+/// reaches the board and the other client, never itself (each accepted connection is its own
+/// router link, as in mavlink-router); a client that leaves does not disturb the others, and a
+/// new one is served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_tcp_listen_endpoint_serves_each_client_as_a_link_of_its_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/tcpl/status");
+    let board = Board::start(transport::Pty::open_linked(&link).unwrap(), None, false);
+    let listen = free_port();
+    let extra = format!(
+        "[[output.mavlink_forward]]\nname = \"gcs\"\ntcp_listen = \"127.0.0.1:{listen}\"\n"
+    );
+    let gw = Gateway::start(&config("tcpl", &link, port, "", &extra));
+    wait_alive(&session, "tcpl").await;
+
+    let (ra, mut wa) = connect_retry(listen).await.into_split();
+    let (rb, wb) = connect_retry(listen).await.into_split();
+    let mut a = FrameReader::new(ra);
+    let mut b = FrameReader::new(rb);
+    // The board's frames reach both clients, as the board sent them.
+    for c in [&mut a, &mut b] {
+        let f = c.next().await;
+        assert_eq!(f.as_frame().header().sysid, 1);
+        assert!(custom_mode(f.as_frame()).is_some());
+    }
+
+    // Client A (a ground station, 255/190) sends a heartbeat.
+    let from_a = heartbeat(3, 255, 190, 0xa1);
+    wa.write_all(from_a.as_bytes()).await.unwrap();
+    wait_until(30, "client A's frame at the board", || {
+        board.received(from_a.as_bytes()).is_some()
+    })
+    .await;
+    // Client B gets it, bytes as sent.
+    let got_b = b.until(|f| f.as_frame().header().sysid == 255).await;
+    assert!(got_b.iter().all(|f| f.as_frame().header().sysid == 1));
+    // Client A does not: it was routed before the board's marker, so it would come first.
+    let m = board.marker(200);
+    let before_marker = a.until(|f| f.as_bytes() == m.as_bytes()).await;
+    for f in &before_marker {
+        assert_eq!(
+            f.as_frame().header().sysid,
+            1,
+            "only the board's frames come back to the client that sent one"
+        );
+    }
+    // B received A's frame untouched.
+    let b_rest = b.until(|f| f.as_bytes() == m.as_bytes()).await;
+    assert!(b_rest.iter().all(|f| f.as_frame().header().sysid == 1));
+
+    // B leaves; A is still a link: its next frame reaches the board.
+    drop((b, wb));
+    let from_a2 = heartbeat(4, 255, 190, 0xa2);
+    wa.write_all(from_a2.as_bytes()).await.unwrap();
+    wait_until(30, "client A's second frame at the board", || {
+        board.received(from_a2.as_bytes()).is_some()
+    })
+    .await;
+    // A third client is served, and gets what A sends from now on.
+    let (rc, _wc) = connect_retry(listen).await.into_split();
+    let mut c = FrameReader::new(rc);
+    assert_eq!(c.next().await.as_frame().header().sysid, 1);
+    let from_a3 = heartbeat(5, 255, 190, 0xa3);
+    wa.write_all(from_a3.as_bytes()).await.unwrap();
+    c.until(|f| f.as_bytes() == from_a3.as_bytes()).await;
+    wait_until(30, "three clients counted on the endpoint", || {
+        last_status(&status).is_some_and(|s| {
+            let l = &s["links"]["gcs"];
+            l["kind"] == "mavlink_forward_tcp_listen"
+                && l["open"] == true
+                && l["opens"] == 3
+                && l["frames"].as_u64() >= Some(3)
+                && l["forwarded"].as_u64() > Some(0)
+        })
+    })
+    .await;
+    gw.stop().await;
+}
+
+/// A frame whose message id no dialect knows goes from the board to a UDP endpoint byte for
+/// byte (and to Zenoh raw), and one from the endpoint reaches the board untouched too (a UDP
+/// datagram ends the frame: nothing waits for a next start byte).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_frame_of_an_unknown_message_id_is_forwarded_untouched_both_ways() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (raw, _r) = collect(&session, "mavlink_raw/out");
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let gcs_addr = gcs.local_addr().unwrap();
+    let board = Board::start(transport::Pty::open_linked(&link).unwrap(), None, false);
+    let extra = format!("[[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n");
+    let gw = Gateway::start(&config("unk", &link, port, "", &extra));
+    wait_alive(&session, "unk").await;
+    let (_, from) = recv_datagram(&gcs).await;
+
+    let unknown = unknown_frame(99);
+    board.send.send(unknown.clone()).unwrap();
+    loop {
+        let (d, _) = recv_datagram(&gcs).await;
+        let f = FrameRef::parse_unchecked(&d).unwrap();
+        if f.msgid() == UNKNOWN_ID {
+            assert_eq!(d, unknown.as_bytes(), "forwarded byte for byte");
+            break;
+        }
+    }
+    wait_until(30, "the unknown frame on mavlink_raw/out", || {
+        raw.samples()
+            .iter()
+            .any(|s| s.payload().to_bytes().as_ref() == unknown.as_bytes())
+    })
+    .await;
+
+    // The other way: a ground station's frame of an unknown id, alone in its datagram.
+    let up = RawFrame::build(
+        Version::V2,
+        Header {
+            seq: 5,
+            sysid: 255,
+            compid: 190,
+        },
+        UNKNOWN_ID,
+        &[9, 8, 7, 6, 5],
+        0x11,
+    )
+    .unwrap();
+    gcs.send_to(up.as_bytes(), from).await.unwrap();
+    // The board's own scanner (like any stream reader) takes a frame of an unknown id once the
+    // next start byte follows: the ground station's next datagram gives it one. Had the
+    // gateway waited for a start byte within the datagram, the frame would be lost.
+    let after = heartbeat(6, 255, 190, 0xa6);
+    gcs.send_to(after.as_bytes(), from).await.unwrap();
+    wait_until(
+        30,
+        "the ground station's unknown frame at the board",
+        || board.received(up.as_bytes()).is_some(),
+    )
+    .await;
+    gw.stop().await;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Signing
+
+/// A board that signs with the link's key: its frames are admitted, the gateway's start
+/// command reaches it signed with the key (the board's own verifier accepts it) and the query's
+/// reply is the board's (signed) ACK.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_signed_board_answers_a_signed_start_command_and_the_reply_is_its_ack() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/sgn/status");
+    let (hb, _h) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    let board = Board::start(transport::Pty::open_linked(&link).unwrap(), Some(KEY), true);
+    let signing = format!("[input.mavlink_serial.signing]\nkey_hex = \"{KEY_HEX}\"\nlink_id = 3\n");
+    let gw = Gateway::start(&config("sgn", &link, port, &signing, ""));
+    wait_alive(&session, "sgn").await;
+    wait_until(30, "the board's signed heartbeats on zenoh", || {
+        hb.len() > 2
+    })
+    .await;
+
+    let reply = query(&session, "salvage/command/start?depth=7.5").await;
+    assert_eq!(reply["outcome"], "ack", "{reply}");
+    assert_eq!(reply["result"], "MAV_RESULT_ACCEPTED", "{reply}");
+    let starts: Vec<_> = board
+        .got
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(f, _)| {
+            matches!(dialect::decode_salvage(f.as_frame()),
+                Ok(salvage::MavMessage::COMMAND_LONG(c)) if c.command == salvage::MavCmd::MAV_CMD_SALVAGE_START)
+        })
+        .cloned()
+        .collect();
+    assert!(!starts.is_empty());
+    let (cmd, verdict) = &starts[0];
+    assert_eq!(
+        *verdict,
+        Some(Verdict::Accepted),
+        "signed with the link's key"
+    );
+    assert_eq!(SignatureBlock::of(cmd.as_frame()).unwrap().link_id, 3);
+    wait_until(30, "the signing counts", || {
+        last_status(&status).is_some_and(|s| {
+            let g = &s["links"]["radio"]["signing"];
+            g["authenticated"].as_u64() > Some(2)
+                && g["signed_out"].as_u64() >= Some(1)
+                && g["refused_unsigned"] == 0
+                && g["refused_bad_signature"] == 0
+        })
+    })
+    .await;
+    gw.stop().await;
+}
+
+/// A ground station on an unsigned UDP endpoint sends an ARM command and a frame it signed
+/// with a key of its own, towards the signed board link: both reach the board exactly as sent.
+/// The gateway never signs for a peer that did not authenticate (MAVProxy #1683): the board's
+/// verifier finds the first unsigned and the second's signature not made with the board's key.
+/// The board's signed frames reach the ground station with their signatures.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_peers_frame_to_a_signed_link_is_not_signed_by_the_gateway() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/peer/status");
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let gcs_addr = gcs.local_addr().unwrap();
+    let board = Board::start(transport::Pty::open_linked(&link).unwrap(), Some(KEY), true);
+    let signing = format!("[input.mavlink_serial.signing]\nkey_hex = \"{KEY_HEX}\"\nlink_id = 3\n");
+    let extra = format!("[[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n");
+    let gw = Gateway::start(&config("peer", &link, port, &signing, &extra));
+    wait_alive(&session, "peer").await;
+    // The board's frames arrive signed, as the board signed them.
+    let (d, from) = recv_datagram(&gcs).await;
+    let f = FrameRef::parse(&d).unwrap();
+    assert_eq!(f.header().sysid, 1);
+    assert!(f.is_signed());
+    assert_eq!(
+        Verifier::new(SigningKey(KEY)).verify(f),
+        Verdict::Accepted,
+        "the board's signature, untouched"
+    );
+
+    let arm = encode(
+        9,
+        255,
+        190,
+        &salvage::MavMessage::COMMAND_LONG(salvage::COMMAND_LONG_DATA {
+            command: salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 1.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    gcs.send_to(arm.as_bytes(), from).await.unwrap();
+    let peer_signed = Signer::new(SigningKey([3; 32]), 9)
+        .sign(
+            heartbeat(10, 255, 190, 0xbad).as_frame(),
+            Timestamp::from_unix_micros(now_us()),
+        )
+        .unwrap();
+    gcs.send_to(peer_signed.as_bytes(), from).await.unwrap();
+    wait_until(
+        30,
+        "both of the ground station's frames at the board",
+        || {
+            board.received(arm.as_bytes()).is_some()
+                && board.received(peer_signed.as_bytes()).is_some()
+        },
+    )
+    .await;
+    assert_eq!(
+        board.received(arm.as_bytes()),
+        Some(Some(Verdict::Unsigned)),
+        "the command arrives unsigned, byte for byte"
+    );
+    assert_eq!(
+        board.received(peer_signed.as_bytes()),
+        Some(Some(Verdict::BadSignature)),
+        "the peer's own signature, untouched"
+    );
+    // Nothing from the ground station reached the board signed with the board's key.
+    for (f, v) in board.got.lock().unwrap().iter() {
+        if f.as_frame().header().sysid == 255 {
+            assert_ne!(*v, Some(Verdict::Accepted), "{:?}", f.as_bytes());
+        }
+    }
+    wait_until(
+        30,
+        "the unauthenticated frames counted, none signed",
+        || {
+            last_status(&status).is_some_and(|s| {
+                let g = &s["links"]["radio"]["signing"];
+                g["unauthenticated_forwarded"].as_u64() >= Some(2) && g["signed_out"] == 0
+            })
+        },
+    )
+    .await;
+    gw.stop().await;
+}
