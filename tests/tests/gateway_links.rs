@@ -588,3 +588,186 @@ async fn a_peers_frame_to_a_signed_link_is_not_signed_by_the_gateway() {
     .await;
     gw.stop().await;
 }
+
+// ---------------------------------------------------------------------------------------------
+// MAVLink over UDP and TCP inputs
+
+/// `[output.mcap]` writing to `dir`, chunks ended every 100 ms.
+fn mcap(dir: &Path) -> String {
+    format!(
+        "[output.mcap]\ndir = \"{}\"\nflush_ms = 100\n",
+        dir.display()
+    )
+}
+
+/// Every message on `topic` in the MCAP files of `dir`, in file order; an open file (no
+/// summary yet) is read up to its last complete chunk.
+fn logged(dir: &Path, topic: &str) -> Vec<Vec<u8>> {
+    mcap_files(dir)
+        .iter()
+        .flat_map(|p| {
+            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
+            msgs.into_iter()
+                .filter(|m| m.topic == topic)
+                .map(|m| m.data)
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// The raw frames of one source system among the collected `mavlink_raw/out` samples.
+fn raw_of(c: &Collected, sysid: u8) -> Vec<Vec<u8>> {
+    c.samples()
+        .iter()
+        .map(|s| s.payload().to_bytes().into_owned())
+        .filter(|b| FrameRef::parse_unchecked(b).is_ok_and(|f| f.header().sysid == sysid))
+        .collect()
+}
+
+/// The decoded messages of one source system among the collected `mavlink/out` samples.
+fn json_of(c: &Collected, sysid: u8) -> Vec<serde_json::Value> {
+    c.samples()
+        .iter()
+        .map(|s| serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()).unwrap())
+        .filter(|v| v["header"]["system_id"] == sysid)
+        .collect()
+}
+
+/// A peer sends MAVLink datagrams to a `mavlink_udp` input: one frame per datagram, two
+/// frames in one, and a frame of an unknown id alone in one. Every frame arrives on
+/// `mavlink_raw/out` in order and byte for byte, every known one decoded on `mavlink/out`, and
+/// all of them in the MCAP.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn mavlink_datagrams_on_a_udp_input_reach_zenoh_and_the_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let _radio = transport::Pty::open_linked(&link).unwrap();
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (raw, _r) = collect(&session, "mavlink_raw/out");
+    let (json, _j) = collect(&session, "mavlink/out");
+    let (status, _s) = collect(&session, "gateway/udpin/status");
+    let udp_port = {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let logs = dir.path().join("logs");
+    let extra = format!(
+        "[[input.mavlink_udp]]\nname = \"sitl\"\nlisten = \"127.0.0.1:{udp_port}\"\n{}",
+        mcap(&logs)
+    );
+    let gw = Gateway::start(&config("udpin", &link, port, "", &extra));
+    wait_alive(&session, "udpin").await;
+    wait_until(30, "the UDP input bound", || {
+        last_status(&status).is_some_and(|s| s["links"]["sitl"]["open"] == true)
+    })
+    .await;
+
+    let peer = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut sent: Vec<Vec<u8>> = Vec::new();
+    let mut known = 0;
+    for k in 0..40u8 {
+        let f = heartbeat(k, 7, 1, 1000 + u32::from(k));
+        let mut datagram = f.as_bytes().to_vec();
+        sent.push(f.as_bytes().to_vec());
+        known += 1;
+        if k == 10 {
+            let g = heartbeat(k, 7, 2, 5000);
+            datagram.extend_from_slice(g.as_bytes());
+            sent.push(g.as_bytes().to_vec());
+            known += 1;
+        }
+        peer.send_to(&datagram, ("127.0.0.1", udp_port))
+            .await
+            .unwrap();
+        if k == 20 {
+            let mut u = unknown_frame(k).as_bytes().to_vec();
+            u[5] = 7; // source system 7 (an unknown id's checksum cannot be checked)
+            peer.send_to(&u, ("127.0.0.1", udp_port)).await.unwrap();
+            sent.push(u);
+        }
+        // One at a time: the gateway's socket buffer never overflows.
+        let want = sent.len();
+        wait_until(30, "the datagram's frames on zenoh", || {
+            raw_of(&raw, 7).len() >= want
+        })
+        .await;
+    }
+    assert_eq!(
+        raw_of(&raw, 7),
+        sent,
+        "every frame, in order, byte for byte"
+    );
+    wait_until(30, "every known frame decoded", || {
+        json_of(&json, 7).len() >= known
+    })
+    .await;
+    let decoded = json_of(&json, 7);
+    assert_eq!(decoded.len(), known);
+    assert_eq!(decoded[0]["message"]["type"], "HEARTBEAT");
+    assert_eq!(decoded[0]["message"]["custom_mode"], 1000);
+    gw.stop().await;
+    assert_eq!(logged(&logs, "/mavlink_raw/sitl"), sent);
+}
+
+/// A `mavlink_tcp` input connects to the test's server; the server sends frames, hangs up,
+/// and takes the gateway's next connection: the frames of both connections arrive, in order,
+/// on Zenoh and in the MCAP, and the link counts two opens.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_tcp_input_reconnects_after_its_server_hangs_up_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let _radio = transport::Pty::open_linked(&link).unwrap();
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (raw, _r) = collect(&session, "mavlink_raw/out");
+    let (json, _j) = collect(&session, "mavlink/out");
+    let (status, _s) = collect(&session, "gateway/tcpin/status");
+    let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let at = server.local_addr().unwrap();
+    let logs = dir.path().join("logs");
+    let extra = format!(
+        "[[input.mavlink_tcp]]\nname = \"sitl\"\nconnect = \"{at}\"\n{}",
+        mcap(&logs)
+    );
+    let gw = Gateway::start(&config("tcpin", &link, port, "", &extra));
+    wait_alive(&session, "tcpin").await;
+
+    let mut sent = Vec::new();
+    for round in 0..2u8 {
+        let (mut conn, _) = tokio::time::timeout(Duration::from_secs(30), server.accept())
+            .await
+            .expect("the gateway connects")
+            .unwrap();
+        let mut bytes = Vec::new();
+        for k in 0..25u8 {
+            let seq = round * 25 + k;
+            let f = heartbeat(seq, 8, 1, 2000 + u32::from(seq));
+            bytes.extend_from_slice(f.as_bytes());
+            sent.push(f.as_bytes().to_vec());
+        }
+        conn.write_all(&bytes).await.unwrap();
+        let want = sent.len();
+        wait_until(30, "this connection's frames on zenoh", || {
+            raw_of(&raw, 8).len() >= want
+        })
+        .await;
+        // Hang up.
+        drop(conn);
+    }
+    assert_eq!(raw_of(&raw, 8), sent);
+    wait_until(30, "every frame decoded", || {
+        json_of(&json, 8).len() >= sent.len()
+    })
+    .await;
+    assert_eq!(json_of(&json, 8).len(), sent.len());
+    wait_until(30, "two opens and the hang-up in the status", || {
+        last_status(&status).is_some_and(|s| {
+            let l = &s["links"]["sitl"];
+            l["kind"] == "mavlink_tcp" && l["opens"].as_u64() >= Some(2) && l["frames"] == 50
+        })
+    })
+    .await;
+    gw.stop().await;
+    assert_eq!(logged(&logs, "/mavlink_raw/sitl"), sent);
+}
