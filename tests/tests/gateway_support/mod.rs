@@ -125,6 +125,11 @@ impl Gateway {
         Gateway { stop, task }
     }
 
+    /// Whether it is still running (it never ends on its own).
+    pub fn is_running(&self) -> bool {
+        !self.task.is_finished()
+    }
+
     /// Cancels it and waits until its log is finished.
     pub async fn stop(self) {
         let _ = self.stop.send(true);
