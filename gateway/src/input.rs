@@ -108,6 +108,8 @@ async fn pump<R: AsyncRead + Unpin>(
                 got.push(f.frame.to_owned());
             }
         });
+        // The probe locks on this rate: its "no valid frames at N baud" no longer holds.
+        let locked_now = frames > 0 && !any_frame && probe.is_some();
         if frames > 0 {
             any_frame = true;
         }
@@ -124,6 +126,9 @@ async fn pump<R: AsyncRead + Unpin>(
             l.frames += frames;
             if frames > 0 {
                 l.last_frame_ns = rx;
+            }
+            if locked_now {
+                l.last_error = None;
             }
             l.bad_crc = counts.bad_crc;
             l.malformed = counts.bad_length;
