@@ -344,9 +344,10 @@ pub struct McapOut {
     /// Start a new file after this many MiB.
     #[serde(default = "default_rotate_size")]
     pub rotate_size_mb: u64,
-    /// Start a new file after this many minutes.
+    /// Start a new file after this many minutes (fractions allowed: `0.5` is 30 s; the age is
+    /// checked every `flush_ms`).
     #[serde(default = "default_rotate_minutes")]
-    pub rotate_minutes: u64,
+    pub rotate_minutes: f64,
     /// Stop writing (and say so in the health status) below this much free space, MiB.
     #[serde(default = "default_min_free")]
     pub min_free_mb: u64,
@@ -358,8 +359,8 @@ pub struct McapOut {
 fn default_rotate_size() -> u64 {
     512
 }
-fn default_rotate_minutes() -> u64 {
-    60
+fn default_rotate_minutes() -> f64 {
+    60.0
 }
 fn default_min_free() -> u64 {
     200
@@ -375,7 +376,7 @@ impl McapOut {
     }
     /// Rotation age.
     pub fn rotate_after(&self) -> Duration {
-        Duration::from_secs(self.rotate_minutes.saturating_mul(60))
+        Duration::try_from_secs_f64(self.rotate_minutes * 60.0).unwrap_or(Duration::MAX)
     }
     /// Minimum free bytes.
     pub fn min_free_bytes(&self) -> u64 {
@@ -521,8 +522,11 @@ impl Config {
             if m.rotate_size_mb == 0 {
                 return Err(bad("output.mcap.rotate_size_mb".into(), "must be positive"));
             }
-            if m.rotate_minutes == 0 {
-                return Err(bad("output.mcap.rotate_minutes".into(), "must be positive"));
+            if !(m.rotate_minutes.is_finite() && m.rotate_minutes > 0.0) {
+                return Err(bad(
+                    "output.mcap.rotate_minutes".into(),
+                    "must be a positive number",
+                ));
             }
             if m.flush_ms == 0 || m.flush_ms > 1000 {
                 return Err(bad("output.mcap.flush_ms".into(), "must be in 1..=1000"));
@@ -633,7 +637,19 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
         .unwrap();
         assert_eq!(c.input.mavlink_serial[0].baud.list(), vec![57600, 115200]);
         assert_eq!(c.output.zenoh.prefix, "boat/");
-        assert_eq!(c.output.mcap.unwrap().rotate_size_mb, 512);
+        let m = c.output.mcap.unwrap();
+        assert_eq!(m.rotate_size_mb, 512);
+        assert_eq!(m.rotate_after(), Duration::from_secs(3600));
+        let m = parse("[output.mcap]\ndir = \"x\"\nrotate_minutes = 0.5\n")
+            .unwrap()
+            .output
+            .mcap
+            .unwrap();
+        assert_eq!(m.rotate_after(), Duration::from_secs(30));
+        let e = parse("[output.mcap]\ndir = \"x\"\nrotate_minutes = -1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mcap.rotate_minutes"), "{e}");
     }
 
     #[test]
