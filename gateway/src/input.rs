@@ -553,7 +553,56 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
     }
 }
 
-/// NMEA 0183 on a serial port, reopened with backoff.
+/// The source clock of an NMEA input, sans-IO: the UTC time a sentence carries, its fields
+/// read as NMEA 0183 lays them out and parsed by `chrono`. `RMC` (time in field 1, date
+/// `ddmmyy` in field 9) and `ZDA` (time, day, month, four-digit year) give it whole; `GGA`
+/// has only the time of day, completed with the last date an `RMC` or `ZDA` gave (a day later
+/// when the time of day went back by more than 12 hours: midnight passed). Other sentences, a
+/// `GGA` before any date and empty or invalid time fields have none: such sentences are
+/// stamped with their receive time.
+#[derive(Debug, Default, Clone)]
+pub struct NmeaClock {
+    date: Option<chrono::NaiveDate>,
+    last: Option<chrono::NaiveDateTime>,
+}
+
+impl NmeaClock {
+    /// The UTC time of a sentence of `formatter` (`RMC`, ...) with `fields` (after the
+    /// address), ns since the Unix epoch.
+    pub fn stamp(&mut self, formatter: &str, fields: &[&str]) -> Option<u64> {
+        use chrono::{NaiveDate, NaiveTime};
+        let field = |i: usize| fields.get(i).copied().filter(|f| !f.is_empty());
+        let time = NaiveTime::parse_from_str(field(0)?, "%H%M%S%.f").ok()?;
+        let date = match formatter {
+            "RMC" => Some(NaiveDate::parse_from_str(field(8)?, "%d%m%y").ok()?),
+            "ZDA" => {
+                let n = |i: usize| field(i).and_then(|f| f.parse::<u32>().ok());
+                let year = i32::try_from(n(3)?).ok()?;
+                Some(NaiveDate::from_ymd_opt(year, n(2)?, n(1)?)?)
+            }
+            "GGA" => None,
+            _ => return None,
+        };
+        let at = match date {
+            Some(d) => d.and_time(time),
+            None => {
+                let mut at = self.date?.and_time(time);
+                if let Some(last) = self.last
+                    && at < last - chrono::TimeDelta::hours(12)
+                {
+                    at += chrono::TimeDelta::days(1);
+                }
+                at
+            }
+        };
+        self.date = Some(at.date());
+        self.last = Some(at);
+        u64::try_from(at.and_utc().timestamp_nanos_opt()?).ok()
+    }
+}
+
+/// NMEA 0183 on a serial port, reopened with backoff. Each sentence is stamped with the UTC
+/// time it carries ([`NmeaClock`]), else its receive time.
 pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
     const KIND: &str = "nmea_serial";
     let mut sink = Sink::new(
@@ -565,6 +614,7 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
     let keys = out.keys.clone();
     let raw_key = keys.nmea_raw(&cfg.name);
     let mut backoff = Backoff::new();
+    let mut clock = NmeaClock::default();
     loop {
         let Some(mut port) = open_serial(
             &out,
@@ -602,12 +652,17 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                     .map(|t| String::from_utf8_lossy(&t.as_bytes()).into_owned());
                 let formatter = s.formatter().to_owned();
                 let fields: Vec<String> = s.fields().map(str::to_owned).collect();
+                let source = {
+                    let f: Vec<&str> = fields.iter().map(String::as_str).collect();
+                    clock.stamp(&formatter, &f)
+                };
+                let stamp_ns = source.unwrap_or(rx);
                 sink.raw(
                     &raw_key,
                     keys::RAW_NMEA_ENCODING,
                     text.as_bytes(),
-                    rx,
-                    false,
+                    stamp_ns,
+                    source.is_some(),
                     rx,
                 );
                 let talker = talker.unwrap_or_else(|| s.address().to_owned());
@@ -639,8 +694,8 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                         .to_string()
                     },
                     json.as_bytes(),
-                    rx,
-                    false,
+                    stamp_ns,
+                    source.is_some(),
                     rx,
                 );
             }
@@ -664,5 +719,55 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
         if !backoff.wait(&mut cancel).await {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::NmeaClock;
+
+    const S: u64 = 1_000_000_000;
+
+    fn stamp(c: &mut NmeaClock, line: &str) -> Option<u64> {
+        let s = protocols::nmea::Sentence::parse(line.as_bytes()).unwrap();
+        let fields: Vec<&str> = s.fields().collect();
+        c.stamp(s.formatter(), &fields)
+    }
+
+    #[test]
+    fn nmea_utc_from_rmc_zda_and_gga_with_the_last_date() {
+        let mut c = NmeaClock::default();
+        let gga = |t: &str| format!("$GPGGA,{t},4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,");
+        // No date yet: a GGA has no full time.
+        assert_eq!(stamp(&mut c, &gga("120000.00")), None);
+        // 2026-07-04T20:15:30Z = 1783196130 (date -u -d 2026-07-04T20:15:30Z +%s).
+        assert_eq!(
+            stamp(&mut c, "$GPZDA,201530.00,04,07,2026,00,00"),
+            Some(1_783_196_130 * S)
+        );
+        assert_eq!(
+            stamp(&mut c, &gga("201531.5")),
+            Some(1_783_196_131 * S + S / 2)
+        );
+        // RMC: 2026-07-04T23:59:59Z, date 040726 (1783209599).
+        assert_eq!(
+            stamp(
+                &mut c,
+                "$GPRMC,235959,A,4807.038,N,01131.000,E,022.4,084.4,040726,003.1,W"
+            ),
+            Some(1_783_209_599 * S)
+        );
+        // Past midnight: the GGA's date is the next day.
+        assert_eq!(stamp(&mut c, &gga("000001.00")), Some(1_783_209_601 * S));
+        assert_eq!(
+            stamp(&mut c, &gga("000002.25")),
+            Some(1_783_209_602 * S + S / 4)
+        );
+        // No or a bad time field, a sentence without time, a bad date: none.
+        assert_eq!(stamp(&mut c, &gga("")), None);
+        assert_eq!(stamp(&mut c, &gga("256100.00")), None);
+        assert_eq!(stamp(&mut c, "$YXXDR,P,101325,P,HULL"), None);
+        assert_eq!(stamp(&mut c, "$GPZDA,201530.00,31,02,2026,00,00"), None);
+        assert_eq!(stamp(&mut c, "$GPRMC,235959,A,,,,,,,,,"), None);
     }
 }
