@@ -223,7 +223,10 @@ pub struct Outputs {
 }
 
 /// A MAVLink forwarding endpoint: exactly one of `udp` (datagrams sent to that address, and
-/// whatever it sends back taken in) or `tcp_connect` (a client connection, reconnected).
+/// whatever it sends back taken in), `tcp_connect` (a client connection, reconnected) or
+/// `tcp_listen` (a server that ground stations connect to; as in mavlink-router, each accepted
+/// connection is a link of the router of its own, so one client's frames reach the others and
+/// the board but never come back to it).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkForward {
@@ -238,6 +241,10 @@ pub struct MavlinkForward {
     /// TCP server to connect to, e.g. MAVProxy's `tcpin:127.0.0.1:5760`.
     #[serde(default)]
     pub tcp_connect: Option<SocketAddr>,
+    /// Address to listen on for TCP clients, e.g. `127.0.0.1:5760` (MAVProxy
+    /// `--master tcp:127.0.0.1:5760`, QGroundControl's TCP link).
+    #[serde(default)]
+    pub tcp_listen: Option<SocketAddr>,
     /// Routing filters of the link.
     #[serde(default)]
     pub filters: crate::route::LinkFilters,
@@ -337,9 +344,10 @@ pub struct McapOut {
     /// Start a new file after this many MiB.
     #[serde(default = "default_rotate_size")]
     pub rotate_size_mb: u64,
-    /// Start a new file after this many minutes.
+    /// Start a new file after this many minutes (fractions allowed: `0.5` is 30 s; the age is
+    /// checked every `flush_ms`).
     #[serde(default = "default_rotate_minutes")]
-    pub rotate_minutes: u64,
+    pub rotate_minutes: f64,
     /// Stop writing (and say so in the health status) below this much free space, MiB.
     #[serde(default = "default_min_free")]
     pub min_free_mb: u64,
@@ -351,8 +359,8 @@ pub struct McapOut {
 fn default_rotate_size() -> u64 {
     512
 }
-fn default_rotate_minutes() -> u64 {
-    60
+fn default_rotate_minutes() -> f64 {
+    60.0
 }
 fn default_min_free() -> u64 {
     200
@@ -368,7 +376,7 @@ impl McapOut {
     }
     /// Rotation age.
     pub fn rotate_after(&self) -> Duration {
-        Duration::from_secs(self.rotate_minutes.saturating_mul(60))
+        Duration::try_from_secs_f64(self.rotate_minutes * 60.0).unwrap_or(Duration::MAX)
     }
     /// Minimum free bytes.
     pub fn min_free_bytes(&self) -> u64 {
@@ -514,8 +522,11 @@ impl Config {
             if m.rotate_size_mb == 0 {
                 return Err(bad("output.mcap.rotate_size_mb".into(), "must be positive"));
             }
-            if m.rotate_minutes == 0 {
-                return Err(bad("output.mcap.rotate_minutes".into(), "must be positive"));
+            if !(m.rotate_minutes.is_finite() && m.rotate_minutes > 0.0) {
+                return Err(bad(
+                    "output.mcap.rotate_minutes".into(),
+                    "must be a positive number",
+                ));
             }
             if m.flush_ms == 0 || m.flush_ms > 1000 {
                 return Err(bad("output.mcap.flush_ms".into(), "must be in 1..=1000"));
@@ -523,10 +534,14 @@ impl Config {
         }
         for (i, f) in self.output.mavlink_forward.iter().enumerate() {
             link(format!("output.mavlink_forward[{i}].name"), &f.name)?;
-            if f.udp.is_some() == f.tcp_connect.is_some() {
+            let given = [f.udp, f.tcp_connect, f.tcp_listen]
+                .iter()
+                .filter(|a| a.is_some())
+                .count();
+            if given != 1 {
                 return Err(bad(
                     format!("output.mavlink_forward[{i}]"),
-                    "give exactly one of udp, tcp_connect",
+                    "give exactly one of udp, tcp_connect, tcp_listen",
                 ));
             }
             if f.bind.is_some() && f.udp.is_none() {
@@ -622,7 +637,19 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
         .unwrap();
         assert_eq!(c.input.mavlink_serial[0].baud.list(), vec![57600, 115200]);
         assert_eq!(c.output.zenoh.prefix, "boat/");
-        assert_eq!(c.output.mcap.unwrap().rotate_size_mb, 512);
+        let m = c.output.mcap.unwrap();
+        assert_eq!(m.rotate_size_mb, 512);
+        assert_eq!(m.rotate_after(), Duration::from_secs(3600));
+        let m = parse("[output.mcap]\ndir = \"x\"\nrotate_minutes = 0.5\n")
+            .unwrap()
+            .output
+            .mcap
+            .unwrap();
+        assert_eq!(m.rotate_after(), Duration::from_secs(30));
+        let e = parse("[output.mcap]\ndir = \"x\"\nrotate_minutes = -1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mcap.rotate_minutes"), "{e}");
     }
 
     #[test]
@@ -661,5 +688,16 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("input.mavlink_tcp[0].name"), "{e}");
+        let e = parse("[[output.mavlink_forward]]\nname = \"q\"\ntcp_listen = \"127.0.0.1:5760\"\nudp = \"127.0.0.1:14550\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mavlink_forward[0]"), "{e}");
+        let c =
+            parse("[[output.mavlink_forward]]\nname = \"q\"\ntcp_listen = \"127.0.0.1:5760\"\n")
+                .unwrap();
+        assert_eq!(
+            c.output.mavlink_forward[0].tcp_listen,
+            Some("127.0.0.1:5760".parse().unwrap())
+        );
     }
 }
