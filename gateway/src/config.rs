@@ -158,7 +158,8 @@ fn default_probe_ms() -> u64 {
     2000
 }
 
-/// A MAVLink UDP input.
+/// A MAVLink UDP input: a link of the router; what the router has for it goes to the address
+/// the last datagram came from.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkUdp {
@@ -166,9 +167,15 @@ pub struct MavlinkUdp {
     pub name: String,
     /// Address to bind.
     pub listen: SocketAddr,
+    /// Routing filters of the link.
+    #[serde(default)]
+    pub filters: crate::route::LinkFilters,
+    /// MAVLink 2 signing of the link.
+    #[serde(default)]
+    pub signing: Option<crate::signing::SigningConfig>,
 }
 
-/// A MAVLink TCP input (client).
+/// A MAVLink TCP input (client): a link of the router, read and written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkTcp {
@@ -176,6 +183,12 @@ pub struct MavlinkTcp {
     pub name: String,
     /// Server to connect to.
     pub connect: SocketAddr,
+    /// Routing filters of the link.
+    #[serde(default)]
+    pub filters: crate::route::LinkFilters,
+    /// MAVLink 2 signing of the link.
+    #[serde(default)]
+    pub signing: Option<crate::signing::SigningConfig>,
 }
 
 /// A CAN input.
@@ -482,11 +495,29 @@ impl Config {
                 })?;
             }
         }
-        for (i, s) in self.input.mavlink_udp.iter().enumerate() {
-            link(format!("input.mavlink_udp[{i}].name"), &s.name)?;
-        }
-        for (i, s) in self.input.mavlink_tcp.iter().enumerate() {
-            link(format!("input.mavlink_tcp[{i}].name"), &s.name)?;
+        let udp = self
+            .input
+            .mavlink_udp
+            .iter()
+            .map(|s| ("mavlink_udp", &s.name, &s.filters, &s.signing));
+        let tcp = self
+            .input
+            .mavlink_tcp
+            .iter()
+            .map(|s| ("mavlink_tcp", &s.name, &s.filters, &s.signing));
+        let mut index = std::collections::HashMap::new();
+        for (table, name, filters, signing) in udp.chain(tcp) {
+            let i = index.entry(table).or_insert(0usize);
+            let at = format!("input.{table}[{i}]");
+            *i += 1;
+            link(format!("{at}.name"), name)?;
+            filters
+                .validate()
+                .map_err(|e| bad(format!("{at}.filters"), &e.to_string()))?;
+            if let Some(sg) = signing {
+                sg.key()
+                    .map_err(|e| bad(format!("{at}.signing"), &e.to_string()))?;
+            }
         }
         for (i, c) in self.input.can.iter().enumerate() {
             link(format!("input.can[{i}].name"), &c.name)?;

@@ -261,8 +261,14 @@ pub async fn mavlink_serial(
     }
 }
 
-/// MAVLink datagrams on a bound UDP socket.
-pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
+/// MAVLink datagrams on a bound UDP socket; with a hub port, a link of the router whose frames
+/// go to the address the last datagram came from.
+pub async fn mavlink_udp(
+    cfg: MavlinkUdp,
+    out: Outputs,
+    mut hub: Option<HubPort>,
+    mut cancel: Cancel,
+) {
     const KIND: &str = "mavlink_udp";
     let mut sink = Sink::new(
         out.clone(),
@@ -291,13 +297,36 @@ pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
             l.opens += 1;
         });
         let mut buf = vec![0u8; 65536];
+        let mut peer: Option<std::net::SocketAddr> = None;
+        let mut got: Vec<RawFrame> = Vec::new();
         loop {
+            let (hub_id, hub_tx, hub_rx) = match hub.as_mut() {
+                Some(h) => (Some(h.id), Some(h.tx.clone()), Some(&mut h.rx)),
+                None => (None, None, None),
+            };
             let r = tokio::select! {
                 r = sock.recv_from(&mut buf) => r,
+                Some(f) = recv_opt(hub_rx) => {
+                    let sent = match peer {
+                        Some(to) => sock.send_to(f.as_bytes(), to).await.map(|_| ()),
+                        None => Err(std::io::Error::other("no peer has sent a datagram yet")),
+                    };
+                    if let Err(e) = sent {
+                        let msg = format!("sending: {e}");
+                        out.health.link(&cfg.name, KIND, |l| {
+                            l.forward_dropped += 1;
+                            l.last_error = Some(msg);
+                        });
+                    }
+                    continue;
+                }
                 _ = cancel.cancelled() => return,
             };
             let n = match r {
-                Ok((n, _)) => n,
+                Ok((n, from)) => {
+                    peer = Some(from);
+                    n
+                }
                 Err(e) => {
                     let msg = e.to_string();
                     out.health
@@ -307,10 +336,19 @@ pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
             };
             let rx = now_ns();
             let mut frames = 0;
+            let to_hub = hub_id.is_some();
             link.push_datagram(&buf[..n], rx, &catalogue, |f| {
                 frames += 1;
                 sink.mavlink(&f);
+                if to_hub {
+                    got.push(f.frame.to_owned());
+                }
             });
+            if let (Some(id), Some(tx)) = (hub_id, &hub_tx) {
+                for f in got.drain(..) {
+                    let _ = tx.send(ToHub::Frame(id, f)).await;
+                }
+            }
             let counts = link.scan_counts();
             let sources: Vec<_> = link.sources().collect();
             out.health.link(&cfg.name, KIND, |l| {
@@ -330,8 +368,14 @@ pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, mut cancel: Cancel) {
     }
 }
 
-/// MAVLink from a TCP server, reconnected with backoff.
-pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, mut cancel: Cancel) {
+/// MAVLink from a TCP server, reconnected with backoff; with a hub port, a link of the router
+/// (read and written).
+pub async fn mavlink_tcp(
+    cfg: MavlinkTcp,
+    out: Outputs,
+    mut hub: Option<HubPort>,
+    mut cancel: Cancel,
+) {
     const KIND: &str = "mavlink_tcp";
     let mut sink = Sink::new(
         out.clone(),
@@ -353,10 +397,11 @@ pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, mut cancel: Cancel) {
                     l.opens += 1;
                 });
                 link.reset_stream();
+                let (mut rd, mut wr) = s.split();
                 let stop = pump(
-                    &mut s,
-                    None,
-                    None,
+                    &mut rd,
+                    Some(&mut wr),
+                    hub.as_mut(),
                     &mut link,
                     &mut sink,
                     &cfg.name,

@@ -179,6 +179,50 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             cancel.clone(),
         )));
     }
+    for c in cfg.input.mavlink_udp.clone() {
+        let (id, rx) = hub
+            .add_link(
+                &c.name,
+                "mavlink_udp",
+                c.filters.clone(),
+                signing_of(&c.signing)?,
+                true,
+            )
+            .map_err(|e| RunError::Link(format!("input.mavlink_udp {}: {e}", c.name)))?;
+        let port = HubPort {
+            id,
+            tx: hub.sender(),
+            rx: rx.expect("writable"),
+        };
+        tasks.push(tokio::spawn(input::mavlink_udp(
+            c,
+            outputs.clone(),
+            Some(port),
+            cancel.clone(),
+        )));
+    }
+    for c in cfg.input.mavlink_tcp.clone() {
+        let (id, rx) = hub
+            .add_link(
+                &c.name,
+                "mavlink_tcp",
+                c.filters.clone(),
+                signing_of(&c.signing)?,
+                true,
+            )
+            .map_err(|e| RunError::Link(format!("input.mavlink_tcp {}: {e}", c.name)))?;
+        let port = HubPort {
+            id,
+            tx: hub.sender(),
+            rx: rx.expect("writable"),
+        };
+        tasks.push(tokio::spawn(input::mavlink_tcp(
+            c,
+            outputs.clone(),
+            Some(port),
+            cancel.clone(),
+        )));
+    }
     for c in cfg.output.mavlink_forward.clone() {
         if c.tcp_listen.is_some() {
             // Each accepted client becomes a link of its own, with fresh signing state.
@@ -292,20 +336,6 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         }));
     }
 
-    for c in cfg.input.mavlink_udp.clone() {
-        tasks.push(tokio::spawn(input::mavlink_udp(
-            c,
-            outputs.clone(),
-            cancel.clone(),
-        )));
-    }
-    for c in cfg.input.mavlink_tcp.clone() {
-        tasks.push(tokio::spawn(input::mavlink_tcp(
-            c,
-            outputs.clone(),
-            cancel.clone(),
-        )));
-    }
     for (c, (_, _, db)) in cfg.input.can.clone().into_iter().zip(dbcs) {
         tasks.push(tokio::spawn(input::can(
             c,

@@ -114,12 +114,16 @@ struct Board {
 }
 
 impl Board {
-    fn start(pty: transport::Pty, key: Option<[u8; 32]>, answer: bool) -> Board {
+    /// The board on `port`: a pty, or a TCP connection.
+    fn start<S>(port: S, key: Option<[u8; 32]>, answer: bool) -> Board
+    where
+        S: AsyncRead + tokio::io::AsyncWrite + Send + 'static,
+    {
         let got = Arc::new(Mutex::new(Vec::new()));
         let (send, mut extra) = mpsc::unbounded_channel::<RawFrame>();
         let g = got.clone();
         let task = tokio::spawn(async move {
-            let (mut rd, mut wr) = tokio::io::split(pty);
+            let (mut rd, mut wr) = tokio::io::split(port);
             let mut signer = key.map(|k| Signer::new(SigningKey(k), 1));
             let mut verifier = key.map(|k| Verifier::new(SigningKey(k)));
             let mut scanner = Scanner::new();
@@ -144,7 +148,11 @@ impl Board {
                     }
                     r = rd.read(&mut buf) => {
                         let Ok(n) = r else { continue };
-                        if n == 0 { continue; }
+                        if n == 0 {
+                            // The far end went away (a pty keeps its own end open, so only a
+                            // socket ends here): the board is unplugged.
+                            return;
+                        }
                         scanner.push(&buf[..n]);
                         let mut replies = Vec::new();
                         while let Some(f) = scanner.next_frame() {
@@ -1319,4 +1327,74 @@ async fn nmea_sentences_carry_their_own_utc_else_the_receive_time() {
             None => assert_eq!(m.publish_time, m.log_time, "{body}"),
         }
     }
+}
+
+/// The TCP and UDP inputs are links of the router, as the serial one: a board behind the TCP
+/// input (the gateway connects to it, as to ArduSub's SITL) gets the start command and its ACK
+/// is the query's reply, and a ground station on a UDP forward endpoint sees its frames; a
+/// peer behind the UDP input gets the ground station's frames at the address it sends from.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let _radio = transport::Pty::open_linked(&link).unwrap();
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (hb, _h) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let at = server.local_addr().unwrap();
+    let udp_port = {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let gcs_addr = gcs.local_addr().unwrap();
+    let extra = format!(
+        "[[input.mavlink_tcp]]\nname = \"sitl\"\nconnect = \"{at}\"\n\
+         [[input.mavlink_udp]]\nname = \"companion\"\nlisten = \"127.0.0.1:{udp_port}\"\n\
+         [[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n"
+    );
+    let gw = Gateway::start(&config("routed", &link, port, "", &extra));
+    wait_alive(&session, "routed").await;
+    let (conn, _) = tokio::time::timeout(Duration::from_secs(30), server.accept())
+        .await
+        .expect("the gateway connects")
+        .unwrap();
+    let board = Board::start(conn, None, true);
+    wait_until(30, "the TCP board's heartbeats on zenoh", || hb.len() > 2).await;
+
+    let reply = query(&session, "salvage/command/start?depth=4").await;
+    assert_eq!(reply["outcome"], "ack", "{reply}");
+    assert!(board.got.lock().unwrap().iter().any(|(f, _)| {
+        matches!(dialect::decode_salvage(f.as_frame()),
+            Ok(salvage::MavMessage::COMMAND_LONG(c)) if c.command == salvage::MavCmd::MAV_CMD_SALVAGE_START && c.param1 == 4.0)
+    }));
+    // The TCP board's frames reach the ground station.
+    let (d, from) = recv_datagram(&gcs).await;
+    assert_eq!(FrameRef::parse(&d).unwrap().header().sysid, 1);
+
+    // A companion computer (2/1) behind the UDP input makes itself known; the ground
+    // station's heartbeat then reaches it.
+    let companion = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hello = heartbeat(0, 2, 1, 0xc0);
+    companion
+        .send_to(hello.as_bytes(), ("127.0.0.1", udp_port))
+        .await
+        .unwrap();
+    // Its heartbeat reaches the ground station through the router.
+    loop {
+        let (d, _) = recv_datagram(&gcs).await;
+        if d == hello.as_bytes() {
+            break;
+        }
+    }
+    let from_gcs = heartbeat(1, 255, 190, 0xa7);
+    gcs.send_to(from_gcs.as_bytes(), from).await.unwrap();
+    loop {
+        let (d, _) = recv_datagram(&companion).await;
+        if d == from_gcs.as_bytes() {
+            break;
+        }
+    }
+    gw.stop().await;
 }
