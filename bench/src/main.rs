@@ -80,7 +80,8 @@ enum Command {
     /// processes over CAN and serial; judged as `bench sim` judges, one MCAP log plus the report.
     /// With no hardware flags: a virtual CAN bus on loopback, ptys, and the virtual board
     /// (`bench controller`). With --can (and --mavlink, --nmea): the board is the device under
-    /// test and no virtual controller starts.
+    /// test and no virtual controller starts. With --gateway: the telemetry gateway as on the
+    /// boat, on the board's radio and bus, to Zenoh and MCAP.
     Run(RunArgs),
 }
 
@@ -111,9 +112,17 @@ struct RunArgs {
     /// The serial port of the backup sensors wired to the real board, PATH[@BAUD] (38400).
     #[arg(long, requires = "can")]
     nmea: Option<String>,
-    /// Also start the telemetry gateway: not implemented yet (refused).
+    /// Also start the telemetry gateway (the `gateway` binary, found next to the bench) as on the
+    /// boat: it owns the surface end of the board's radio (the MAVLink line), joins the CAN bus,
+    /// publishes on Zenoh and records MCAP under OUT/gateway; the bench, as the ground station
+    /// behind the gateway's UDP forward endpoint, gets the board's MAVLink through it. Its
+    /// configuration is kept in OUT/gateway.toml, its output in OUT/gateway.log.
     #[arg(long)]
     gateway: bool,
+    /// With --gateway: the Zenoh endpoint the gateway listens on (peer mode, scouting off)
+    /// [default: tcp/127.0.0.1:7447].
+    #[arg(long, requires = "gateway", value_name = "ENDPOINT")]
+    zenoh_listen: Option<String>,
     /// Ground-truth recording rate, Hz.
     #[arg(long, default_value_t = 20.0)]
     truth_rate: f64,
@@ -329,10 +338,14 @@ fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> 
 
 // -- bench run (hardware in the loop) --
 fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
-    if a.gateway {
-        return Err(
-            anyhow::anyhow!("--gateway: starting the gateway is not implemented yet").into(),
-        );
+    if a.gateway
+        && let Some(can) = &a.can
+        && can.starts_with("slcan:")
+    {
+        return Err(anyhow::anyhow!(
+            "--gateway with --can {can}: an slcan adapter is one serial port, which the bench and the gateway cannot both hold; give the board's bus as socketcan: or socketcand:"
+        )
+        .into());
     }
     if !(a.truth_rate.is_finite() && a.truth_rate > 0.0 && a.truth_rate <= 1000.0) {
         return Err(anyhow::anyhow!(
@@ -363,6 +376,13 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
     } else {
         run::Mode::Lockstep
     };
+    let gateway_exe = if a.gateway {
+        Some(run::sibling_exe("gateway")?)
+    } else {
+        None
+    };
+    let dir = a.out.unwrap_or_else(|| default_out("run"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let setup = run::Setup {
         scenario_path: path,
         file,
@@ -372,9 +392,14 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         bench_exe: std::env::current_exe().context("locating the bench executable")?,
         truth_rate: a.truth_rate,
         answer_timeout_ms: a.answer_timeout_ms,
+        gateway: gateway_exe.map(|exe| run::gateway::GatewaySetup {
+            exe,
+            zenoh_listen: a
+                .zenoh_listen
+                .unwrap_or_else(|| "tcp/127.0.0.1:7447".into()),
+            dir: dir.clone(),
+        }),
     };
-    let dir = a.out.unwrap_or_else(|| default_out("run"));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let name = setup.file.scenario.name.clone();
     let log_path = dir.join(format!("{}.mcap", file_stem(&name)));
     let mut mcap = McapSink::create(&log_path, &setup.file)?;
@@ -395,6 +420,9 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
     );
     println!("{}", report::summary_text(std::slice::from_ref(summary)));
     println!("{}", run::timing_text(&outcome));
+    if let Some(text) = run::gateway_text(&outcome) {
+        println!("{text}");
+    }
     for f in &summary.faults {
         println!("fault {}", f.line());
     }

@@ -7,7 +7,8 @@
 //! Links in virtual mode: a [`transport::VirtualBus`] on 127.0.0.1 (ephemeral port; kernel
 //! `vcan0` is used instead where it exists), and pty pairs for the board's serial lines (the
 //! NMEA backup line and the MAVLink radio). With `--can` (and `--mavlink`, `--nmea`) the board
-//! is real and no virtual controller starts.
+//! is real and no virtual controller starts. With `--gateway` the telemetry gateway is the
+//! surface end of the radio and one more member of the bus ([`gateway`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -32,6 +33,8 @@ use tokio::io::AsyncReadExt;
 use tokio::net::TcpListener;
 use tokio::process::{Child, Command};
 use transport::{CanBus, CanInterface, LocalMember, Pty, VirtualBus};
+
+pub mod gateway;
 
 /// How plant and board keep time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -73,6 +76,8 @@ pub struct Setup {
     pub truth_rate: f64,
     /// Lockstep: wall-clock wait for one step's command before the plant goes on, ms.
     pub answer_timeout_ms: u64,
+    /// Start the telemetry gateway too (`--gateway`).
+    pub gateway: Option<gateway::GatewaySetup>,
 }
 
 /// What the bench saw on the bus.
@@ -121,8 +126,33 @@ pub struct Outcome {
     pub mavlink_bytes: u64,
     /// The NMEA line as the board's end got it (virtual mode).
     pub nmea: NmeaCounts,
-    /// The board's `STATUSTEXT`s on its telemetry line.
+    /// The board's `STATUSTEXT`s on its telemetry line (with `--gateway`: as the gateway
+    /// forwarded them).
     pub board_texts: Vec<String>,
+    /// The gateway's run, with `--gateway`.
+    pub gateway: Option<GatewayOutcome>,
+}
+
+/// How the gateway's part of a run went.
+#[derive(Debug, Clone)]
+pub struct GatewayOutcome {
+    /// Its configuration file.
+    pub config: PathBuf,
+    /// Its standard output and error.
+    pub log: PathBuf,
+    /// The MCAP files it wrote.
+    pub mcap: Vec<PathBuf>,
+    /// How it ended.
+    pub exit: std::process::ExitStatus,
+    /// It did not stop on SIGTERM and was killed.
+    pub killed: bool,
+    /// It exited by itself during the run, at this plant time (the bus time the bench had).
+    pub died_at: Option<SimTime>,
+    /// The MAVLink counts (the radio line and the forward endpoint).
+    pub radio: Option<gateway::RadioCounts>,
+    /// Every frame of the board came back through the gateway before it was stopped (`None`:
+    /// not counted, a real board's line).
+    pub all_forwarded: Option<bool>,
 }
 
 impl Outcome {
@@ -188,6 +218,9 @@ pub struct TimingRecord {
     pub bus: BusCounts,
     /// The NMEA line at the board's end.
     pub nmea: NmeaCounts,
+    /// With `--gateway`: the board's MAVLink on the radio line and through the gateway.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radio: Option<gateway::RadioCounts>,
 }
 
 fn phase_of(p: messages::Phase) -> Option<Phase> {
@@ -198,6 +231,113 @@ fn phase_of(p: messages::Phase) -> Option<Phase> {
         messages::Phase::Schedule => Phase::Schedule,
         messages::Phase::Other(_) => return None,
     })
+}
+
+/// What the truth link gives the judge.
+enum TruthInput {
+    Step(SimTime, plant_sim::model::StateVector),
+    Event(plant_sim::Event),
+}
+
+/// What the bus gives the judge.
+enum BusInput {
+    Control(ControlOutput),
+    Event(SimTime, ControllerEvent),
+}
+
+/// Feeds the judge the truth link's steps and the bus's commands in plant-time order, the
+/// order `bench sim` gives them (a step, its plant events, then the board's command at that
+/// time), whichever link the bench happens to read ahead: the two are separate sockets, and a
+/// phase change judged before or after a step it did not precede would make the verdict
+/// depend on the machine's load. Each input waits until the other link has shown that
+/// nothing of its own can still come before it.
+struct JudgeFeed {
+    judge: Judge,
+    /// Keyed by the time of the step they came with.
+    truth: std::collections::VecDeque<(SimTime, TruthInput)>,
+    bus: std::collections::VecDeque<(SimTime, BusInput)>,
+    /// The last step's time on the truth link.
+    truth_time: Option<SimTime>,
+    /// The last Sync's time on the bus.
+    bus_time: SimTime,
+}
+
+impl JudgeFeed {
+    fn new(judge: Judge) -> JudgeFeed {
+        JudgeFeed {
+            judge,
+            truth: Default::default(),
+            bus: Default::default(),
+            truth_time: None,
+            bus_time: SimTime::ZERO,
+        }
+    }
+
+    fn step(&mut self, t: SimTime, x: plant_sim::model::StateVector) {
+        self.truth_time = Some(t);
+        self.truth.push_back((t, TruthInput::Step(t, x)));
+    }
+
+    fn plant_event(&mut self, e: plant_sim::Event) {
+        let key = self.truth_time.unwrap_or(SimTime::ZERO);
+        self.truth.push_back((key, TruthInput::Event(e)));
+    }
+
+    fn control(&mut self, c: &ControlOutput) {
+        self.bus.push_back((c.time, BusInput::Control(*c)));
+    }
+
+    fn controller_event(&mut self, t: SimTime, e: &ControllerEvent) {
+        self.bus.push_back((t, BusInput::Event(t, *e)));
+    }
+
+    fn bus_time(&mut self, t: SimTime) {
+        self.bus_time = self.bus_time.max(t);
+    }
+
+    fn apply_truth(&mut self) {
+        match self.truth.pop_front() {
+            Some((_, TruthInput::Step(t, x))) => self.judge.step(t, &x),
+            Some((_, TruthInput::Event(e))) => self.judge.plant_event(&e),
+            None => {}
+        }
+    }
+
+    fn apply_bus(&mut self) {
+        match self.bus.pop_front() {
+            Some((_, BusInput::Control(c))) => self.judge.control(&c),
+            Some((_, BusInput::Event(t, e))) => self.judge.controller_event(t, &e),
+            None => {}
+        }
+    }
+
+    /// Judges what can be judged now; with `all` (both links have ended), everything.
+    fn release(&mut self, all: bool) {
+        loop {
+            match (self.truth.front(), self.bus.front()) {
+                // A step goes before the board's command at its own time.
+                (Some((t, _)), Some((b, _))) => {
+                    if t <= b {
+                        self.apply_truth()
+                    } else {
+                        self.apply_bus()
+                    }
+                }
+                // Whatever the bus still brings is at or after its last Sync.
+                (Some((t, _)), None) if all || *t <= self.bus_time => self.apply_truth(),
+                // Whatever the truth link still brings comes with a later step.
+                (None, Some((b, _))) if all || self.truth_time.is_some_and(|tt| tt > *b) => {
+                    self.apply_bus()
+                }
+                _ => return,
+            }
+        }
+    }
+
+    fn finish(mut self, last: &Truth) -> Summary {
+        self.release(true);
+        self.judge.finish(last)
+    }
 }
 
 /// The bus member of the bench: the hub's in-process member, or an interface of its own.
@@ -234,7 +374,7 @@ struct BusView {
 }
 
 impl BusView {
-    fn on_frame(&mut self, f: &CanFrame, judge: &mut Judge, sink: &mut McapSink) {
+    fn on_frame(&mut self, f: &CanFrame, judge: &mut JudgeFeed, sink: &mut McapSink) {
         self.counts.frames += 1;
         let decoded = catalog::from_frame(f);
         let text = match &decoded {
@@ -264,6 +404,7 @@ impl BusView {
             Ok(Decoded::Other(messages::Message::Sync(s))) => {
                 self.counts.syncs += 1;
                 self.time = SimTime::from_nanos((s.sim_time * 1e3).round() as u64 * 1_000_000);
+                judge.bus_time(self.time);
                 for mut r in self.pending.drain(..) {
                     r.sampled_at = self.time;
                     sink.reading(self.time, &r);
@@ -358,7 +499,7 @@ pub fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
         }
     }
     bail!(
-        "{name} not found next to {}: build it (cargo build -p plant-sim --release)",
+        "{name} not found next to {}: build it (cargo build --release -p {name})",
         me.display()
     )
 }
@@ -504,6 +645,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     let board_texts = std::sync::Arc::new(std::sync::Mutex::new(Default::default()));
     let nmea_counts = std::sync::Arc::new(std::sync::Mutex::new(NmeaCounts::default()));
     let mut plant_nmea_path = setup.hardware.as_ref().and_then(|h| h.nmea.clone());
+    let mut gateway_radio: Option<transport::SerialAddress> = None;
     if let Some(hw) = &setup.hardware
         && let Some(m) = &hw.mavlink
     {
@@ -515,20 +657,48 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         let addr: transport::SerialAddress = with_baud
             .parse()
             .map_err(|e| anyhow::anyhow!("--mavlink {m:?}: {e}"))?;
-        let port = transport::serial::open_serial(&addr).with_context(|| format!("opening {m}"))?;
-        mavlink_task = Some(tokio::spawn(drain_reader(
-            port,
-            mavlink_count.clone(),
-            board_texts.clone(),
-        )));
+        if setup.gateway.is_some() {
+            // The gateway owns the radio; the bench hears the board through it.
+            gateway_radio = Some(addr);
+        } else {
+            let port =
+                transport::serial::open_serial(&addr).with_context(|| format!("opening {m}"))?;
+            mavlink_task = Some(tokio::spawn(drain_reader(
+                port,
+                mavlink_count.clone(),
+                board_texts.clone(),
+            )));
+        }
     }
     let mut virtual_lines = None;
+    let mut gateway_mav = None;
     if setup.hardware.is_none() {
         let plant_nmea = Pty::open().context("making the NMEA pty (plant end)")?;
         let board_nmea = Pty::open().context("making the NMEA pty (board end)")?;
         let board_mav = Pty::open().context("making the MAVLink pty")?;
         plant_nmea_path = Some(format!("{}@38400", plant_nmea.path().display()));
         virtual_lines = Some((plant_nmea, board_nmea, board_mav));
+        if setup.gateway.is_some() {
+            let pty = Pty::open().context("making the MAVLink pty (the gateway's end)")?;
+            gateway_radio = Some(pty.serial_address(bench::board::telemetry::BAUD));
+            gateway_mav = Some(pty);
+        }
+    }
+    // The ground station's socket behind the gateway's forward endpoint: bound and read
+    // before the gateway starts, so nothing it forwards is lost.
+    let radio_counts = gateway::Shared::default();
+    let mut forward = None;
+    let mut collect_task = None;
+    if setup.gateway.is_some() && gateway_radio.is_some() {
+        let sock = tokio::net::UdpSocket::bind("127.0.0.1:0")
+            .await
+            .context("binding the ground station's UDP socket")?;
+        forward = Some(sock.local_addr()?);
+        collect_task = Some(tokio::spawn(gateway::collect(
+            sock,
+            radio_counts.clone(),
+            board_texts.clone(),
+        )));
     }
 
     let mut plant_args = vec![
@@ -568,7 +738,9 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     if plant_hosts {
         let mut args = plant_args.clone();
         args.extend(["--host-bus".into(), "127.0.0.1:0".into()]);
-        args.extend(["--bus-members".into(), "2".into()]);
+        // The board, the bench and the gateway: the plant sends nothing before all are on.
+        let members = 2 + usize::from(setup.gateway.is_some());
+        args.extend(["--bus-members".into(), members.to_string()]);
         let (mut plant, mut stream) = start_plant(args).await?;
         can_address = loop {
             if let Some(rec) = decoder.next_record()? {
@@ -591,13 +763,35 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         };
         started_plant = Some((plant, stream));
     }
-    let monitor = match &hub {
-        Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
-        None => Monitor::Bus(
-            CanBus::open(&can_address)
-                .await
-                .with_context(|| format!("opening {can_address}"))?,
-        ),
+    // The bench's member. On a bus the plant hosts it joins last (the plant waits for it), once
+    // the board and the gateway are up.
+    let join = async |can_address: &str| -> anyhow::Result<Monitor> {
+        Ok(match &hub {
+            Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
+            None => Monitor::Bus(
+                CanBus::open(can_address)
+                    .await
+                    .with_context(|| format!("opening {can_address}"))?,
+            ),
+        })
+    };
+    let monitor = if plant_hosts {
+        None
+    } else {
+        Some(join(&can_address).await?)
+    };
+
+    // The gateway: on the board's radio and bus, before the board starts talking.
+    let mut gw = match &setup.gateway {
+        Some(g) => Some(gateway::Gateway::start(
+            g,
+            &gateway::Links {
+                radio: gateway_radio.clone(),
+                can: Some(can_address.clone()),
+                forward,
+            },
+        )?),
+        None => None,
     };
 
     // The board: virtual (a process of ours on ptys) or real.
@@ -620,32 +814,73 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         });
         let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
         controller = Some(child);
-        mavlink_task = Some(tokio::spawn(drain_reader(
-            board_mav,
-            mavlink_count.clone(),
-            board_texts.clone(),
-        )));
+        mavlink_task = Some(match gateway_mav.take() {
+            Some(gw_end) => tokio::spawn(gateway::relay(
+                board_mav,
+                gw_end,
+                radio_counts.clone(),
+                mavlink_count.clone(),
+            )),
+            None => tokio::spawn(drain_reader(
+                board_mav,
+                mavlink_count.clone(),
+                board_texts.clone(),
+            )),
+        });
         nmea_task = Some(tokio::spawn(pipe(
             plant_nmea,
             board_nmea,
             nmea_counts.clone(),
         )));
-        // Every member joins before traffic starts (see transport::hub).
+        // Every member joins before traffic starts (see transport::hub): the bench's own, the
+        // board and, with --gateway, the gateway.
         if let Some(h) = &hub {
+            let want = 2 + usize::from(gw.is_some());
             let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
-            while h.stats().members < 2 {
+            while h.stats().members < want {
                 if tokio::time::Instant::now() > deadline {
-                    bail!("the virtual controller board did not join the bus within 20 s");
+                    bail!(
+                        "{} of {} members joined the bus within 20 s (the bench, the virtual controller board{})",
+                        h.stats().members,
+                        want,
+                        if gw.is_some() { ", the gateway" } else { "" }
+                    );
                 }
                 if let Some(c) = controller.as_mut()
                     && let Some(st) = c.try_wait()?
                 {
                     bail!("the virtual controller board exited at start ({st})");
                 }
+                if let Some(g) = gw.as_mut()
+                    && let Some(st) = g.try_exit()?
+                {
+                    bail!(
+                        "the gateway exited at start ({st}); {}:\n{}",
+                        g.log.display(),
+                        g.log_tail()
+                    );
+                }
                 tokio::time::sleep(Duration::from_millis(5)).await;
             }
         }
     }
+    // Up means: the board's first MAVLink frame came back through the gateway's router (its
+    // radio input and forward endpoint work) and its Zenoh listener takes connections. On a
+    // bus the plant hosts, the plant's member count (the gateway is one) adds that the gateway
+    // is on the bus before the first frame. Conditions, not delays: the gateway's MCAP and
+    // Zenoh see the run from its first step however long the gateway takes to start.
+    if let (Some(g), Some(setup_gw)) = (gw.as_mut(), &setup.gateway) {
+        gateway::wait_up(
+            g,
+            forward.is_some().then_some(&radio_counts),
+            gateway::zenoh_tcp_addr(&setup_gw.zenoh_listen),
+        )
+        .await?;
+    }
+    let monitor = match monitor {
+        Some(m) => m,
+        None => join(&can_address).await?,
+    };
     let (mut plant, mut truth_stream) = match started_plant {
         Some(p) => p,
         None => {
@@ -654,7 +889,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         }
     };
 
-    let mut judge = Judge::new(file);
+    let mut judge = JudgeFeed::new(Judge::new(file));
     let mut view = BusView {
         time: SimTime::ZERO,
         pending: Vec::new(),
@@ -677,8 +912,22 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     let mut link_open = true;
     let mut bus_open = true;
     let mut board_alive = controller.is_some();
+    let mut gateway_alive = gw.is_some();
+    let mut gateway_died_at = None;
     while link_open {
         tokio::select! {
+            // A gateway that dies mid-run takes the surface view with it, not the run: the
+            // plant and the board go on and the run is judged; the end says so.
+            st = wait_gateway(&mut gw), if gateway_alive => {
+                gateway_alive = false;
+                let st = st?;
+                gateway_died_at = Some(view.time);
+                eprintln!(
+                    "warning: the gateway exited during the run at {} ({st}): its Zenoh and MCAP, and the board's MAVLink the judge reads through it, end there; its output: {}",
+                    view.time,
+                    gw.as_ref().map(|g| g.log.display().to_string()).unwrap_or_default()
+                );
+            }
             // A virtual board that dies mid-run would leave the plant waiting out its
             // per-step timeout for every remaining step: end the run instead.
             // (It exits 0 by itself only after the plant's Stopping heartbeat.)
@@ -703,7 +952,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                     match rec {
                         Record::Step(t, x) => {
                             steps += 1;
-                            judge.step(t, &x);
+                            judge.step(t, x);
                         }
                         Record::Report(r) => match *r {
                             Report::Hello { .. } => {}
@@ -713,8 +962,8 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                                 sink.truth(&t);
                             }
                             Report::Event(e) => {
-                                judge.plant_event(&e);
                                 sink.plant_event(&e);
+                                judge.plant_event(e);
                             }
                             Report::Device(e) => {
                                 sink.write(device_ch, e.time, &e);
@@ -733,6 +982,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                         },
                     }
                 }
+                judge.release(false);
             }
             f = monitor.recv(), if bus_open => match f {
                 Ok(f) => {
@@ -740,6 +990,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                     // let it go first, so logging stays off the lockstep's critical path.
                     tokio::task::yield_now().await;
                     view.on_frame(&f, &mut judge, sink);
+                    judge.release(false);
                 }
                 Err(_) => bus_open = false,
             },
@@ -770,6 +1021,38 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                 c.kill().await.ok();
             }
         }
+    }
+    // The gateway: the board's last frames through it, then SIGTERM (it finishes its MCAP).
+    let gateway = match gw.as_mut() {
+        Some(g) => {
+            let all_forwarded = if forward.is_none() {
+                None
+            } else if setup.hardware.is_some() {
+                // A real board's line is not counted by the bench: what the gateway forwarded
+                // within a moment is what the run gets.
+                if gateway_alive {
+                    tokio::time::sleep(Duration::from_millis(300)).await;
+                }
+                None
+            } else {
+                Some(gateway_alive && gateway::drain(&radio_counts, Duration::from_secs(3)).await)
+            };
+            let (exit, killed) = g.stop(Duration::from_secs(15)).await?;
+            Some(GatewayOutcome {
+                config: g.config.clone(),
+                log: g.log.clone(),
+                mcap: g.mcap_files(),
+                exit,
+                killed,
+                died_at: gateway_died_at,
+                radio: forward.map(|_| gateway::snapshot(&radio_counts)),
+                all_forwarded,
+            })
+        }
+        None => None,
+    };
+    if let Some(t) = collect_task {
+        t.abort();
     }
     if let Monitor::Local(m) = &monitor {
         view.counts.dropped_for_bench = m.dropped();
@@ -810,6 +1093,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         device,
         bus: view.counts,
         nmea,
+        radio: gateway.as_ref().and_then(|g| g.radio),
     };
     let ch = sink.channel::<TimingRecord>(topics::TIMING, "salvage.HilTiming")?;
     sink.write(ch, last.time, &rec);
@@ -827,7 +1111,65 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
             .lock()
             .map(|t| t.texts().to_vec())
             .unwrap_or_default(),
+        gateway,
     })
+}
+
+async fn wait_gateway(
+    g: &mut Option<gateway::Gateway>,
+) -> std::io::Result<std::process::ExitStatus> {
+    match g {
+        Some(g) => g.exited().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// The gateway's part of the run as lines for the terminal.
+pub fn gateway_text(o: &Outcome) -> Option<String> {
+    let g = o.gateway.as_ref()?;
+    let mut s = String::new();
+    if let Some(t) = g.died_at {
+        s += &format!(
+            "gateway DIED during the run at {t} ({}): the surface view stops there\n",
+            g.exit
+        );
+    } else if g.killed {
+        s += &format!(
+            "gateway did not stop on SIGTERM and was killed ({})\n",
+            g.exit
+        );
+    } else {
+        s += &format!("gateway stopped on SIGTERM: {}\n", g.exit);
+    }
+    if let Some(r) = &g.radio {
+        s += &format!(
+            "gateway MAVLink: {} frames forwarded to the bench{}\n",
+            r.forwarded_frames,
+            match g.all_forwarded {
+                Some(true) => format!(
+                    ", every one of the {} the board sent; {} from the gateway to the board",
+                    r.board_frames, r.to_board_frames
+                ),
+                Some(false) => format!(
+                    " of the {} the board sent (NOT all: the STATUSTEXTs may be incomplete; {} bytes dropped on the relay); {} from the gateway to the board",
+                    r.board_frames, r.relay_dropped_bytes, r.to_board_frames
+                ),
+                None => String::new(),
+            }
+        );
+    }
+    s += &format!(
+        "gateway files: config {}, output {}",
+        g.config.display(),
+        g.log.display()
+    );
+    if g.mcap.is_empty() {
+        s += ", no MCAP file";
+    }
+    for m in &g.mcap {
+        s += &format!(", MCAP {}", m.display());
+    }
+    Some(s)
 }
 
 /// The timing figures as lines for the terminal.
@@ -892,4 +1234,94 @@ pub fn timing_text(o: &Outcome) -> String {
         o.nmea.sentences, o.nmea.bad_checksum, o.nmea.malformed, o.nmea.bytes, o.mavlink_bytes
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant_sim::model::{NX, ix};
+
+    fn step(ms: u64, ascent: f64) -> (SimTime, plant_sim::model::StateVector) {
+        let mut x = [0.0; NX];
+        x[ix::W] = -ascent;
+        (SimTime::from_nanos(ms * 1_000_000), x)
+    }
+
+    fn control(ms: u64, phase: Phase) -> ControlOutput {
+        ControlOutput {
+            time: SimTime::from_nanos(ms * 1_000_000),
+            command: ValveCommand::CLOSED,
+            phase,
+            law_flow: 0.0,
+            estimate: Estimate::default(),
+            depth_ref: f64::NAN,
+            velocity_ref: f64::NAN,
+            sigma: f64::NAN,
+        }
+    }
+
+    /// Steps 1..=100 ms, the fastest ascent at `peak_ms`; the board's commands every 10 ms
+    /// from 0, ascending from 50 ms. Fed in the order `order` picks (true: a truth-link
+    /// input next), releasing after each input as the run loop does.
+    fn judged(peak_ms: u64, mut order: impl FnMut(usize) -> bool) -> Summary {
+        let file = ScenarioFile::default();
+        let mut feed = JudgeFeed::new(Judge::new(&file));
+        let mut truth: std::collections::VecDeque<_> = (1..=100)
+            .map(|ms| step(ms, if ms == peak_ms { 0.5 } else { 0.1 }))
+            .collect();
+        let mut bus: std::collections::VecDeque<_> = (0..=10)
+            .map(|k| {
+                let ms = k * 10;
+                (
+                    ms,
+                    control(
+                        ms,
+                        if ms >= 50 {
+                            Phase::Ascend
+                        } else {
+                            Phase::Inflate
+                        },
+                    ),
+                )
+            })
+            .collect();
+        let mut i = 0;
+        while !truth.is_empty() || !bus.is_empty() {
+            let from_truth = bus.is_empty() || (!truth.is_empty() && order(i));
+            if from_truth {
+                let (t, x) = truth.pop_front().unwrap();
+                feed.step(t, x);
+            } else {
+                let (ms, c) = bus.pop_front().unwrap();
+                feed.bus_time(SimTime::from_nanos(ms * 1_000_000));
+                feed.control(&c);
+            }
+            feed.release(false);
+            i += 1;
+        }
+        feed.finish(&plant_sim::Plant::new(&file).truth())
+    }
+
+    #[test]
+    fn the_judge_sees_the_phase_of_the_step_whichever_link_is_ahead() {
+        for peak in [49, 50, 51, 60] {
+            let truth_first = judged(peak, |_| true);
+            let bus_first = judged(peak, |_| false);
+            let alternating = judged(peak, |i| i % 2 == 0);
+            let lumpy = judged(peak, |i| (i / 7) % 3 != 0);
+            // The command at 50 ms drives the steps after it (as in `bench sim`).
+            let want = if peak > 50 {
+                Phase::Ascend
+            } else {
+                Phase::Inflate
+            };
+            for s in [&truth_first, &bus_first, &alternating, &lumpy] {
+                assert_eq!(s.max_ascent_phase, Some(want), "peak at {peak} ms");
+                assert_eq!(
+                    s.max_ascent_time,
+                    SimTime::from_nanos(peak * 1_000_000).as_secs_f64()
+                );
+            }
+        }
+    }
 }

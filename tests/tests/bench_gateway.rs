@@ -1,0 +1,334 @@
+//! `bench run --gateway`: the bench starts the telemetry gateway (the `gateway` binary) as on
+//! the boat, on the board's radio and CAN bus, with the bench as the ground station behind the
+//! gateway's UDP forward endpoint. Checked here, with the virtual board in lockstep:
+//!
+//! * a Zenoh peer of the test on the gateway's endpoint receives the board's
+//!   `SALVAGE_TELEMETRY` while the run goes on;
+//! * the run is judged as without the gateway: the same verdict and figures as a run of the
+//!   same scenario without it, run beside it;
+//! * the gateway's MCAP reads back with the bus's CAN frames and the board's MAVLink frames;
+//! * the board's `STATUSTEXT`s came to the bench through the gateway (every frame the board
+//!   sent was forwarded) and the scenario's `board_events` are met;
+//! * a gateway killed during the run is reported and the run is still judged, alike.
+//!
+//! The binaries are taken from the target folder this test runs from, built first if missing
+//! (`cargo build -p bench -p plant-sim -p gateway --bins` in the same profile).
+
+mod gateway_support;
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use std::sync::OnceLock;
+
+use gateway_support::{Collected, collect, free_port, mcap_files, workspace};
+use logbook::LogFile;
+
+const FIXTURE: &str = "tests/fixtures/hil/gateway-70.toml";
+const NAME: &str = "hil-gateway-70";
+
+/// The folder with the workspace's binaries (target/<profile>), with `bench`, `plant-sim` and
+/// `gateway` built in it.
+fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().unwrap();
+        // target/<profile>/deps/bench_gateway-HASH
+        let dir = exe.parent().unwrap().parent().unwrap().to_owned();
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        let mut c = std::process::Command::new(env!("CARGO"));
+        c.current_dir(workspace()).args([
+            "build",
+            "-p",
+            "bench",
+            "-p",
+            "plant-sim",
+            "-p",
+            "gateway",
+            "--bins",
+        ]);
+        if release {
+            c.arg("--release");
+        }
+        if let Some(target) = dir.parent() {
+            c.env("CARGO_TARGET_DIR", target);
+        }
+        // What cargo sets for this test (the package's name, version, folder, ...): ring's
+        // build script asks cargo to watch several of these, so with them the whole Zenoh
+        // stack would be rebuilt here and again by the next build from a shell.
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy();
+            if [
+                "CARGO_PKG_",
+                "CARGO_MANIFEST_",
+                "CARGO_CRATE_",
+                "CARGO_BIN_",
+                "CARGO_CFG_",
+                "CARGO_PRIMARY_PACKAGE",
+                "CARGO_TARGET_TMPDIR",
+                "CARGO_RUSTC_CURRENT_DIR",
+                "OUT_DIR",
+            ]
+            .iter()
+            .any(|p| k.starts_with(p))
+            {
+                c.env_remove(k.as_ref());
+            }
+        }
+        let st = c.status().unwrap();
+        assert!(st.success(), "building bench, plant-sim and gateway failed");
+        for b in ["bench", "plant-sim", "gateway"] {
+            assert!(dir.join(b).is_file(), "{b} in {}", dir.display());
+        }
+        dir
+    })
+}
+
+/// `bench run FIXTURE --out OUT EXTRA...`, started now.
+fn bench_run(out: &Path, extra: &[String]) -> tokio::process::Child {
+    tokio::process::Command::new(bin_dir().join("bench"))
+        .current_dir(workspace())
+        .arg("run")
+        .arg(FIXTURE)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "status {}\n--- stdout\n{}\n--- stderr\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The run's verdict and figures as the bench logged them.
+fn summary(out: &Path) -> serde_json::Value {
+    let log = LogFile::open(&out.join(format!("{NAME}.mcap"))).unwrap();
+    let meta = log.metadata().unwrap();
+    serde_json::from_str(&meta["summary"]["json"]).unwrap()
+}
+
+/// The `/hil/timing` record of the run's log.
+fn timing_record(out: &Path) -> serde_json::Value {
+    let log = LogFile::open(&out.join(format!("{NAME}.mcap"))).unwrap();
+    let msgs = log.messages().unwrap();
+    let m = msgs.iter().find(|m| m.topic == "/hil/timing").unwrap();
+    serde_json::from_slice(&m.data).unwrap()
+}
+
+/// A Zenoh peer of the test's own that connects to the gateway's endpoint, retrying every
+/// 20-100 ms until it listens (no listener of its own, no scouting).
+async fn connect(port: u16) -> zenoh::Session {
+    let cfg = format!(
+        r#"{{mode: "peer",
+            connect: {{endpoints: ["tcp/127.0.0.1:{port}"],
+                       retry: {{period_init_ms: 20, period_max_ms: 100, period_increase_factor: 2}}}},
+            listen: {{endpoints: []}},
+            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
+    );
+    zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
+        .await
+        .unwrap()
+}
+
+/// Waits for `child`'s output, failing after `secs`.
+async fn finish(child: tokio::process::Child, secs: u64) -> Output {
+    tokio::time::timeout(
+        std::time::Duration::from_secs(secs),
+        child.wait_with_output(),
+    )
+    .await
+    .expect("bench run ends in time")
+    .unwrap()
+}
+
+/// Connects to the gateway of a run that is starting, failing if the run ends first.
+async fn connect_while(port: u16, run: &mut tokio::process::Child) -> zenoh::Session {
+    tokio::select! {
+        s = connect(port) => s,
+        st = run.wait() => panic!("bench run ended ({st:?}) before its gateway listened on Zenoh"),
+        () = tokio::time::sleep(std::time::Duration::from_secs(60)) => panic!("no gateway on Zenoh port {port} within 60 s"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_through_the_gateway_is_seen_on_zenoh_and_judged_as_without_it() {
+    tokio::task::spawn_blocking(bin_dir).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (with, without) = (dir.path().join("with"), dir.path().join("without"));
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+
+    let reference = bench_run(&without, &[]);
+    let mut run = bench_run(
+        &with,
+        &[
+            "--gateway".into(),
+            "--zenoh-listen".into(),
+            endpoint.clone(),
+        ],
+    );
+    let session = connect_while(port, &mut run).await;
+    let (telemetry, _sub) = collect(&session, "mavlink/1/1/SALVAGE_TELEMETRY");
+    let res = finish(run, 120).await;
+    // What came while the run went on (the gateway is stopped before the bench exits).
+    let seen = telemetry.len();
+    let reference = finish(reference, 120).await;
+    let out = String::from_utf8_lossy(&res.stdout);
+
+    // Judged as without the gateway: the same exit, the same verdict and figures.
+    assert_eq!(res.status.code(), Some(0), "{}", text(&res));
+    assert_eq!(reference.status.code(), Some(0), "{}", text(&reference));
+    let (a, b) = (summary(&with), summary(&without));
+    let differ: Vec<String> = a
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, v)| b.get(k.as_str()) != Some(v))
+        .map(|(k, v)| format!("{k}: {v} with the gateway, {} without", b[k.as_str()]))
+        .collect();
+    assert!(differ.is_empty(), "{differ:#?}");
+    assert_eq!(a, b);
+    // The board's breakout and hold STATUSTEXTs reached the bench through the gateway.
+    assert!(out.contains("expected outcome met"), "{}", text(&res));
+    assert!(
+        out.contains("gateway stopped on SIGTERM: exit status: 0"),
+        "{}",
+        text(&res)
+    );
+    let rec = timing_record(&with);
+    let radio = &rec["radio"];
+    let board_frames = radio["board_frames"].as_u64().unwrap();
+    assert!(board_frames > 20, "{rec}");
+    assert_eq!(
+        radio["forwarded_frames"].as_u64(),
+        Some(board_frames),
+        "{rec}"
+    );
+    // The bench's one heartbeat as the ground station went through the gateway to the board.
+    assert_eq!(radio["heartbeats_sent"].as_u64(), Some(1), "{rec}");
+    assert!(radio["to_board_frames"].as_u64().unwrap() >= 1, "{rec}");
+    assert!(timing_record(&without).get("radio").is_none());
+
+    // Zenoh: the board's telemetry under BlueOS's keys, as mavlink2rest JSON.
+    assert!(seen > 0, "no SALVAGE_TELEMETRY on Zenoh during the run");
+    let first: serde_json::Value = serde_json::from_slice(&samples(&telemetry)[0]).unwrap();
+    assert_eq!(first["header"]["system_id"], 1, "{first}");
+    assert_eq!(first["header"]["component_id"], 1, "{first}");
+    assert_eq!(first["message"]["type"], "SALVAGE_TELEMETRY", "{first}");
+
+    // The configuration the bench wrote, as the gateway reads it.
+    let cfg = gateway::config::Config::load(&with.join("gateway.toml")).unwrap();
+    assert!(
+        cfg.input.can[0]
+            .address
+            .starts_with("socketcand:127.0.0.1:"),
+        "{:?}",
+        cfg.input.can
+    );
+    assert_eq!(
+        cfg.output.mavlink_forward[0]
+            .udp
+            .map(|a| a.ip().is_loopback()),
+        Some(true)
+    );
+
+    // The gateway's MCAP: every frame of the bus the bench saw, every frame of the board.
+    let files = mcap_files(&with.join("gateway"));
+    assert_eq!(files.len(), 1, "{files:?}");
+    let log = LogFile::open(&files[0]).unwrap();
+    let msgs = log.messages().unwrap();
+    let count = |topic: &str| msgs.iter().filter(|m| m.topic == topic).count() as u64;
+    let bus = &rec["bus"];
+    let frames = bus["frames"].as_u64().unwrap();
+    assert!(frames > 100_000, "{rec}");
+    if bus["dropped_total"].as_u64() == Some(0) {
+        assert_eq!(count("/can_raw/can0"), frames, "{rec}");
+    } else {
+        assert!(count("/can_raw/can0") >= frames - bus["dropped_total"].as_u64().unwrap());
+    }
+    assert_eq!(
+        count("/can/can0/Sync"),
+        bus["syncs"].as_u64().unwrap(),
+        "{rec}"
+    );
+    assert_eq!(count("/mavlink_raw/radio"), board_frames, "{rec}");
+    let logged_telemetry = count("/mavlink/SALVAGE_TELEMETRY");
+    assert!(logged_telemetry >= seen as u64 && seen > 0);
+    assert!(count("/mavlink/STATUSTEXT") >= 2);
+}
+
+fn samples(c: &Collected) -> Vec<Vec<u8>> {
+    c.samples()
+        .iter()
+        .map(|s| s.payload().to_bytes().into_owned())
+        .collect()
+}
+
+/// The process ids of `pid`'s children named `name`.
+fn children_named(pid: u32, name: &str) -> Vec<i32> {
+    let list = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap();
+    list.split_whitespace()
+        .filter_map(|c| c.parse::<i32>().ok())
+        .filter(|c| {
+            std::fs::read_to_string(format!("/proc/{c}/comm")).is_ok_and(|n| n.trim() == name)
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() {
+    tokio::task::spawn_blocking(bin_dir).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed");
+    let port = free_port();
+    let mut run = bench_run(
+        &out,
+        &[
+            "--gateway".into(),
+            "--zenoh-listen".into(),
+            format!("tcp/127.0.0.1:{port}"),
+        ],
+    );
+    let session = connect_while(port, &mut run).await;
+    // CAN traffic on Zenoh: the plant is stepping, the run has begun.
+    let (syncs, _sub) = collect(&session, "can/can0/Sync");
+    gateway_support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
+    let bench = run.id().unwrap();
+    let gateways = children_named(bench, "gateway");
+    assert_eq!(gateways.len(), 1, "{gateways:?}");
+    // SIGKILL: no chance to finish its file or say goodbye.
+    let st = std::process::Command::new("kill")
+        .args(["-KILL", &gateways[0].to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let res = finish(run, 120).await;
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(
+        stderr.contains("warning: the gateway exited during the run"),
+        "{}",
+        text(&res)
+    );
+    assert!(
+        stdout.contains("gateway DIED during the run"),
+        "{}",
+        text(&res)
+    );
+    // Judged all the same: the plant and the board went on to the end.
+    let s = summary(&out);
+    assert_eq!(s["duration"], 70.0, "{s}");
+    assert_eq!(
+        res.status.code(),
+        Some(if s["pass"] == true { 0 } else { 1 })
+    );
+    assert_eq!(timing_record(&out)["device"]["steps"], 70_000);
+}
