@@ -266,62 +266,38 @@ pub struct MavlinkForward {
     pub signing: Option<crate::signing::SigningConfig>,
 }
 
-/// The gateway's own MAVLink identity and the command protocol's settings.
+/// The gateway's own MAVLink identity and the command protocol's settings; a key left out
+/// takes its default (the protocol's from [`crate::command::CommandConfig`]).
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Command {
     /// The gateway's system id (a ground station's: 245 by default).
-    #[serde(default = "default_gcs_sysid")]
     pub system_id: u8,
     /// The gateway's component id (190: `MAV_COMP_ID_MISSIONPLANNER`).
-    #[serde(default = "default_gcs_compid")]
     pub component_id: u8,
     /// The board's system id.
-    #[serde(default = "one")]
     pub target_system: u8,
     /// The board's component id.
-    #[serde(default = "one")]
     pub target_component: u8,
     /// Wait this long for an ACK before sending again, ms.
-    #[serde(default = "default_retry_ms")]
     pub retry_ms: u64,
     /// Retransmissions after the first send.
-    #[serde(default = "default_retries")]
     pub retries: u8,
     /// After `MAV_RESULT_IN_PROGRESS`, wait this long for the final ACK, ms.
-    #[serde(default = "default_in_progress_ms")]
     pub in_progress_ms: u64,
-}
-
-fn default_gcs_sysid() -> u8 {
-    245
-}
-fn default_gcs_compid() -> u8 {
-    190
-}
-fn one() -> u8 {
-    1
-}
-fn default_retry_ms() -> u64 {
-    1000
-}
-fn default_retries() -> u8 {
-    3
-}
-fn default_in_progress_ms() -> u64 {
-    10_000
 }
 
 impl Default for Command {
     fn default() -> Self {
+        let c = crate::command::CommandConfig::default();
         Command {
-            system_id: default_gcs_sysid(),
-            component_id: default_gcs_compid(),
-            target_system: one(),
-            target_component: one(),
-            retry_ms: default_retry_ms(),
-            retries: default_retries(),
-            in_progress_ms: default_in_progress_ms(),
+            system_id: 245,
+            component_id: 190,
+            target_system: c.target_system,
+            target_component: c.target_component,
+            retry_ms: c.retry_ms,
+            retries: c.retries,
+            in_progress_ms: c.in_progress_ms,
         }
     }
 }

@@ -113,20 +113,6 @@ fn board(
     (got, task)
 }
 
-async fn query(session: &zenoh::Session, selector: &str) -> serde_json::Value {
-    let replies = session
-        .get(selector)
-        .timeout(Duration::from_secs(20))
-        .await
-        .unwrap();
-    let r = tokio::time::timeout(Duration::from_secs(20), replies.recv_async())
-        .await
-        .expect("a reply")
-        .expect("a reply");
-    let s = r.result().expect("an ok reply");
-    serde_json::from_slice(&s.payload().to_bytes()).unwrap()
-}
-
 fn commands(got: &Mutex<Vec<RawFrame>>) -> Vec<salvage::COMMAND_LONG_DATA> {
     got.lock()
         .unwrap()

@@ -287,20 +287,6 @@ async fn recv_datagram(sock: &tokio::net::UdpSocket) -> (Vec<u8>, std::net::Sock
     (buf, from)
 }
 
-async fn query(session: &zenoh::Session, selector: &str) -> serde_json::Value {
-    let replies = session
-        .get(selector)
-        .timeout(Duration::from_secs(30))
-        .await
-        .unwrap();
-    let r = tokio::time::timeout(Duration::from_secs(30), replies.recv_async())
-        .await
-        .expect("a reply")
-        .expect("a reply");
-    let s = r.result().expect("an ok reply");
-    serde_json::from_slice(&s.payload().to_bytes()).unwrap()
-}
-
 // ---------------------------------------------------------------------------------------------
 // Forward endpoints
 

@@ -161,3 +161,18 @@ pub fn last_status(c: &Collected) -> Option<serde_json::Value> {
         .last()
         .map(|s| serde_json::from_slice(&s.payload().to_bytes()).unwrap())
 }
+
+/// Queries `selector` and returns the first reply's payload as JSON, failing after 30 s.
+pub async fn query(session: &zenoh::Session, selector: &str) -> serde_json::Value {
+    let replies = session
+        .get(selector)
+        .timeout(Duration::from_secs(30))
+        .await
+        .unwrap();
+    let r = tokio::time::timeout(Duration::from_secs(30), replies.recv_async())
+        .await
+        .expect("a reply")
+        .expect("a reply");
+    let s = r.result().expect("an ok reply");
+    serde_json::from_slice(&s.payload().to_bytes()).unwrap()
+}
