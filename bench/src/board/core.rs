@@ -665,8 +665,12 @@ impl Board {
                 self.next_ctrl = self.next_ctrl.plus_nanos(self.cfg.control_period_ns);
             }
         }
-        self.send_valve_command(Some(sync.seq));
+        // The status and heartbeat go before the answer: the answer releases the plant's next
+        // step, so whatever the board says about this Sync reaches every member of the bus
+        // before the next Sync can (a frame after the answer could be overtaken by it, and the
+        // bench would then date a phase change one step late, depending on the load).
         self.can_periodic(t, t);
+        self.send_valve_command(Some(sync.seq));
     }
 
     fn tick(&mut self, now: SimTime) {
