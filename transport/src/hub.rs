@@ -138,6 +138,8 @@ struct Shared {
     dropped: AtomicU64,
     unsupported: AtomicU64,
     rejected: AtomicU64,
+    /// TCP connections whose session has not ended.
+    open_sessions: std::sync::atomic::AtomicUsize,
 }
 
 fn now() -> Timestamp {
@@ -258,6 +260,20 @@ pub struct VirtualBus {
     addr: SocketAddr,
     shared: Arc<Shared>,
     accept: tokio::task::JoinHandle<()>,
+    /// Tells the accept loop to stop taking connections and wait for its sessions.
+    closing: tokio::sync::watch::Sender<bool>,
+}
+
+/// How [`VirtualBus::close`] went.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CloseReport {
+    /// The hub's counts when it closed.
+    pub stats: HubStats,
+    /// Each member's counts when it closed.
+    pub members: Vec<MemberStats>,
+    /// TCP members that had not read to the end of their connection and closed it when the
+    /// timeout passed (0: every member has everything the bus delivered to it).
+    pub unclosed: usize,
 }
 
 impl VirtualBus {
@@ -287,12 +303,15 @@ impl VirtualBus {
             dropped: AtomicU64::new(0),
             unsupported: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
+            open_sessions: std::sync::atomic::AtomicUsize::new(0),
         });
-        let accept = tokio::spawn(accept_loop(listener, shared.clone()));
+        let (closing, closed) = tokio::sync::watch::channel(false);
+        let accept = tokio::spawn(accept_loop(listener, shared.clone(), closed));
         Ok(VirtualBus {
             addr,
             shared,
             accept,
+            closing,
         })
     }
 
@@ -333,9 +352,14 @@ impl VirtualBus {
 
     /// Counts over all buses.
     pub fn stats(&self) -> HubStats {
+        let members = self.shared.lock().values().map(Vec::len).sum();
+        self.stats_unlocked(members)
+    }
+
+    fn stats_unlocked(&self, members: usize) -> HubStats {
         let s = &self.shared;
         HubStats {
-            members: s.lock().values().map(Vec::len).sum(),
+            members,
             frames: s.frames.load(Ordering::Relaxed),
             delivered: s.delivered.load(Ordering::Relaxed),
             dropped: s.dropped.load(Ordering::Relaxed),
@@ -346,21 +370,7 @@ impl VirtualBus {
 
     /// Each member's counts.
     pub fn member_stats(&self) -> Vec<MemberStats> {
-        let buses = self.shared.lock();
-        let mut out: Vec<MemberStats> = buses
-            .iter()
-            .flat_map(|(bus, slots)| {
-                slots.iter().map(move |s| MemberStats {
-                    peer: s.peer.clone(),
-                    bus: bus.clone(),
-                    sent: s.counters.sent.load(Ordering::Relaxed),
-                    delivered: s.counters.delivered.load(Ordering::Relaxed),
-                    dropped: s.counters.dropped.load(Ordering::Relaxed),
-                })
-            })
-            .collect();
-        out.sort_by(|a, b| (&a.bus, &a.peer).cmp(&(&b.bus, &b.peer)));
-        out
+        member_stats_of(&self.shared.lock())
     }
 
     /// Waits until every frame queued to a TCP member has been written to its socket, at most
@@ -387,6 +397,30 @@ impl VirtualBus {
         }
     }
 
+    /// Ends the bus in order, at most `timeout`: no frame is taken after this call, every
+    /// frame already queued to a TCP member is written to it, then its connection is closed
+    /// for writing, and the hub waits until the member has read to that end and closed its
+    /// side too. In-process members get what is queued, then
+    /// [`TransportError::Disconnected`]. So when this returns with
+    /// [`CloseReport::unclosed`] 0, every member has read everything the bus delivered to it
+    /// — what a host waits for before it tells the others that the run is over.
+    pub async fn close(mut self, timeout: std::time::Duration) -> CloseReport {
+        let (stats, members) = {
+            // Under the bus lock: no frame is delivered between these counts and the end.
+            let mut buses = self.shared.lock();
+            let members = member_stats_of(&buses);
+            buses.clear();
+            (self.stats_unlocked(members.len()), members)
+        };
+        let _ = self.closing.send(true);
+        let _ = tokio::time::timeout(timeout, &mut self.accept).await;
+        CloseReport {
+            stats,
+            members,
+            unclosed: self.shared.open_sessions.load(Ordering::Relaxed),
+        }
+    }
+
     /// Stops the hub and disconnects every member.
     pub fn shutdown(self) {}
 }
@@ -397,6 +431,23 @@ impl Drop for VirtualBus {
         // Closing every queue ends the in-process members' `recv`.
         self.shared.lock().clear();
     }
+}
+
+fn member_stats_of(buses: &HashMap<String, Vec<Slot>>) -> Vec<MemberStats> {
+    let mut out: Vec<MemberStats> = buses
+        .iter()
+        .flat_map(|(bus, slots)| {
+            slots.iter().map(move |s| MemberStats {
+                peer: s.peer.clone(),
+                bus: bus.clone(),
+                sent: s.counters.sent.load(Ordering::Relaxed),
+                delivered: s.counters.delivered.load(Ordering::Relaxed),
+                dropped: s.counters.dropped.load(Ordering::Relaxed),
+            })
+        })
+        .collect();
+    out.sort_by(|a, b| (&a.bus, &a.peer).cmp(&(&b.bus, &b.peer)));
+    out
 }
 
 /// A member of a [`VirtualBus`] in this process: the same broadcast without TCP.
@@ -449,20 +500,33 @@ impl CanInterface for LocalMember {
     }
 }
 
-async fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
+async fn accept_loop(
+    listener: TcpListener,
+    shared: Arc<Shared>,
+    mut closing: tokio::sync::watch::Receiver<bool>,
+) {
     let mut sessions = JoinSet::new();
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
                 Ok((stream, peer)) => {
-                    sessions.spawn(session(stream, peer, shared.clone()));
+                    shared.open_sessions.fetch_add(1, Ordering::Relaxed);
+                    let shared = shared.clone();
+                    sessions.spawn(async move {
+                        session(stream, peer, &shared).await;
+                        shared.open_sessions.fetch_sub(1, Ordering::Relaxed);
+                    });
                 }
                 // Out of descriptors or a connection reset before accept: wait, go on.
                 Err(_) => tokio::time::sleep(std::time::Duration::from_millis(10)).await,
             },
             Some(_) = sessions.join_next(), if !sessions.is_empty() => {}
+            _ = closing.changed() => break,
         }
     }
+    // Closing: no new members; each session ends once its member has read to the end.
+    drop(listener);
+    while sessions.join_next().await.is_some() {}
 }
 
 /// Reads the next client message; `None` when the connection ends.
@@ -512,7 +576,7 @@ async fn reply(w: &mut OwnedWriteHalf, msg: ServerMessage) -> io::Result<()> {
     w.write_all(&out).await
 }
 
-async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
+async fn session(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
     let _ = stream.set_nodelay(true);
     let (mut r, mut w) = stream.into_split();
     if reply(&mut w, ServerMessage::Hi).await.is_err() {
@@ -527,7 +591,7 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     // Until `rawmode`: answer the handshake. A `send` after `open` is passed on, as
     // socketcand does in its default mode.
     let bus = loop {
-        let Some(msg) = next_message(&mut r, &mut d, &mut buf, &shared).await else {
+        let Some(msg) = next_message(&mut r, &mut d, &mut buf, shared).await else {
             return;
         };
         let answer = match msg {
@@ -576,6 +640,8 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         id,
     };
 
+    // Ends `true` when the hub closed the queue (everything in it written, the connection
+    // closed for writing), `false` when the member's socket failed.
     let writer = async {
         let mut out = Vec::with_capacity(WRITE_BATCH_BYTES + 64);
         while let Some(first) = rx.recv().await {
@@ -600,13 +666,14 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
                 };
             }
             if w.write_all(&out).await.is_err() {
-                return;
+                return false;
             }
             counters.unwritten.fetch_sub(frames, Ordering::Relaxed);
         }
+        w.shutdown().await.is_ok()
     };
     let reader = async {
-        while let Some(msg) = next_message(&mut r, &mut d, &mut buf, &shared).await {
+        while let Some(msg) = next_message(&mut r, &mut d, &mut buf, shared).await {
             match msg {
                 ClientMessage::Send(f) => {
                     counters.sent.fetch_add(1, Ordering::Relaxed);
@@ -624,9 +691,15 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
             }
         }
     };
+    tokio::pin!(writer, reader);
     tokio::select! {
-        () = writer => {}
-        () = reader => {}
+        closed = &mut writer => {
+            if closed {
+                // The member reads to the end we wrote, then closes: wait for that.
+                (&mut reader).await;
+            }
+        }
+        () = &mut reader => {}
     }
     drop(membership);
 }

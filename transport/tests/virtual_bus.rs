@@ -312,3 +312,74 @@ async fn a_hosts_batch_reaches_tcp_members_in_order_and_flush_waits_for_the_writ
     .await
     .unwrap();
 }
+
+/// The end of a bus in order: a member that reads to the end and then closes has every frame
+/// queued to it before `close` returns, and `close` says so; a member that never reads its
+/// connection to the end is reported as unclosed when the timeout passes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn close_returns_once_every_member_has_read_to_the_end() {
+    timeout(Duration::from_secs(20), async {
+        let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+        let addr = hub.addr().to_string();
+        let reader = SocketcandBus::connect(&addr, "vcan0").await.unwrap();
+        let local = hub.join("vcan0", false).unwrap();
+        // More than fits in the sockets' buffers: most is still queued in the hub at close.
+        const N: u16 = 3000;
+        for i in 0..N {
+            local.send(&numbered(0, i)).await.unwrap();
+        }
+        let counted = tokio::spawn(async move {
+            let mut n = 0u16;
+            loop {
+                match reader.recv().await {
+                    Ok(f) => {
+                        assert_eq!(u16::from_be_bytes([f.data()[0], f.data()[1]]), n);
+                        n += 1;
+                        // A slow member: the hub must wait for it, not cut it off.
+                        if n.is_multiple_of(500) {
+                            tokio::time::sleep(Duration::from_millis(20)).await;
+                        }
+                    }
+                    Err(_) => return n,
+                }
+            }
+        });
+        let report = hub.close(Duration::from_secs(10)).await;
+        assert_eq!(report.unclosed, 0, "{report:?}");
+        assert_eq!(report.stats.dropped, 0, "{report:?}");
+        // The member has read everything by the time close returned (its task only counts).
+        assert_eq!(counted.await.unwrap(), N);
+        let tcp: Vec<_> = report
+            .members
+            .iter()
+            .filter(|m| m.peer != "local")
+            .collect();
+        assert_eq!(tcp.len(), 1, "{report:?}");
+        assert_eq!(tcp[0].delivered, u64::from(N));
+        // The in-process member ends too.
+        assert!(matches!(
+            local.recv().await,
+            Err(TransportError::Disconnected { .. })
+        ));
+    })
+    .await
+    .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn close_reports_a_member_that_never_reads_to_the_end() {
+    timeout(Duration::from_secs(20), async {
+        let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+        let addr = hub.addr().to_string();
+        // Joined, then never read again and never closed.
+        let _idle = SocketcandBus::connect(&addr, "vcan0").await.unwrap();
+        let local = hub.join("vcan0", false).unwrap();
+        local.send(&numbered(0, 0)).await.unwrap();
+        let t0 = tokio::time::Instant::now();
+        let report = hub.close(Duration::from_millis(300)).await;
+        assert!(t0.elapsed() >= Duration::from_millis(300));
+        assert_eq!(report.unclosed, 1, "{report:?}");
+    })
+    .await
+    .unwrap();
+}
