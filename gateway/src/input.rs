@@ -592,6 +592,9 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
                 }
             });
         }
+        // Closed at once, not after the back-off: a bus host that ends in order (see
+        // transport::VirtualBus::close) waits for its members to have read to the end.
+        drop(bus);
         if !backoff.wait(&mut cancel).await {
             return;
         }

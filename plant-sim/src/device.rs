@@ -673,6 +673,10 @@ pub mod link {
         pub dropped: u64,
         /// Each member's drops, by peer address (`local` for the plant's own member).
         pub members: Vec<MemberDrops>,
+        /// TCP members that had not read the bus to its end and closed their connection when
+        /// the plant stopped waiting (0: every member has every frame delivered to it).
+        #[serde(default)]
+        pub unclosed: usize,
     }
 
     /// One member's drops on a hosted bus.

@@ -103,6 +103,10 @@ pub struct BusCounts {
     pub dropped_total: u64,
     /// Gaps in the plant's sensor sequence counters (frames lost before the bench).
     pub sensor_seq_gaps: u64,
+    /// Members of a bus hosted by the plant or the bench that had not read it to its end when
+    /// it closed (their logs may lack the last frames).
+    #[serde(default)]
+    pub unclosed_members: u64,
 }
 
 /// The outcome of a run.
@@ -353,6 +357,35 @@ impl Monitor {
             Monitor::Bus(b) => b.recv().await,
         }
     }
+
+    /// The next frame of a member still on the bus; a member gone waits forever.
+    async fn recv_opt(m: &Option<Monitor>) -> Result<CanFrame, transport::TransportError> {
+        match m {
+            Some(m) => m.recv().await,
+            None => std::future::pending().await,
+        }
+    }
+}
+
+/// How long a bus the bench hosts waits at the end for its members to read it to its end.
+const BUS_CLOSE: Duration = Duration::from_secs(20);
+
+/// Reads the bench's member to the end of a bus that ends in order (the hub closes every
+/// member's connection once it has written everything), then drops it so the hub sees it
+/// close. Bounded, for a hub that never ends.
+async fn read_to_end(
+    monitor: &mut Option<Monitor>,
+    view: &mut BusView,
+    judge: &mut JudgeFeed,
+    sink: &mut McapSink,
+) {
+    if let Some(m) = monitor.as_ref() {
+        let deadline = tokio::time::Instant::now() + BUS_CLOSE;
+        while let Ok(Ok(f)) = tokio::time::timeout_at(deadline, m.recv()).await {
+            view.on_frame(&f, judge, sink);
+        }
+    }
+    *monitor = None;
 }
 
 /// Follows the bus: stamps what it sees with the Sync time, feeds the judge the board's
@@ -617,7 +650,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     // (`plant-sim --host-bus`): a step's round trip is then plant -> board -> plant, two TCP
     // hops, and the bench's member is off that path. In real time the bench hosts it, so the
     // plant's sleeping between steps never holds up the forwarding.
-    let (hub, mut can_address, plant_hosts) = match &setup.hardware {
+    let (mut hub, mut can_address, plant_hosts) = match &setup.hardware {
         Some(hw) => (None, hw.can.clone(), false),
         None => match kernel_vcan() {
             Some(a) => (None, a, false),
@@ -881,6 +914,14 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         Some(m) => m,
         None => join(&can_address).await?,
     };
+    // The bench's member as the hosting plant names it in its end report.
+    let bench_peer = match &monitor {
+        Monitor::Bus(CanBus::Socketcand(m)) => m.local_addr().map(|a| a.to_string()),
+        _ => None,
+    };
+    // Dropped (its connection closed) when the bus ends for it: a hub that ends in order
+    // waits for every member to have read to the end and closed.
+    let mut monitor = Some(monitor);
     let (mut plant, mut truth_stream) = match started_plant {
         Some(p) => p,
         None => {
@@ -984,7 +1025,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                 }
                 judge.release(false);
             }
-            f = monitor.recv(), if bus_open => match f {
+            f = Monitor::recv_opt(&monitor), if bus_open => match f {
                 Ok(f) => {
                     // The hub's forwarding to the plant and the board runs on this thread too:
                     // let it go first, so logging stays off the lockstep's critical path.
@@ -992,13 +1033,25 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                     view.on_frame(&f, &mut judge, sink);
                     judge.release(false);
                 }
-                Err(_) => bus_open = false,
+                Err(_) => {
+                    bus_open = false;
+                    monitor = None;
+                }
             },
         }
     }
-    // The frames still queued for the bench (the last commands and the plant's stop).
-    while let Ok(Ok(f)) = tokio::time::timeout(Duration::from_millis(50), monitor.recv()).await {
-        view.on_frame(&f, &mut judge, sink);
+    // The frames still queued for the bench (the last commands and the plant's stop). A bus
+    // the plant hosts ends in order before the plant's end record, so it is read to its end;
+    // one the bench hosts is closed below, once the board has stopped; another bus (kernel
+    // vcan, a real one) has no end to wait for: it is read until it has been quiet a moment.
+    if plant_hosts {
+        read_to_end(&mut monitor, &mut view, &mut judge, sink).await;
+    } else if hub.is_none()
+        && let Some(m) = &monitor
+    {
+        while let Ok(Ok(f)) = tokio::time::timeout(Duration::from_millis(50), m.recv()).await {
+            view.on_frame(&f, &mut judge, sink);
+        }
     }
     let plant_status = plant.wait().await?;
     let Some((device, timing, last)) = end else {
@@ -1021,6 +1074,23 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                 c.kill().await.ok();
             }
         }
+    }
+    // A bus the bench hosts ends now that the plant and the board are done: in order, so the
+    // gateway has read every frame before it is stopped.
+    if let Some(h) = hub.take() {
+        if let Some(Monitor::Local(m)) = &monitor {
+            view.counts.dropped_for_bench = m.dropped();
+        }
+        let closed = h.close(BUS_CLOSE).await;
+        view.counts.dropped_total = closed.stats.dropped;
+        view.counts.unclosed_members = closed.unclosed as u64;
+        read_to_end(&mut monitor, &mut view, &mut judge, sink).await;
+    }
+    if view.counts.unclosed_members > 0 {
+        eprintln!(
+            "warning: {} member(s) of the bus had not read it to its end when it closed: what they logged may lack its last frames",
+            view.counts.unclosed_members
+        );
     }
     // The gateway: the board's last frames through it, then SIGTERM (it finishes its MCAP).
     let gateway = match gw.as_mut() {
@@ -1054,24 +1124,17 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     if let Some(t) = collect_task {
         t.abort();
     }
-    if let Monitor::Local(m) = &monitor {
-        view.counts.dropped_for_bench = m.dropped();
-    }
-    if let Some(h) = &hub {
-        view.counts.dropped_total = h.stats().dropped;
-    }
-    if let (Some(b), Monitor::Bus(CanBus::Socketcand(m))) = (&hosted_bus, &monitor) {
-        let me = m.local_addr().map(|a| a.to_string());
+    if let Some(b) = &hosted_bus {
         view.counts.dropped_total = b.dropped;
+        view.counts.unclosed_members = b.unclosed as u64;
         view.counts.dropped_for_bench = b
             .members
             .iter()
-            .filter(|x| Some(&x.peer) == me.as_ref())
+            .filter(|x| Some(&x.peer) == bench_peer.as_ref())
             .map(|x| x.dropped)
             .sum();
     }
     drop(monitor);
-    drop(hub);
     if let Some(t) = nmea_task {
         // The last sentences still in the ptys.
         tokio::time::sleep(Duration::from_millis(100)).await;

@@ -55,20 +55,34 @@ impl PlantBus {
         }
     }
 
-    fn hub_report(&self) -> Option<link::HubReport> {
+    /// Ends the bus: a hosted one is closed in order (every member reads to its end, see
+    /// [`VirtualBus::close`]) and reported; a bus joined is left.
+    async fn end(self) -> Option<link::HubReport> {
         match self {
             PlantBus::Open(_) => None,
-            PlantBus::Hosted { hub, .. } => Some(link::HubReport {
-                dropped: hub.stats().dropped,
-                members: hub
-                    .member_stats()
-                    .into_iter()
-                    .map(|m| link::MemberDrops {
-                        peer: m.peer,
-                        dropped: m.dropped,
-                    })
-                    .collect(),
-            }),
+            PlantBus::Hosted { hub, member } => {
+                let closed = hub.close(HOSTED_BUS_CLOSE).await;
+                drop(member);
+                if closed.unclosed > 0 {
+                    eprintln!(
+                        "plant-sim: {} member(s) of the hosted bus did not read it to its end within {} s",
+                        closed.unclosed,
+                        HOSTED_BUS_CLOSE.as_secs()
+                    );
+                }
+                Some(link::HubReport {
+                    dropped: closed.stats.dropped,
+                    members: closed
+                        .members
+                        .into_iter()
+                        .map(|m| link::MemberDrops {
+                            peer: m.peer,
+                            dropped: m.dropped,
+                        })
+                        .collect(),
+                    unclosed: closed.unclosed,
+                })
+            }
         }
     }
 }
@@ -131,6 +145,8 @@ const HOSTED_BUS: &str = "can0";
 
 /// How long a hosted bus waits for its members.
 const MEMBERS_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long a hosted bus waits at the end for its members to read it to its end.
+const HOSTED_BUS_CLOSE: Duration = Duration::from_secs(20);
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -364,11 +380,8 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let wall = started.elapsed().as_secs_f64();
     let stop = device.stop_frame();
     bus.send(&stop).await.context("sending on the CAN bus")?;
-    if let PlantBus::Hosted { hub, .. } = &bus
-        && !hub.flush(Duration::from_secs(2)).await
-    {
-        eprintln!("plant-sim: the hosted bus's last frames were not all written");
-    }
+    // Before the end record: the bench reads it as "every member has the whole bus".
+    let hub_report = bus.end().await;
     let timing = Timing {
         realtime,
         wall_seconds: wall,
@@ -383,7 +396,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         stats: device.stats(),
         timing,
         truth: device.truth(),
-        bus: bus.hub_report(),
+        bus: hub_report,
     };
     if out.enabled() {
         link::put_report(&mut out.buf, &end);
