@@ -1,6 +1,6 @@
 //! The `bench` binary end to end: exit codes, the MCAP log and the report it writes.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
 use logbook::LogFile;
@@ -11,12 +11,7 @@ fn bench() -> Command {
     c
 }
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_owned()
-}
+use test_support::workspace;
 
 fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("bench-cli-{name}-{}", std::process::id()));

@@ -19,13 +19,7 @@ use zenoh::Wait;
 
 const BIN: &str = env!("CARGO_BIN_EXE_gateway");
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use test_support::free_port;
 
 async fn listening_session(port: u16) -> zenoh::Session {
     let cfg = format!(

@@ -40,7 +40,10 @@ fn raw_frames_of(c: &Collected) -> Vec<Vec<u8>> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn field_log_at_ten_times_its_pace_arrives_frame_for_frame_on_zenoh_and_in_mcap() {
-    let bytes = std::fs::read(field_log()).unwrap();
+    let Some(path) = field_log("field_log_at_ten_times_its_pace") else {
+        return;
+    };
+    let bytes = std::fs::read(path).unwrap();
     let (records, counts) = tlog::read_all(&bytes);
     assert_eq!(counts.skipped_bytes, 0);
     assert_eq!(records.len(), 35_916, "the field log's frames");

@@ -14,12 +14,7 @@ use bench::sim::{RunOptions, Sink, run};
 use logbook::LogFile;
 use plant_sim::{ScenarioFile, Truth};
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_owned()
-}
+use test_support::workspace;
 
 /// The folder with the workspace's binaries (target/<profile>), with `bench` and `plant-sim`
 /// built in it.

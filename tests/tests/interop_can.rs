@@ -22,17 +22,7 @@ use transport::{CanBus, CanFrame, CanId, CanInterface, Pty, SlcanAdapter, Virtua
 const STEP: Duration = Duration::from_secs(5);
 const WHOLE: Duration = Duration::from_secs(20);
 
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
-        return p.into();
-    }
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    assert!(
-        venv.exists(),
-        "no Python with python-can: run ./scripts/setup-python, or set SALVAGE_PYTHON"
-    );
-    venv
-}
+use test_support::python;
 
 struct Py {
     child: Child,

@@ -21,28 +21,7 @@ use std::sync::OnceLock;
 const KEY: [u8; 32] = *b"salvage-bench-shared-signing-key";
 const FIELD_LOG_FRAMES: usize = 35_916;
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn field_log() -> PathBuf {
-    workspace().join("../shared/data/ardusub-small.tlog")
-}
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = workspace().join(".venv/bin/python");
-    assert!(
-        venv.is_file(),
-        "set SALVAGE_PYTHON or run ./scripts/setup-python (pymavlink is needed)"
-    );
-    venv
-}
+use test_support::{field_log, python, workspace};
 
 fn helper(args: &[&str]) -> String {
     let script = workspace().join("tests/python/mavlink_interop.py");
@@ -372,7 +351,9 @@ fn crc_of_untruncated_payload(frame: FrameRef<'_>) -> bool {
 
 #[test]
 fn field_log_through_tlog_reader_and_scanner() {
-    let path = field_log();
+    let Some(path) = field_log("field_log_through_tlog_reader_and_scanner") else {
+        return;
+    };
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
 
     let mut reader = TlogReader::new();
@@ -450,8 +431,10 @@ fn field_log_through_tlog_reader_and_scanner() {
 
 #[test]
 fn field_log_decodes_to_plausible_values() {
-    let (records, counts) =
-        protocols::mavlink::tlog::read_all(&std::fs::read(field_log()).unwrap());
+    let Some(path) = field_log("field_log_decodes_to_plausible_values") else {
+        return;
+    };
+    let (records, counts) = protocols::mavlink::tlog::read_all(&std::fs::read(path).unwrap());
     assert_eq!((records.len(), counts.skipped_bytes), (FIELD_LOG_FRAMES, 0));
     let mut attitudes = 0;
     for (_, f) in &records {

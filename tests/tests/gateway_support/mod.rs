@@ -8,40 +8,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::Wait;
 
-/// The repository's root.
-pub fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-/// The real field log.
-pub fn field_log() -> PathBuf {
-    workspace().join("../shared/data/ardusub-small.tlog")
-}
-
-/// The Python interpreter with pymavlink, eclipse-zenoh, mcap and python-can.
-pub fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = workspace().join(".venv/bin/python");
-    assert!(
-        venv.is_file(),
-        "set SALVAGE_PYTHON or run ./scripts/setup-python (eclipse-zenoh, mcap are needed)"
-    );
-    venv
-}
-
-/// A loopback TCP port free right now.
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+// Not every test binary that includes this module uses each of them.
+#[allow(unused_imports)]
+pub use test_support::{field_log, free_port, python, workspace};
 
 /// A Zenoh peer listening on `tcp/127.0.0.1:port`, no scouting.
 pub async fn listening_session(port: u16) -> zenoh::Session {

@@ -1,0 +1,135 @@
+//! What the workspace's test crates share (a dev-dependency of each), so that no test copies
+//! set-up from another:
+//!
+//! * [`workspace`]: the repository's root;
+//! * [`python`]: the venv with the independent implementations the interop tests check against;
+//! * [`field_log`]: the real ArduSub field log, which a user's clone does not have — under CI a
+//!   missing log fails the test loudly, elsewhere the test says plainly that it skipped;
+//! * [`free_port`]: a loopback port that no other test holds, in this process or another (two
+//!   suites may run at once), and that the kernel never hands out for a port-0 bind.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The repository's root (this crate sits one folder below it).
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("test-support sits in the workspace")
+        .to_path_buf()
+}
+
+/// Whether this is a CI run (`CI=true`, as CI services set it).
+pub fn under_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+/// The Python interpreter with pymavlink, eclipse-zenoh, mcap, python-can and cantools:
+/// `SALVAGE_PYTHON` (which `scripts/test` exports), else the workspace's `.venv`.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = workspace().join(".venv/bin/python");
+    assert!(
+        venv.is_file(),
+        "no Python for the interop tests: set SALVAGE_PYTHON or run ./scripts/setup-python"
+    );
+    venv
+}
+
+/// The real field log `ardusub-small.tlog`: `SALVAGE_FIELD_LOG`, else `../shared/data/` beside
+/// the repository. `None` (and a line saying the test skipped) where there is none; under CI
+/// that is a failure, never a silent skip.
+pub fn field_log(test: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("SALVAGE_FIELD_LOG")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join("../shared/data/ardusub-small.tlog"));
+    if path.is_file() {
+        return Some(path);
+    }
+    assert!(
+        !under_ci(),
+        "{test}: the field log {} is missing, and CI must run this test (set SALVAGE_FIELD_LOG)",
+        path.display()
+    );
+    eprintln!(
+        "SKIPPED {test}: no field log at {} (set SALVAGE_FIELD_LOG to run it)",
+        path.display()
+    );
+    None
+}
+
+/// The ports [`free_port`] chooses from: below the kernel's ephemeral range, so no program
+/// that binds port 0 (a gateway's forward socket, a bus, a Zenoh client) is ever given one.
+const PORTS: std::ops::Range<u16> = 20_000..32_000;
+
+/// Locks of the ports this process holds, kept until it exits.
+static HELD: Mutex<Vec<File>> = Mutex::new(Vec::new());
+
+/// A loopback TCP (and UDP) port free now that no other test holds. Each port is claimed by
+/// an exclusive lock on a file named after it in the temporary folder, held until this process
+/// exits, so tests in other processes pass it over; a port some other program has bound is
+/// passed over too. For a server the test itself starts, prefer binding port 0 and reading the
+/// address back; this is for the programs (Zenoh, a child process) that must be told a port.
+pub fn free_port() -> u16 {
+    let dir = std::env::temp_dir().join("salvage-test-ports");
+    std::fs::create_dir_all(&dir).expect("making the port lock folder");
+    let span = PORTS.end - PORTS.start;
+    // Different processes start in different places, so they rarely contend for one lock.
+    let seed = std::process::id().wrapping_mul(2_654_435_761) as u16;
+    let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+    for i in 0..span {
+        let port = PORTS.start + (seed.wrapping_add(i) % span);
+        let Ok(lock) = File::create(dir.join(port.to_string())) else {
+            continue;
+        };
+        if lock.try_lock().is_err() {
+            continue;
+        }
+        let bound = std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
+            && std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok();
+        if bound {
+            held.push(lock);
+            return port;
+        }
+    }
+    panic!(
+        "no free loopback port in {}..{} (locks in {})",
+        PORTS.start,
+        PORTS.end,
+        dir.display()
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ports_are_distinct_and_bindable() {
+        let ports: Vec<u16> = (0..50).map(|_| free_port()).collect();
+        let mut sorted = ports.clone();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), ports.len(), "{ports:?}");
+        for p in ports {
+            assert!(PORTS.contains(&p));
+            std::net::TcpListener::bind(("127.0.0.1", p)).unwrap();
+        }
+    }
+
+    #[test]
+    fn another_process_never_gets_a_port_this_one_holds() {
+        let mine = free_port();
+        // The lock is what another process sees: a second handle on the same file cannot take it.
+        let f = File::create(
+            std::env::temp_dir()
+                .join("salvage-test-ports")
+                .join(mine.to_string()),
+        )
+        .unwrap();
+        assert!(f.try_lock().is_err());
+    }
+}
