@@ -5,6 +5,14 @@
 //! `json`), generated from the Rust type it carries, so a reader years later knows every field.
 //! Chunks are kept small (64 KiB by default) and [`JsonLog::flush`] ends the open chunk, so a
 //! writer that is killed loses only what it wrote since its last flush.
+//!
+//! [`reader`] streams any MCAP file back with bounded memory ([`McapFile`], [`Recording`]):
+//! indexed seeks, forward scans of damaged files, several files merged in time order.
+//! [`LogFile`] reads a whole (small) file into memory, for tests and reports.
+
+pub mod reader;
+
+pub use reader::{ChannelInfo, Damage, Layout, McapFile, Message, ReadOptions, Recording};
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -43,6 +51,18 @@ pub enum LogError {
         topic: String,
         /// Why.
         source: serde_json::Error,
+    },
+    /// The file does not start with the MCAP magic.
+    #[error("{path}: not an MCAP file (no MCAP magic at its start)")]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The files or folders named hold no MCAP file.
+    #[error("no MCAP file in {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))]
+    NoLogs {
+        /// What was named.
+        paths: Vec<PathBuf>,
     },
 }
 
@@ -268,7 +288,7 @@ pub struct LoggedMessage {
 }
 
 /// A channel's schema as stored in a log.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TopicSchema {
     /// Schema name (`salvage.Truth`, `foxglove.Log`, ...).
     pub name: String,
