@@ -16,6 +16,8 @@
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
 //! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
 //!   its plain-text table, sans-IO.
+//! * [`logs`]: field logs after the trial: kinds told from content, `gateway info`,
+//!   `gateway convert`.
 //! * [`route`], [`command`], [`signing`]: sans-IO MAVLink routing (mavlink-router rules), the
 //!   salvage command protocol (COMMAND_LONG, retries, COMMAND_ACK) and the per-link signing
 //!   policy.
@@ -28,6 +30,7 @@ pub mod hub;
 pub mod input;
 pub mod keys;
 pub mod link;
+pub mod logs;
 pub mod mavjson;
 pub mod outputs;
 pub mod recorder;

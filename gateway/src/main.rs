@@ -2,7 +2,9 @@
 //! SIGTERM; `gateway recover BROKEN.mcap OUT.mcap` rebuilds a complete log from a damaged one;
 //! `gateway check --config FILE` validates a configuration; `gateway watch` shows what the
 //! gateways publish (boards' live values, alarms, the gateways' health) as a table in the
-//! terminal, redrawn until Ctrl-C, or once (`--once`) for scripts and tests.
+//! terminal, redrawn until Ctrl-C, or once (`--once`) for scripts and tests. `gateway info
+//! LOG...` describes field logs and `gateway convert IN... OUT` converts them (see
+//! [`gateway::logs`]).
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -34,6 +36,13 @@ enum Command {
     /// Subscribes to the gateways' Zenoh keys and shows the boards' live values, the alarms and
     /// the gateways' health as a table.
     Watch(WatchArgs),
+    /// Describes logs (MCAP recordings, .tlog, candump -l, NMEA 0183; the kind is read from the
+    /// content): times, channels and rates, MAVLink sources and losses, CAN ids and periods,
+    /// gaps, the definitions it was decoded with, damage.
+    Info(InfoArgs),
+    /// Converts a .tlog or candump log to an MCAP recording of the live gateway's shape, an MCAP
+    /// recording to .tlog or candump, or to MCAP by time range and topics.
+    Convert(ConvertArgs),
     /// Rebuilds a complete MCAP file from a truncated or damaged one.
     Recover {
         /// The damaged log.
@@ -41,6 +50,54 @@ enum Command {
         /// Where to write the rebuilt log.
         output: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct InfoArgs {
+    /// The logs: MCAP files and folders of them (one recording), or .tlog, candump and NMEA
+    /// files (each described on its own).
+    #[arg(required = true)]
+    logs: Vec<PathBuf>,
+    /// A DBC file naming the CAN ids (default: the DBC attached to the recording).
+    #[arg(long)]
+    dbc: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct ConvertArgs {
+    /// The input: one .tlog or candump log, or MCAP files and folders (one recording).
+    #[arg(required = true, num_args = 1..)]
+    input: Vec<PathBuf>,
+    /// The output file (never overwritten).
+    output: PathBuf,
+    /// The output's kind; default from its extension (.mcap, .tlog, .log or .candump).
+    #[arg(long, value_enum)]
+    to: Option<OutKind>,
+    /// From this time: an offset from the start (90s, 1m30s) or a UTC time.
+    #[arg(long)]
+    start: Option<gateway::logs::TimeArg>,
+    /// Up to this time (excluded): an offset from the start or a UTC time.
+    #[arg(long)]
+    end: Option<gateway::logs::TimeArg>,
+    /// Only the topics matching this regular expression (MCAP topics, e.g. '^/mavlink/').
+    #[arg(long)]
+    topics: Option<String>,
+    /// Leave out the topics matching this regular expression.
+    #[arg(long)]
+    exclude: Option<String>,
+    /// The link name a .tlog's frames are recorded under (/mavlink_raw/LINK).
+    #[arg(long, default_value = "tlog")]
+    link: String,
+    /// The DBC that decodes a candump log's frames (default: the salvage catalogue).
+    #[arg(long)]
+    dbc: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum OutKind {
+    Mcap,
+    Tlog,
+    Candump,
 }
 
 #[derive(clap::Args)]
@@ -79,6 +136,92 @@ enum Mode {
     Peer,
 }
 
+/// A command whose every failure is bad input (a file that is not a log, a filter matching
+/// nothing, an output that cannot be written): said on stderr, exit status 2.
+fn bad_input_is_2(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn info(args: InfoArgs) -> anyhow::Result<()> {
+    let dbc = match &args.dbc {
+        Some(p) => {
+            let d = gateway::logs::convert::Dbc::load(p)?;
+            Some(gateway::logs::info::DbcArg {
+                name: d.name,
+                db: d.db,
+            })
+        }
+        None => None,
+    };
+    let infos = gateway::logs::info::describe(&args.logs, dbc.as_ref())?;
+    for (i, info) in infos.iter().enumerate() {
+        if i > 0 {
+            println!();
+        }
+        print!("{info}");
+    }
+    Ok(())
+}
+
+fn regex_arg(flag: &str, r: &Option<String>) -> anyhow::Result<Option<regex::Regex>> {
+    r.as_deref()
+        .map(|r| regex::Regex::new(r).with_context(|| format!("{flag} {r:?}")))
+        .transpose()
+}
+
+fn convert(args: ConvertArgs) -> anyhow::Result<()> {
+    use gateway::logs::{LogKind, convert as c};
+    let to = match args.to {
+        Some(OutKind::Mcap) => LogKind::Mcap,
+        Some(OutKind::Tlog) => LogKind::Tlog,
+        Some(OutKind::Candump) => LogKind::Candump,
+        None => c::kind_of_output(&args.output).with_context(|| {
+            format!(
+                "{}: say the output's kind with --to mcap|tlog|candump (or name it .mcap,                  .tlog, .log)",
+                args.output.display()
+            )
+        })?,
+    };
+    let mut opts = c::ConvertOptions {
+        topics: regex_arg("--topics", &args.topics)?,
+        exclude: regex_arg("--exclude", &args.exclude)?,
+        link: gateway::keys::chunk(&args.link),
+        dbc: args.dbc.as_deref().map(c::Dbc::load).transpose()?,
+        ..Default::default()
+    };
+    if args.start.is_some() || args.end.is_some() {
+        let first = gateway::logs::first_time(&args.input)?.unwrap_or(0);
+        opts.start = args.start.map(|t| t.resolve(first));
+        opts.end = args.end.map(|t| t.resolve(first));
+        if let (Some(s), Some(e)) = (opts.start, opts.end)
+            && e <= s
+        {
+            anyhow::bail!("--end must come after --start");
+        }
+    }
+    let done = c::convert(&args.input, &args.output, to, &opts)?;
+    for n in &done.notes {
+        eprintln!("note: {n}");
+    }
+    println!(
+        "{}: {} messages written{}",
+        args.output.display(),
+        done.written,
+        if done.filtered > 0 {
+            format!(", {} left out by the filters", done.filtered)
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
@@ -94,6 +237,8 @@ fn main() -> anyhow::Result<ExitCode> {
                 .context("starting the runtime")?;
             rt.block_on(watch(args))
         }
+        Command::Info(args) => Ok(bad_input_is_2(info(args))),
+        Command::Convert(args) => Ok(bad_input_is_2(convert(args))),
         Command::Recover { input, output } => {
             let r = logbook::recover(&input, &output)?;
             println!(

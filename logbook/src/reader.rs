@@ -1242,3 +1242,117 @@ impl Iterator for Merged<'_> {
         self.next_message().transpose()
     }
 }
+
+/// What [`copy`] wrote.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Copied {
+    /// Messages written.
+    pub messages: u64,
+    /// Channels written.
+    pub channels: usize,
+    /// Attachments written (the same attachment in several files once).
+    pub attachments: usize,
+    /// Metadata records written (by name, the first of each).
+    pub metadata: usize,
+}
+
+/// Writes the messages of `rec` chosen by `opts` to a new MCAP file at `out` (complete, with
+/// summary and indexes), with the channels and schemas they use, every attachment and metadata
+/// record once. Channels of several files with the same topic, encoding and schema become one.
+pub fn copy(rec: &Recording, opts: &ReadOptions, out: &Path) -> Result<Copied, LogError> {
+    let out_err = |source| LogError::Mcap {
+        path: out.to_owned(),
+        source,
+    };
+    let file = File::create(out).map_err(io_err(out))?;
+    let mut w = mcap::WriteOptions::new()
+        .profile("")
+        .library(concat!("salvage-hil/", env!("CARGO_PKG_VERSION")))
+        .chunk_size(Some(crate::CHUNK_SIZE))
+        .create(std::io::BufWriter::new(file))
+        .map_err(out_err)?;
+    let mut got = Copied::default();
+    let mut seen_attachments = BTreeSet::new();
+    let mut seen_metadata = BTreeSet::new();
+    for f in rec.files() {
+        for (name, media_type, data) in f.attachments()? {
+            if seen_attachments.insert((name.clone(), media_type.clone(), data.clone())) {
+                w.attach(&mcap::Attachment {
+                    log_time: 0,
+                    create_time: 0,
+                    name,
+                    media_type,
+                    data: std::borrow::Cow::Owned(data),
+                })
+                .map_err(out_err)?;
+                got.attachments += 1;
+            }
+        }
+        for (name, entries) in f.metadata()? {
+            if seen_metadata.insert(name.clone()) {
+                w.write_metadata(&records::Metadata {
+                    name,
+                    metadata: entries,
+                })
+                .map_err(out_err)?;
+                got.metadata += 1;
+            }
+        }
+    }
+    type Key = (String, String, Option<(String, String, Vec<u8>)>);
+    let mut ids: HashMap<Key, u16> = HashMap::new();
+    let mut by_ptr: HashMap<*const ChannelInfo, u16> = HashMap::new();
+    let mut seq: HashMap<u16, u32> = HashMap::new();
+    let mut stream = rec.messages(opts)?;
+    for m in stream.by_ref() {
+        let m = m?;
+        let ptr = Arc::as_ptr(&m.channel);
+        let id = match by_ptr.get(&ptr) {
+            Some(id) => *id,
+            None => {
+                let c = &m.channel;
+                let key: Key = (
+                    c.topic.clone(),
+                    c.message_encoding.clone(),
+                    c.schema
+                        .as_ref()
+                        .map(|s| (s.name.clone(), s.encoding.clone(), s.data.clone())),
+                );
+                let id = match ids.get(&key) {
+                    Some(id) => *id,
+                    None => {
+                        let schema_id = match &c.schema {
+                            Some(s) => w
+                                .add_schema(&s.name, &s.encoding, &s.data)
+                                .map_err(out_err)?,
+                            None => 0,
+                        };
+                        let id = w
+                            .add_channel(schema_id, &c.topic, &c.message_encoding, &c.metadata)
+                            .map_err(out_err)?;
+                        ids.insert(key, id);
+                        got.channels += 1;
+                        id
+                    }
+                };
+                by_ptr.insert(ptr, id);
+                id
+            }
+        };
+        let s = seq.entry(id).or_insert(0);
+        *s = s.wrapping_add(1);
+        w.write_to_known_channel(
+            &records::MessageHeader {
+                channel_id: id,
+                sequence: *s,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            },
+            &m.data,
+        )
+        .map_err(out_err)?;
+        got.messages += 1;
+    }
+    w.finish().map_err(out_err)?;
+    Ok(got)
+}
