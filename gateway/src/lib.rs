@@ -18,6 +18,7 @@
 //!   its plain-text table, sans-IO.
 //! * [`logs`]: field logs after the trial: kinds told from content, `gateway info`,
 //!   `gateway convert`.
+//! * [`replay`]: the replay engine (sans-IO schedule, rate, pause, seek, step).
 //! * [`route`], [`command`], [`signing`]: sans-IO MAVLink routing (mavlink-router rules), the
 //!   salvage command protocol (COMMAND_LONG, retries, COMMAND_ACK) and the per-link signing
 //!   policy.
@@ -34,6 +35,7 @@ pub mod logs;
 pub mod mavjson;
 pub mod outputs;
 pub mod recorder;
+pub mod replay;
 pub mod route;
 pub mod run;
 pub mod signing;

@@ -580,7 +580,7 @@ fn mcap_to_candump(
                 secs: m.log_time / 1_000_000_000,
                 nanos,
                 // Classic six digits, nine only for a time that needs them.
-                precision: if nanos % 1000 == 0 {
+                precision: if nanos.is_multiple_of(1000) {
                     Precision::Micros
                 } else {
                     Precision::Nanos
