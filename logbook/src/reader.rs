@@ -348,6 +348,7 @@ impl McapFile {
             buf: Vec::new(),
             bytes_read: 0,
             damage: None,
+            last_chunk: 0,
         })
     }
 
@@ -898,6 +899,8 @@ pub struct Messages {
     buf: Vec<u8>,
     bytes_read: u64,
     damage: Option<Damage>,
+    /// Offset of the chunk data read last (where damage met while reading lies).
+    last_chunk: u64,
 }
 
 impl Messages {
@@ -921,7 +924,7 @@ impl Messages {
                         None => return Ok(None),
                         Some(Err(e)) => {
                             self.damage = Some(Damage {
-                                offset: 0,
+                                offset: self.last_chunk,
                                 reason: e.to_string(),
                                 stopped: true,
                             });
@@ -945,6 +948,7 @@ impl Messages {
                         }
                     };
                     let (offset, length) = request;
+                    self.last_chunk = offset;
                     self.buf.resize(length, 0);
                     file.seek(SeekFrom::Start(offset))
                         .map_err(io_err(&self.path))?;

@@ -393,3 +393,22 @@ fn what_is_not_a_log_is_refused_by_name() {
         .to_string();
     assert!(e.contains("missing.mcap"), "{e}");
 }
+
+#[test]
+fn a_damaged_chunk_in_an_indexed_file_ends_the_read_there_and_says_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("full.mcap");
+    write_log(&path, 100, 10);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let chunks = chunk_layout(&bytes);
+    let (off, len, _) = chunks[3];
+    bytes[(off + len - 4) as usize] ^= 0xff;
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Indexed);
+    let mut s = f.messages(&ReadOptions::default()).unwrap();
+    let values: Vec<u64> = s.by_ref().map(|m| value(&m.unwrap())).collect();
+    assert_eq!(values, (0..30).collect::<Vec<_>>());
+    let d = s.damage().expect("damage said");
+    assert!(d.stopped && d.offset > off && d.offset < off + len, "{d:?}");
+}
