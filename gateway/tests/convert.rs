@@ -5,48 +5,12 @@
 
 use logbook::{McapFile, ReadOptions, Recording};
 use protocols::mavlink::{Header, RawFrame, Version, dialect};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 const BIN: &str = env!("CARGO_BIN_EXE_gateway");
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-/// The field log: env `SALVAGE_FIELD_LOG`, else `../shared/data` beside the workspace. Under
-/// `CI=true` a missing log fails; elsewhere the caller says it skipped.
-fn field_log() -> Option<PathBuf> {
-    let p = std::env::var_os("SALVAGE_FIELD_LOG")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join("../shared/data/ardusub-small.tlog"));
-    if p.is_file() {
-        return Some(p);
-    }
-    assert!(
-        std::env::var("CI").as_deref() != Ok("true"),
-        "the field log {} is missing (set SALVAGE_FIELD_LOG)",
-        p.display()
-    );
-    eprintln!("SKIPPED: the field log {} is missing", p.display());
-    None
-}
-
-/// The Python with pymavlink and python-can: env `SALVAGE_PYTHON`, else the workspace's venv.
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("SALVAGE_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = workspace().join(".venv/bin/python");
-    assert!(
-        venv.is_file(),
-        "set SALVAGE_PYTHON or run ./scripts/setup-python (pymavlink, python-can are needed)"
-    );
-    venv
-}
+use test_support::python;
 
 fn py(script: &str, arg: &Path) -> String {
     let out = Command::new(python())
@@ -397,7 +361,9 @@ fn mcap_to_mcap_by_time_range_and_topics() {
 
 #[test]
 fn the_field_log_converts_and_is_described() {
-    let Some(field) = field_log() else { return };
+    let Some(field) = test_support::field_log("the_field_log_converts_and_is_described") else {
+        return;
+    };
     let dir = tempfile::tempdir().unwrap();
     let mcap = dir.path().join("field.mcap");
     ok(&gateway(&["convert"], &[&field, &mcap]));
