@@ -322,6 +322,33 @@ pub struct ZenohOut {
     /// Key prefix, e.g. `"boat1/"`; empty (the default) for BlueOS compatibility.
     #[serde(default)]
     pub prefix: String,
+    /// Congestion control of the telemetry: `"drop"` (the default: under congestion the
+    /// newest sample matters, a slow subscriber must not stall the gateway) or `"block"`
+    /// (every sample is delivered; the put waits for room). Commands and their
+    /// acknowledgements always block.
+    #[serde(default)]
+    pub telemetry: Congestion,
+}
+
+/// A Zenoh congestion control choice.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Congestion {
+    /// Dropped when the link is congested.
+    #[default]
+    Drop,
+    /// Wait for room.
+    Block,
+}
+
+impl Congestion {
+    /// As zenoh's setting.
+    pub fn zenoh(self) -> zenoh::qos::CongestionControl {
+        match self {
+            Congestion::Drop => zenoh::qos::CongestionControl::Drop,
+            Congestion::Block => zenoh::qos::CongestionControl::Block,
+        }
+    }
 }
 
 /// MCAP recording settings.
@@ -644,6 +671,12 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
         .unwrap();
         assert_eq!(c.input.mavlink_serial[0].baud.list(), vec![57600, 115200]);
         assert_eq!(c.output.zenoh.prefix, "boat/");
+        assert_eq!(c.output.zenoh.telemetry, Congestion::Drop);
+        let block = parse("[output.zenoh]\ntelemetry = \"block\"\n").unwrap();
+        assert_eq!(
+            block.output.zenoh.telemetry.zenoh(),
+            zenoh::qos::CongestionControl::Block
+        );
         let m = c.output.mcap.unwrap();
         assert_eq!(m.rotate_size_mb, 512);
         assert_eq!(m.rotate_after(), Duration::from_secs(3600));
@@ -687,6 +720,10 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("output.zenoh.prefix"), "{e}");
+        let e = parse("[output.zenoh]\ntelemetry = \"maybe\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.zenoh.telemetry"), "{e}");
         let e = parse("[zenoh]\nmode = \"wizard\"\n")
             .unwrap_err()
             .to_string();

@@ -1,5 +1,6 @@
-//! Where every input's traffic goes: Zenoh (telemetry with congestion control `Drop`, commands
-//! and acknowledgements `Block`, stamped with the source's clock or the receive time) and the MCAP recorder's queue.
+//! Where every input's traffic goes: Zenoh (telemetry with the configured congestion control,
+//! `Drop` by default; commands and acknowledgements always `Block`; stamped with the source's
+//! clock or the receive time) and the MCAP recorder's queue.
 //!
 //! Each input task owns a [`Sink`] (its own caches of declared publishers and MCAP channels);
 //! they share the session, the recorder queue and the health through [`Outputs`].
@@ -31,6 +32,8 @@ pub struct Outputs {
     pub health: Health,
     /// MAVLink definitions.
     pub catalogue: Arc<Catalogue>,
+    /// Congestion control of the telemetry (`[output.zenoh] telemetry`).
+    pub telemetry: CongestionControl,
 }
 
 /// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
@@ -46,7 +49,7 @@ fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
 /// How a sample travels on Zenoh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Class {
-    /// Telemetry: dropped under congestion (`CongestionControl::Drop`), the newest matters.
+    /// Telemetry: `[output.zenoh] telemetry` decides (dropped under congestion by default).
     Telemetry,
     /// Commands and acknowledgements: never dropped (`Block`), in order with the telemetry.
     Command,
@@ -134,7 +137,7 @@ impl Sink {
         if !self.publishers.contains_key(key) {
             match session
                 .declare_publisher(key.to_owned())
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(self.out.telemetry)
                 .wait()
             {
                 Ok(p) => {

@@ -143,6 +143,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         recorder: recorder_tx,
         health: health.clone(),
         catalogue,
+        telemetry: cfg.output.zenoh.telemetry.zenoh(),
     };
 
     let mut tasks = Vec::new();

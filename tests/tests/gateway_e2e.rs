@@ -8,10 +8,19 @@ use protocols::mavlink::{Header, RawFrame, Version, dialect, tlog};
 use std::time::Duration;
 use tokio::io::AsyncWriteExt;
 
-fn config(name: &str, pty: &std::path::Path, port: u16, logs: &std::path::Path) -> String {
+/// A gateway with its radio on `pty`, logging to `logs`, a Zenoh peer of `port`; `extra` is
+/// TOML appended at the top level.
+fn config(
+    name: &str,
+    pty: &std::path::Path,
+    port: u16,
+    logs: &std::path::Path,
+    extra: &str,
+) -> String {
     format!(
         r#"
 name = "{name}"
+{extra}
 [[input.mavlink_serial]]
 name = "radio"
 path = "{}"
@@ -70,7 +79,14 @@ async fn field_log_at_ten_times_its_pace_arrives_frame_for_frame_on_zenoh_and_in
     let (hb, _s3) = collect(&session, "mavlink/1/1/HEARTBEAT");
     let mut pty = transport::Pty::open_linked(dir.path().join("radio")).unwrap();
     let logs = dir.path().join("logs");
-    let gw = Gateway::start(&config("field", &dir.path().join("radio"), port, &logs));
+    let gw = Gateway::start(&config(
+        "field",
+        &dir.path().join("radio"),
+        port,
+        &logs,
+        // Every frame is wanted: the telemetry's puts wait for room rather than drop.
+        "[output.zenoh]\ntelemetry = \"block\"",
+    ));
     wait_alive(&session, "field").await;
 
     // Replay at ten times the recorded pace.
@@ -206,7 +222,7 @@ async fn an_unplugged_and_replugged_pty_resumes_and_corrupt_bytes_are_counted_an
     let (status, _s2) = collect(&session, "gateway/replug/status");
     let link = dir.path().join("radio");
     let mut pty = transport::Pty::open_linked(&link).unwrap();
-    let gw = Gateway::start(&config("replug", &link, port, &dir.path().join("logs")));
+    let gw = Gateway::start(&config("replug", &link, port, &dir.path().join("logs"), ""));
     wait_alive(&session, "replug").await;
 
     // Frames with garbage between them and one frame with a broken checksum.
@@ -281,7 +297,7 @@ async fn a_disk_below_the_free_space_floor_is_reported_while_publishing_goes_on(
     let mut pty = transport::Pty::open_linked(&link).unwrap();
     let logs = dir.path().join("logs");
     // A floor no disk meets: the recorder must refuse to write and say why.
-    let cfg = config("full", &link, port, &logs)
+    let cfg = config("full", &link, port, &logs, "")
         .replace("flush_ms = 200", "flush_ms = 200\nmin_free_mb = 1000000000");
     let gw = Gateway::start(&cfg);
     wait_alive(&session, "full").await;
