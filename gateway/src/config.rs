@@ -79,7 +79,8 @@ pub struct Config {
     #[serde(default)]
     pub command: Command,
     /// Zenoh's own configuration (mode, connect/listen endpoints, TLS, access control, ...),
-    /// passed through. When it does not say, multicast scouting is turned off.
+    /// passed through. When it does not say, the gateway listens nowhere (zenoh's own default
+    /// is every interface) and multicast and gossip scouting are off.
     #[serde(default)]
     pub zenoh: toml::Table,
 }
@@ -328,6 +329,11 @@ pub struct ZenohOut {
     /// acknowledgements always block.
     #[serde(default)]
     pub telemetry: Congestion,
+    /// Let the gateway listen on an address outside loopback without Zenoh access control
+    /// (anyone who reaches it may then command the board). Off by default: such a
+    /// configuration is refused at start, and when allowed the status carries an alarm.
+    #[serde(default)]
+    pub allow_unauthenticated: bool,
 }
 
 /// A Zenoh congestion control choice.
@@ -607,28 +613,138 @@ impl Config {
         }
         self.zenoh_config()
             .map_err(|e| bad("zenoh".into(), &e.to_string()))?;
+        if let Some(open) = self.unauthenticated_listen()
+            && !self.output.zenoh.allow_unauthenticated
+        {
+            return Err(bad(
+                "zenoh.listen.endpoints".into(),
+                &format!(
+                    "{open} is reachable from outside this machine and zenoh.access_control is \
+                     not enabled: anyone on that network could command the board. Enable \
+                     access control (with TLS), listen on loopback only, or set \
+                     output.zenoh.allow_unauthenticated = true"
+                ),
+            ));
+        }
         Ok(())
+    }
+
+    /// The first listen endpoint of `[zenoh]` outside loopback, when Zenoh access control is
+    /// not enabled (the gateway would take commands from anyone who reaches it).
+    pub fn unauthenticated_listen(&self) -> Option<String> {
+        let acl_on = self
+            .zenoh
+            .get("access_control")
+            .and_then(|a| a.get("enabled"))
+            .and_then(toml::Value::as_bool)
+            == Some(true);
+        if acl_on {
+            return None;
+        }
+        listen_endpoints(&self.zenoh)
+            .into_iter()
+            .find(|e| !is_local_endpoint(e))
     }
 
     /// The zenoh configuration: the `[zenoh]` table as zenoh's JSON5, with multicast scouting
     /// off unless the table says otherwise.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, zenoh::Error> {
         let mut value = serde_json::to_value(&self.zenoh)?;
-        let scouting = value
-            .as_object_mut()
-            .expect("a table")
+        let top = value.as_object_mut().expect("a table");
+        // Zenoh's default in peer mode is `tcp/[::]:0`: every interface, a random port.
+        let listen = top.entry("listen").or_insert_with(|| serde_json::json!({}));
+        if let Some(l) = listen.as_object_mut() {
+            l.entry("endpoints")
+                .or_insert_with(|| serde_json::json!([]));
+        }
+        let scouting = top
             .entry("scouting")
             .or_insert_with(|| serde_json::json!({}));
         if let Some(s) = scouting.as_object_mut() {
-            let multicast = s
-                .entry("multicast")
-                .or_insert_with(|| serde_json::json!({}));
-            if let Some(m) = multicast.as_object_mut() {
-                m.entry("enabled").or_insert(serde_json::Value::Bool(false));
+            for kind in ["multicast", "gossip"] {
+                let k = s.entry(kind).or_insert_with(|| serde_json::json!({}));
+                if let Some(m) = k.as_object_mut() {
+                    m.entry("enabled").or_insert(serde_json::Value::Bool(false));
+                }
             }
         }
         zenoh::Config::from_json5(&value.to_string())
     }
+}
+
+/// Every listen endpoint of a `[zenoh]` table (`listen.endpoints` as a list, or per mode).
+fn listen_endpoints(zenoh: &toml::Table) -> Vec<String> {
+    let Some(e) = zenoh.get("listen").and_then(|l| l.get("endpoints")) else {
+        return Vec::new();
+    };
+    let lists: Vec<&toml::Value> = match e {
+        toml::Value::Table(per_mode) => per_mode.values().collect(),
+        other => vec![other],
+    };
+    lists
+        .into_iter()
+        .filter_map(toml::Value::as_array)
+        .flatten()
+        .filter_map(|v| v.as_str().map(str::to_owned))
+        .collect()
+}
+
+/// Whether a Zenoh endpoint (`proto/address[?meta][#config]`) can be reached only from this
+/// machine: a loopback IP address, `localhost`, or a Unix socket / pipe.
+pub fn is_local_endpoint(endpoint: &str) -> bool {
+    let Some((proto, rest)) = endpoint.split_once('/') else {
+        return false;
+    };
+    if proto.starts_with("unixsock") || proto.starts_with("unixpipe") || proto == "vsock" {
+        return true;
+    }
+    let addr = rest.split(['?', '#']).next().unwrap_or("");
+    if let Ok(a) = addr.parse::<SocketAddr>() {
+        return a.ip().is_loopback();
+    }
+    // `host:port` with a name: only `localhost` is known to stay on the machine.
+    addr.rsplit_once(':')
+        .is_some_and(|(host, _)| host.eq_ignore_ascii_case("localhost"))
+}
+
+/// Whether a configuration key names a secret: a signing key given inline (`key_hex`), a TLS
+/// private key given inline or a password (in `[zenoh]`).
+fn is_secret_key(key: &str) -> bool {
+    let k = key.to_ascii_lowercase();
+    k == "key_hex" || k.contains("private_key") || k.contains("password") || k.contains("secret")
+}
+
+/// The configuration text as it may be stored (in every MCAP file) or shown: every secret's
+/// value replaced by `"<redacted>"`, everything else (comments included) as written. Text that
+/// does not parse is not returned at all (it could hold a secret in a form not recognised).
+pub fn redacted(text: &str) -> Option<String> {
+    fn walk_table(t: &mut dyn toml_edit::TableLike) {
+        for (k, item) in t.iter_mut() {
+            if is_secret_key(k.get()) && !item.is_table_like() {
+                *item = toml_edit::value("<redacted>");
+            } else {
+                walk_item(item);
+            }
+        }
+    }
+    fn walk_item(item: &mut toml_edit::Item) {
+        match item {
+            toml_edit::Item::Table(t) => walk_table(t),
+            toml_edit::Item::ArrayOfTables(a) => a.iter_mut().for_each(|t| walk_table(t)),
+            toml_edit::Item::Value(v) => walk_value(v),
+            toml_edit::Item::None => {}
+        }
+    }
+    fn walk_value(v: &mut toml_edit::Value) {
+        match v {
+            toml_edit::Value::InlineTable(t) => walk_table(t),
+            toml_edit::Value::Array(a) => a.iter_mut().for_each(walk_value),
+            _ => {}
+        }
+    }
+    let mut doc: toml_edit::DocumentMut = text.parse().ok()?;
+    walk_table(doc.as_table_mut());
+    Some(doc.to_string())
 }
 
 /// A name usable as one chunk of a key expression.
@@ -690,6 +806,116 @@ listen.endpoints = ["tcp/127.0.0.1:17447"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("output.mcap.rotate_minutes"), "{e}");
+    }
+
+    /// The inodes of the TCP sockets this process listens on.
+    fn listening_inodes() -> std::collections::BTreeSet<String> {
+        let mine: std::collections::BTreeSet<String> = std::fs::read_dir("/proc/self/fd")
+            .unwrap()
+            .flatten()
+            .filter_map(|e| std::fs::read_link(e.path()).ok())
+            .filter_map(|l| {
+                let l = l.to_string_lossy().into_owned();
+                Some(l.strip_prefix("socket:[")?.strip_suffix(']')?.to_owned())
+            })
+            .collect();
+        let mut out = std::collections::BTreeSet::new();
+        for table in ["/proc/self/net/tcp", "/proc/self/net/tcp6"] {
+            let text = std::fs::read_to_string(table).unwrap_or_default();
+            for line in text.lines().skip(1) {
+                let f: Vec<&str> = line.split_whitespace().collect();
+                // st 0A is LISTEN; the inode is the tenth field.
+                if f.len() > 9 && f[3] == "0A" && mine.contains(f[9]) {
+                    out.insert(f[9].to_owned());
+                }
+            }
+        }
+        out
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_config_without_a_zenoh_table_listens_nowhere() {
+        // zenoh's own default in peer mode is `tcp/[::]:0`: every interface, gossip on.
+        for text in ["", "[zenoh]\nmode = \"peer\"\n"] {
+            let c = parse(text).unwrap();
+            let z = c.zenoh_config().unwrap();
+            assert_eq!(z.get_json("listen/endpoints").unwrap(), "[]", "{text:?}");
+            assert_eq!(
+                z.get_json("scouting/gossip/enabled").unwrap(),
+                "false",
+                "{text:?}"
+            );
+            let before = listening_inodes();
+            let s = zenoh::open(z).await.unwrap();
+            let after = listening_inodes();
+            let new: Vec<_> = after.difference(&before).collect();
+            assert!(new.is_empty(), "{text:?}: listening sockets {new:?}");
+            s.close().await.unwrap();
+        }
+    }
+
+    #[test]
+    fn listening_outside_loopback_without_access_control_is_refused() {
+        let e = parse("[zenoh]\nmode = \"peer\"\nlisten.endpoints = [\"tcp/0.0.0.0:7447\"]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("zenoh.listen.endpoints"), "{e}");
+        assert!(e.contains("tcp/0.0.0.0:7447"), "{e}");
+        let per_mode = "[zenoh]\nmode = \"peer\"\nlisten.endpoints.peer = [\"tcp/127.0.0.1:1\", \"tls/192.168.2.5:7447\"]\n";
+        assert!(parse(per_mode).is_err());
+        // Loopback, a Unix socket: fine.
+        for ok in [
+            "tcp/127.0.0.1:7447",
+            "tcp/[::1]:7447",
+            "tcp/localhost:7447",
+            "unixsock-stream//tmp/z.sock",
+        ] {
+            let text = format!("[zenoh]\nmode = \"peer\"\nlisten.endpoints = [\"{ok}\"]\n");
+            let c = parse(&text).unwrap_or_else(|e| panic!("{ok}: {e}"));
+            assert_eq!(c.unauthenticated_listen(), None);
+        }
+        // Explicitly allowed: accepted, and remembered (the status says so).
+        let c = parse("[output.zenoh]\nallow_unauthenticated = true\n[zenoh]\nmode = \"peer\"\nlisten.endpoints = [\"tcp/0.0.0.0:7447\"]\n").unwrap();
+        assert_eq!(
+            c.unauthenticated_listen().as_deref(),
+            Some("tcp/0.0.0.0:7447")
+        );
+        // With access control on: accepted.
+        let c = parse("[zenoh]\nmode = \"peer\"\nlisten.endpoints = [\"tcp/0.0.0.0:7447\"]\naccess_control.enabled = true\naccess_control.default_permission = \"deny\"\n").unwrap();
+        assert_eq!(c.unauthenticated_listen(), None);
+    }
+
+    #[test]
+    fn the_recorded_config_has_every_secret_redacted_and_the_rest_as_written() {
+        let key = "5a".repeat(32);
+        let text = format!(
+            r#"# the boat's gateway
+name = "boat"
+[[input.mavlink_serial]]
+name = "radio"
+path = "/dev/ttyUSB0"
+signing = {{ key_hex = "{key}", link_id = 1 }}
+[[output.mavlink_forward]]
+name = "qgc"
+udp = "127.0.0.1:14550"
+[output.mavlink_forward.signing]
+key_hex = "{key}"  # inline
+[zenoh.transport.link.tls]
+connect_private_key_base64 = "LS0tLS1CRUdJTi..."
+[zenoh.transport.auth.usrpwd]
+user = "gw"
+password = "hunter2"
+"#
+        );
+        let r = redacted(&text).unwrap();
+        for secret in [key.as_str(), "LS0tLS1CRUdJTi", "hunter2"] {
+            assert!(!r.contains(secret), "{secret} left in:\n{r}");
+        }
+        assert_eq!(r.matches("<redacted>").count(), 4, "{r}");
+        assert!(r.starts_with("# the boat's gateway\n"), "{r}");
+        assert!(r.contains("user = \"gw\""), "{r}");
+        assert!(r.contains("link_id = 1"), "{r}");
+        assert_eq!(redacted("key_hex = "), None);
     }
 
     #[test]

@@ -99,6 +99,9 @@ pub struct Status {
     pub recorder: Option<RecorderStatus>,
     /// The Zenoh publisher.
     pub publisher: PublisherStatus,
+    /// Conditions an operator must know of (an unauthenticated listen address, a limit
+    /// reached), each once, in the order raised.
+    pub alarms: Vec<String>,
 }
 
 /// Shared, cheaply cloned handle on the status.
@@ -132,6 +135,15 @@ impl Health {
     pub fn recorder(&self, f: impl FnOnce(&mut RecorderStatus)) {
         let mut s = self.inner.lock().expect("health lock");
         f(s.recorder.get_or_insert_with(Default::default));
+    }
+
+    /// Raises an alarm (once: the same text again is not repeated).
+    pub fn alarm(&self, what: impl Into<String>) {
+        let what = what.into();
+        let mut s = self.inner.lock().expect("health lock");
+        if !s.alarms.contains(&what) {
+            s.alarms.push(what);
+        }
     }
 
     /// Updates the publisher's part.

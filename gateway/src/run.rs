@@ -54,11 +54,18 @@ pub enum RunError {
 }
 
 /// Runs the gateway until `cancel` turns true. `config_text` (the file as given) is stored in
-/// every log.
+/// every log, its secrets redacted ([`crate::config::redacted`]).
 pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(), RunError> {
     let catalogue = Arc::new(Catalogue::load()?);
     let health = Health::new(&cfg.name);
     let keys = Keys::new(&cfg.output.zenoh.prefix);
+    if let Some(open) = cfg.unauthenticated_listen() {
+        // Allowed by `output.zenoh.allow_unauthenticated` (validation refuses it otherwise).
+        health.alarm(format!(
+            "zenoh listens on {open} without access control (output.zenoh.allow_unauthenticated): \
+             anyone who reaches it may command the board"
+        ));
+    }
 
     // DBC catalogues, loaded before anything opens.
     let mut dbcs = Vec::new();
@@ -105,11 +112,14 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 data: Arc::from(text.as_bytes()),
             });
         }
-        attachments.push(Attachment {
-            name: "gateway.toml".into(),
-            media_type: "application/toml".into(),
-            data: Arc::from(config_text.as_bytes()),
-        });
+        // Secrets (signing keys, TLS private keys, passwords) never reach a log.
+        if let Some(text) = crate::config::redacted(&config_text) {
+            attachments.push(Attachment {
+                name: "gateway.toml".into(),
+                media_type: "application/toml".into(),
+                data: Arc::from(text.as_bytes()),
+            });
+        }
         let metadata = BTreeMap::from([
             ("gateway".to_owned(), cfg.name.clone()),
             ("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned()),

@@ -61,22 +61,30 @@ pub enum Unauthenticated {
 /// The `signing` table of a link.
 ///
 /// ```toml
-/// key_hex = "00112233..."        # 32 bytes as 64 hex digits; or
-/// key_file = "/etc/salvage/board.key"   # 32 raw bytes, or 64 hex digits
+/// key_file = "/etc/salvage/board.key"   # 32 raw bytes, or 64 hex digits; mode 0600 or stricter
+/// # key_env = "SALVAGE_BOARD_KEY"       # or: 64 hex digits in this environment variable
+/// # key_hex = "00112233..."             # or inline (tests; redacted in every recorded copy)
 /// link_id = 1
 /// require = true                 # refuse unsigned frames (false: admit them, unauthenticated)
 /// accept_unsigned_msg_ids = [109]  # RADIO_STATUS from a SiK radio
 /// unauthenticated = "forward"    # or "drop"
 /// ```
-#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+///
+/// Its `Debug` shows where the key comes from, never the key.
+#[derive(Clone, Default, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SigningConfig {
-    /// The key, 64 hex digits.
+    /// The key, 64 hex digits, in the file itself (the recorded copy of the configuration
+    /// has it redacted); prefer `key_file` or `key_env`.
     #[serde(default)]
     pub key_hex: Option<String>,
     /// A file holding the key: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored).
+    /// Refused when group or others may read it.
     #[serde(default)]
     pub key_file: Option<PathBuf>,
+    /// An environment variable holding the key as 64 hex digits.
+    #[serde(default)]
+    pub key_env: Option<String>,
     /// The link id the gateway signs its frames with.
     #[serde(default)]
     pub link_id: u8,
@@ -91,6 +99,20 @@ pub struct SigningConfig {
     pub unauthenticated: Unauthenticated,
 }
 
+impl std::fmt::Debug for SigningConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SigningConfig")
+            .field("key_hex", &self.key_hex.as_ref().map(|_| "<redacted>"))
+            .field("key_file", &self.key_file)
+            .field("key_env", &self.key_env)
+            .field("link_id", &self.link_id)
+            .field("require", &self.require)
+            .field("accept_unsigned_msg_ids", &self.accept_unsigned_msg_ids)
+            .field("unauthenticated", &self.unauthenticated)
+            .finish()
+    }
+}
+
 fn yes() -> bool {
     true
 }
@@ -98,13 +120,13 @@ fn yes() -> bool {
 /// A signing configuration that cannot be used; the message names the key.
 #[derive(Debug, Error)]
 pub enum SigningError {
-    /// Neither or both of `key_hex` and `key_file`.
-    #[error("signing: give exactly one of key_hex and key_file")]
+    /// Not exactly one of `key_hex`, `key_file` and `key_env`.
+    #[error("signing: give exactly one of key_file, key_env and key_hex")]
     KeySource,
     /// The key text is not 64 hex digits.
     #[error("signing.{key}: {reason}")]
     BadKey {
-        /// `key_hex` or `key_file`.
+        /// `key_hex`, `key_file` or `key_env`.
         key: &'static str,
         /// Why.
         reason: String,
@@ -117,25 +139,57 @@ pub enum SigningError {
         /// Why.
         source: std::io::Error,
     },
+    /// The key file may be read by others than its owner.
+    #[error(
+        "signing.key_file {path}: readable by group or others (mode {mode:04o}); \
+         `chmod 600 {path}` and keep it owned by the gateway's user"
+    )]
+    Permissions {
+        /// The path.
+        path: String,
+        /// Its permission bits.
+        mode: u32,
+    },
+    /// The environment variable is not set.
+    #[error("signing.key_env: environment variable {name} is not set (or not UTF-8)")]
+    Env {
+        /// Its name.
+        name: String,
+    },
 }
 
 fn parse_hex(key: &'static str, text: &str) -> Result<SigningKey, SigningError> {
     let mut out = [0u8; 32];
-    hex::decode_to_slice(text.trim(), &mut out).map_err(|e| SigningError::BadKey {
+    // The error never quotes the text: it may be most of a key.
+    hex::decode_to_slice(text.trim(), &mut out).map_err(|_| SigningError::BadKey {
         key,
-        reason: format!("expected 64 hex digits (32 bytes): {e}"),
+        reason: format!(
+            "expected 64 hex digits (32 bytes), got {} characters",
+            text.trim().len()
+        ),
     })?;
     Ok(SigningKey(out))
 }
 
 impl SigningConfig {
-    /// The key, from `key_hex` or by reading `key_file`.
+    /// The key, from `key_hex`, by reading `key_file` (refused when group or others may read
+    /// it) or from the environment variable `key_env`.
     pub fn key(&self) -> Result<SigningKey, SigningError> {
-        match (&self.key_hex, &self.key_file) {
-            (Some(h), None) => parse_hex("key_hex", h),
-            (None, Some(p)) => {
+        match (&self.key_hex, &self.key_file, &self.key_env) {
+            (Some(h), None, None) => parse_hex("key_hex", h),
+            (None, Some(p), None) => {
+                use std::os::unix::fs::PermissionsExt;
+                let path = p.display().to_string();
+                let meta = std::fs::metadata(p).map_err(|source| SigningError::File {
+                    path: path.clone(),
+                    source,
+                })?;
+                let mode = meta.permissions().mode() & 0o7777;
+                if mode & 0o077 != 0 {
+                    return Err(SigningError::Permissions { path, mode });
+                }
                 let bytes = std::fs::read(p).map_err(|source| SigningError::File {
-                    path: p.display().to_string(),
+                    path: path.clone(),
                     source,
                 })?;
                 if let Ok(raw) = <[u8; 32]>::try_from(bytes.as_slice()) {
@@ -146,6 +200,11 @@ impl SigningConfig {
                     reason: format!("{} bytes: neither 32 raw bytes nor hex text", bytes.len()),
                 })?;
                 parse_hex("key_file", text)
+            }
+            (None, None, Some(name)) => {
+                let text =
+                    std::env::var(name).map_err(|_| SigningError::Env { name: name.clone() })?;
+                parse_hex("key_env", &text)
             }
             _ => Err(SigningError::KeySource),
         }
@@ -197,7 +256,6 @@ pub struct SigningCounts {
     pub unauthenticated_dropped: u64,
 }
 
-#[derive(Debug)]
 struct Keyed {
     verifier: Verifier,
     signer: Signer,
@@ -206,11 +264,20 @@ struct Keyed {
     unauthenticated: Unauthenticated,
 }
 
-/// The signing state of one link. See the [module docs](self).
-#[derive(Debug)]
+/// The signing state of one link. See the [module docs](self). Its `Debug` shows whether
+/// the link has a key and its counts, never the key.
 pub struct LinkSigning {
     keyed: Option<Keyed>,
     counts: SigningCounts,
+}
+
+impl std::fmt::Debug for LinkSigning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LinkSigning")
+            .field("signed", &self.keyed.is_some())
+            .field("counts", &self.counts)
+            .finish()
+    }
 }
 
 impl LinkSigning {
@@ -548,34 +615,47 @@ mod tests {
     }
 
     #[test]
-    fn keys_from_hex_or_file_with_errors_naming_the_key() {
+    fn keys_from_hex_file_or_environment_with_errors_naming_the_key() {
+        use std::os::unix::fs::PermissionsExt;
         assert_eq!(cfg("").key().unwrap(), SigningKey(KEY));
-        let dir = std::env::temp_dir().join(format!("gw2-signing-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let raw = dir.join("raw.key");
+        let dir = tempfile::tempdir().unwrap();
+        let raw = dir.path().join("raw.key");
         std::fs::write(&raw, KEY).unwrap();
-        let hexf = dir.join("hex.key");
+        let hexf = dir.path().join("hex.key");
         std::fs::write(&hexf, format!("{}\n", hex::encode(KEY))).unwrap();
         for p in [&raw, &hexf] {
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o600)).unwrap();
             let c = SigningConfig {
                 key_file: Some(p.clone()),
                 ..SigningConfig::default()
             };
             assert_eq!(c.key().unwrap(), SigningKey(KEY), "{}", p.display());
         }
+        // The variable's name is unique to this test: nothing else in the process reads it.
+        let var = format!("GW_SIGNING_TEST_KEY_{}", std::process::id());
+        // SAFETY: no other thread of this test binary reads or writes this variable.
+        unsafe { std::env::set_var(&var, hex::encode(KEY)) };
+        let env = SigningConfig {
+            key_env: Some(var.clone()),
+            ..SigningConfig::default()
+        };
+        assert_eq!(env.key().unwrap(), SigningKey(KEY));
+        // SAFETY: as above.
+        unsafe { std::env::remove_var(&var) };
+        let e = env.key().unwrap_err().to_string();
+        assert!(e.starts_with("signing.key_env") && e.contains(&var), "{e}");
         let short = SigningConfig {
             key_hex: Some("abcd".into()),
             ..SigningConfig::default()
         };
+        let e = short.key().unwrap_err().to_string();
         assert!(
-            short
-                .key()
-                .unwrap_err()
-                .to_string()
-                .starts_with("signing.key_hex: expected 64 hex digits")
+            e.starts_with("signing.key_hex: expected 64 hex digits"),
+            "{e}"
         );
+        assert!(!e.contains("abcd"), "the error quotes the key: {e}");
         let missing = SigningConfig {
-            key_file: Some(dir.join("nope")),
+            key_file: Some(dir.path().join("nope")),
             ..SigningConfig::default()
         };
         assert!(
@@ -589,8 +669,50 @@ mod tests {
             SigningConfig::default().key(),
             Err(SigningError::KeySource)
         ));
+        let two = SigningConfig {
+            key_hex: Some(hex::encode(KEY)),
+            key_env: Some(var),
+            ..SigningConfig::default()
+        };
+        assert!(matches!(two.key(), Err(SigningError::KeySource)));
         assert!(toml::from_str::<SigningConfig>("key = \"00\"").is_err());
         assert!(toml::from_str::<SigningConfig>("unauthenticated = \"resign\"").is_err());
-        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_key_file_others_may_read_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("board.key");
+        std::fs::write(&p, hex::encode(KEY)).unwrap();
+        for mode in [0o644, 0o640, 0o604, 0o660] {
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+            let c = SigningConfig {
+                key_file: Some(p.clone()),
+                ..SigningConfig::default()
+            };
+            let e = c.key().unwrap_err();
+            assert!(
+                matches!(e, SigningError::Permissions { mode: m, .. } if m == mode),
+                "{mode:o}: {e}"
+            );
+            assert!(e.to_string().starts_with("signing.key_file"), "{e}");
+        }
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o400)).unwrap();
+        let c = SigningConfig {
+            key_file: Some(p.clone()),
+            ..SigningConfig::default()
+        };
+        assert_eq!(c.key().unwrap(), SigningKey(KEY));
+    }
+
+    #[test]
+    fn debug_output_never_shows_the_key() {
+        let c = cfg("");
+        let key_text = hex::encode(KEY);
+        let shown = format!("{c:?} {:?}", LinkSigning::signed(SigningKey(KEY), &c));
+        assert!(!shown.contains(&key_text), "{shown}");
+        assert!(!shown.contains("66, 66, 66"), "{shown}"); // the bytes, as Debug writes them
+        assert!(shown.contains("<redacted>"), "{shown}");
     }
 }

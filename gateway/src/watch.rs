@@ -132,6 +132,7 @@ struct StatusView {
     links: BTreeMap<String, LinkView>,
     recorder: Option<RecorderView>,
     publisher: PublisherView,
+    alarms: Vec<String>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -482,6 +483,9 @@ impl Watch {
                 && let Some(e) = &r.error
             {
                 push(format!("recorder: {e}"));
+            }
+            for a in &s.alarms {
+                push(a.clone());
             }
         }
         out

@@ -1384,3 +1384,49 @@ async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_t
     }
     gw.stop().await;
 }
+
+/// A signing key given inline (`key_hex`) is the attacker's prize in every copy of the log: the
+/// configuration recorded in each MCAP file has it redacted, the rest as written.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_signing_key_given_inline_never_reaches_the_recorded_configuration() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let signing = format!("[input.mavlink_serial.signing]\nkey_hex = \"{KEY_HEX}\"\nlink_id = 3\n");
+    let gw = Gateway::start(&config(
+        "redact",
+        &dir.path().join("no-radio"),
+        port,
+        &signing,
+        &mcap(&logs),
+    ));
+    wait_alive(&session, "redact").await;
+    wait_until(30, "an MCAP file", || !mcap_files(&logs).is_empty()).await;
+    gw.stop().await;
+    let files = mcap_files(&logs);
+    assert!(!files.is_empty());
+    for p in files {
+        let attachments = logbook::LogFile::open(&p).unwrap().attachments();
+        let (_, _, toml) = attachments
+            .iter()
+            .find(|(name, _, _)| name == "gateway.toml")
+            .expect("the configuration is recorded");
+        let toml = String::from_utf8(toml.clone()).unwrap();
+        assert!(
+            !toml.contains(KEY_HEX),
+            "{}: the key is in:\n{toml}",
+            p.display()
+        );
+        assert!(toml.contains("key_hex = \"<redacted>\""), "{toml}");
+        assert!(toml.contains("link_id = 3"), "{toml}");
+        let bytes = std::fs::read(&p).unwrap();
+        assert!(
+            !bytes
+                .windows(KEY_HEX.len())
+                .any(|w| w == KEY_HEX.as_bytes()),
+            "{}: the key's text is somewhere in the file",
+            p.display()
+        );
+    }
+}
