@@ -731,6 +731,50 @@ fn salvage_command_named(name: &str) -> Option<CommandKind> {
         .find(|k| format!("{:?}", k.mav_cmd()) == name)
 }
 
+/// The salvage command a `COMMAND_LONG` or `COMMAND_INT` frame carries, when it carries one
+/// for the board `target` (system, component; component 0 meaning any): such a frame from a
+/// peer (`mavlink/in`) is run as the gateway's own command (signed like a queryable's, with
+/// retries and a deadline), never forwarded as it came. `Some(Err)` for a salvage command whose
+/// parameters are out of range.
+pub fn salvage_command_of(
+    frame: FrameRef<'_>,
+    target: (u8, u8),
+) -> Option<Result<SalvageCommand, ParamError>> {
+    let (command, params, ts, tc) = match dialect::decode_salvage(frame).ok()? {
+        salvage::MavMessage::COMMAND_LONG(c) => (
+            c.command,
+            [
+                c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+            ],
+            c.target_system,
+            c.target_component,
+        ),
+        salvage::MavMessage::COMMAND_INT(c) => (
+            c.command,
+            [
+                c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+            ],
+            c.target_system,
+            c.target_component,
+        ),
+        _ => return None,
+    };
+    let kind = CommandKind::ALL
+        .into_iter()
+        .find(|k| k.mav_cmd() == command)?;
+    let for_board = (ts == target.0 || ts == 0) && (tc == target.1 || tc == 0);
+    if !for_board {
+        return None;
+    }
+    let body: Map<String, Value> = kind
+        .parameters()
+        .iter()
+        .map(|&(name, index, _)| (name.to_owned(), Value::from(f64::from(params[index - 1]))))
+        .collect();
+    let body = Value::Object(body).to_string();
+    Some(SalvageCommand::from_query(kind, "", Some(body.as_bytes())))
+}
+
 /// A message put on `mavlink/in` (mavlink2rest JSON) as an unsigned MAVLink 2 frame with the
 /// header's system, component and sequence (the sender's identity: the gateway does not take
 /// it over, and it is never signed, see [`crate::signing`]). The message is read with the

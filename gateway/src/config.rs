@@ -286,6 +286,19 @@ pub struct Command {
     pub retries: u8,
     /// After `MAV_RESULT_IN_PROGRESS`, wait this long for the final ACK, ms.
     pub in_progress_ms: u64,
+    /// The MAVLink input the board lives on (`input.mavlink_serial`/`_udp`/`_tcp` name):
+    /// frames of the board's system id are believed only from there. When absent, the first
+    /// input where the board's frames arrive (authenticated, where that input signs) is taken.
+    pub board_link: Option<String>,
+    /// Take messages put on Zenoh `mavlink/in` (off by default: nothing put on Zenoh reaches
+    /// the board). A salvage command on it is run as the gateway's own command (the
+    /// queryables' signing, retries and deadline); who may put there is Zenoh's access control.
+    pub mavlink_in: bool,
+    /// The MAVLink links (inputs, forwarding endpoints, `zenoh_mavlink_in`) whose commands,
+    /// mode changes, parameter and mission writes may reach the board; from any other link they
+    /// are not routed (counted as `commands_denied`). Empty by default: only the command
+    /// queryables command the board.
+    pub commands_from: Vec<String>,
 }
 
 impl Default for Command {
@@ -299,6 +312,9 @@ impl Default for Command {
             retry_ms: c.retry_ms,
             retries: c.retries,
             in_progress_ms: c.in_progress_ms,
+            board_link: None,
+            mavlink_in: false,
+            commands_from: Vec::new(),
         }
     }
 }
@@ -370,13 +386,17 @@ pub struct McapOut {
     /// checked every `flush_ms`).
     #[serde(default = "default_rotate_minutes")]
     pub rotate_minutes: f64,
-    /// Stop writing (and say so in the health status) below this much free space, MiB.
+    /// Stop writing (and say so in the health status) below this much free space, MiB (at
+    /// least [`MIN_FREE_FLOOR_MB`]).
     #[serde(default = "default_min_free")]
     pub min_free_mb: u64,
     /// End the open chunk at least this often, ms (at most 1000).
     #[serde(default = "default_flush_ms")]
     pub flush_ms: u64,
 }
+
+/// The least `output.mcap.min_free_mb` accepted, MiB.
+pub const MIN_FREE_FLOOR_MB: u64 = 16;
 
 fn default_rotate_size() -> u64 {
     512
@@ -568,6 +588,15 @@ impl Config {
                     "must be a positive number",
                 ));
             }
+            if m.min_free_mb < MIN_FREE_FLOOR_MB {
+                return Err(bad(
+                    "output.mcap.min_free_mb".into(),
+                    &format!(
+                        "must be at least {MIN_FREE_FLOOR_MB}: a log that fills the disk takes \
+                         the system (and the log's own summary) with it"
+                    ),
+                ));
+            }
             if m.flush_ms == 0 || m.flush_ms > 1000 {
                 return Err(bad("output.mcap.flush_ms".into(), "must be in 1..=1000"));
             }
@@ -603,6 +632,36 @@ impl Config {
                         &e.to_string(),
                     )
                 })?;
+            }
+        }
+        if let Some(b) = &self.command.board_link {
+            let inputs = self
+                .input
+                .mavlink_serial
+                .iter()
+                .map(|s| &s.name)
+                .chain(self.input.mavlink_udp.iter().map(|s| &s.name))
+                .chain(self.input.mavlink_tcp.iter().map(|s| &s.name));
+            if !inputs.into_iter().any(|n| n == b) {
+                return Err(bad(
+                    "command.board_link".into(),
+                    &format!("`{b}` is not the name of a MAVLink input"),
+                ));
+            }
+        }
+        for (i, n) in self.command.commands_from.iter().enumerate() {
+            let known = n == "zenoh_mavlink_in"
+                || self.input.mavlink_serial.iter().any(|s| &s.name == n)
+                || self.input.mavlink_udp.iter().any(|s| &s.name == n)
+                || self.input.mavlink_tcp.iter().any(|s| &s.name == n)
+                || self.output.mavlink_forward.iter().any(|s| &s.name == n);
+            if !known {
+                return Err(bad(
+                    format!("command.commands_from[{i}]"),
+                    &format!(
+                        "`{n}` is not a MAVLink link (an input, a forward endpoint or zenoh_mavlink_in)"
+                    ),
+                ));
             }
         }
         if let Err(e) = self.command.commander().validate() {
@@ -920,12 +979,32 @@ password = "hunter2"
 
     #[test]
     fn the_example_files_are_valid() {
+        use std::os::unix::fs::PermissionsExt;
+        // boat.toml reads its key from /etc/salvage/board.key: one of this test's own here.
+        let dir = tempfile::tempdir().unwrap();
+        let key = dir.path().join("board.key");
+        std::fs::write(&key, "5a".repeat(32)).unwrap();
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let boat_text = include_str!("../config/boat.toml")
+            .replace("/etc/salvage/board.key", &key.display().to_string());
         for (name, text) in [
-            ("boat.toml", include_str!("../config/boat.toml")),
+            ("boat.toml", boat_text.as_str()),
             ("loopback.toml", include_str!("../config/loopback.toml")),
         ] {
             Config::parse(text, Path::new(name)).unwrap_or_else(|e| panic!("{e}"));
         }
+        let boat =
+            Config::parse(include_str!("../config/boat.toml"), Path::new("boat.toml")).unwrap();
+        // As shipped: no listening, the board's link named and signed with a key file.
+        assert_eq!(boat.unauthenticated_listen(), None);
+        assert_eq!(boat.command.board_link.as_deref(), Some("radio"));
+        let sg = boat.input.mavlink_serial[0].signing.as_ref().unwrap();
+        assert!(sg.key_file.is_some() && sg.key_hex.is_none());
+        let z = boat.zenoh_config().unwrap();
+        assert_eq!(z.get_json("listen/endpoints").unwrap(), "[]");
+        assert_eq!(z.get_json("mode").unwrap(), "\"client\"");
+        zenoh::Config::from_json5(include_str!("../config/boat-router.json5"))
+            .unwrap_or_else(|e| panic!("boat-router.json5: {e}"));
     }
 
     #[test]
@@ -934,6 +1013,10 @@ password = "hunter2"
             .unwrap_err()
             .to_string();
         assert!(e.contains("buad"), "{e}");
+        let e = parse("[output.mcap]\ndir = \"x\"\nmin_free_mb = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("output.mcap.min_free_mb"), "{e}");
         let e = parse("[output.mcap]\ndir = \"x\"\nflush_ms = 5000\n")
             .unwrap_err()
             .to_string();

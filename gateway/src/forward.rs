@@ -14,7 +14,9 @@ use crate::hub::{NewLink, ToHub};
 use crate::input::HubPort;
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
+use crate::recorder::RecorderTx;
 use crate::signing::LinkSigning;
+use crate::trust::{Board, Gate, Verdict};
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -25,18 +27,24 @@ const KIND_TCP: &str = "mavlink_forward_tcp";
 /// The health kind of a TCP server endpoint.
 pub const KIND_TCP_LISTEN: &str = "mavlink_forward_tcp_listen";
 
+/// What an endpoint's driver needs besides its port: the definitions, the health, and the
+/// recorder's queue for the frames its gate refuses (`/mavlink/refused`).
+#[derive(Clone)]
+pub struct Shared {
+    /// MAVLink definitions.
+    pub catalogue: Arc<Catalogue>,
+    /// Health.
+    pub health: Health,
+    /// Recorder queue, if recording.
+    pub recorder: Option<RecorderTx>,
+}
+
 /// Runs one endpoint until cancelled.
-pub async fn endpoint(
-    cfg: MavlinkForward,
-    hub: HubPort,
-    catalogue: Arc<Catalogue>,
-    health: Health,
-    cancel: Cancel,
-) {
+pub async fn endpoint(cfg: MavlinkForward, hub: HubPort, shared: Shared, cancel: Cancel) {
     if let Some(to) = cfg.udp {
-        udp(cfg.name, to, cfg.bind, hub, catalogue, health, cancel).await;
+        udp(cfg.name, to, cfg.bind, hub, shared, cancel).await;
     } else if let Some(to) = cfg.tcp_connect {
-        tcp(cfg.name, to, hub, catalogue, health, cancel).await;
+        tcp(cfg.name, to, hub, shared, cancel).await;
     }
 }
 
@@ -44,57 +52,70 @@ pub async fn endpoint(
 async fn deliver_datagram(
     link: &mut MavlinkLink,
     bytes: &[u8],
-    catalogue: &Catalogue,
-    hub: &HubPort,
-    health: &Health,
+    hub: &mut HubPort,
+    shared: &Shared,
     name: &str,
 ) {
     let mut got = Vec::new();
-    link.push_datagram(bytes, crate::now_ns(), catalogue, |f| {
+    link.push_datagram(bytes, crate::now_ns(), &shared.catalogue, |f| {
         got.push(f.frame.to_owned())
     });
-    to_hub(link, got, bytes.len(), hub, health, name, KIND_UDP).await;
+    to_hub(link, got, bytes.len(), hub, shared, name, KIND_UDP).await;
 }
 
 async fn deliver(
     link: &mut MavlinkLink,
     bytes: &[u8],
-    catalogue: &Catalogue,
-    hub: &HubPort,
-    health: &Health,
+    hub: &mut HubPort,
+    shared: &Shared,
     name: &str,
     kind: &'static str,
 ) {
     let mut got = Vec::new();
-    link.push(bytes, crate::now_ns(), catalogue, |f| {
+    link.push(bytes, crate::now_ns(), &shared.catalogue, |f| {
         got.push(f.frame.to_owned())
     });
-    to_hub(link, got, bytes.len(), hub, health, name, kind).await;
+    to_hub(link, got, bytes.len(), hub, shared, name, kind).await;
 }
 
+/// The frames of one read through the link's gate: the admitted ones to the hub, the refused
+/// ones to `/mavlink/refused`.
 async fn to_hub(
     link: &MavlinkLink,
     got: Vec<protocols::mavlink::RawFrame>,
     bytes: usize,
-    hub: &HubPort,
-    health: &Health,
+    hub: &mut HubPort,
+    shared: &Shared,
     name: &str,
     kind: &'static str,
 ) {
     let n = got.len() as u64;
+    let rx_ns = crate::now_ns();
+    let mut admitted = 0u64;
     for f in got {
-        let _ = hub.tx.send(ToHub::Frame(hub.id, f)).await;
+        match hub.gate.admit(f.as_frame(), rx_ns / 1000) {
+            Verdict::Accepted(o) => {
+                admitted += 1;
+                let _ = hub.tx.send(ToHub::Frame(hub.id, f, o)).await;
+            }
+            Verdict::Refused(r) => {
+                if let Some(rec) = &shared.recorder {
+                    rec.send(crate::outputs::refused_record(name, r, f.as_frame(), rx_ns));
+                }
+            }
+        }
     }
     let counts = link.scan_counts();
-    health.link(name, kind, |l| {
+    shared.health.link(name, kind, |l| {
         l.bytes += bytes as u64;
         l.frames += n;
-        if n > 0 {
-            l.last_frame_ns = crate::now_ns();
+        if admitted > 0 {
+            l.last_frame_ns = rx_ns;
         }
         l.bad_crc = counts.bad_crc;
         l.malformed = counts.bad_length;
         l.garbage_bytes = counts.garbage_bytes;
+        crate::input::gate_health(l, &hub.gate);
     });
 }
 
@@ -103,10 +124,10 @@ async fn udp(
     to: SocketAddr,
     bind: Option<SocketAddr>,
     mut hub: HubPort,
-    catalogue: Arc<Catalogue>,
-    health: Health,
+    shared: Shared,
     mut cancel: Cancel,
 ) {
+    let health = shared.health.clone();
     let bind = bind.unwrap_or_else(|| {
         if to.is_ipv6() {
             "[::1]:0".parse().expect("an address")
@@ -140,7 +161,7 @@ async fn udp(
                 r = sock.recv_from(&mut buf) => match r {
                     // Only the endpoint's own datagrams are taken in.
                     Ok((n, from)) if from == to => {
-                        deliver_datagram(&mut link, &buf[..n], &catalogue, &hub, &health, &name).await;
+                        deliver_datagram(&mut link, &buf[..n], &mut hub, &shared, &name).await;
                     }
                     Ok(_) => {}
                     Err(e) => {
@@ -169,8 +190,7 @@ async fn serve_stream(
     s: tokio::net::TcpStream,
     link: &mut MavlinkLink,
     hub: &mut HubPort,
-    catalogue: &Catalogue,
-    health: &Health,
+    shared: &Shared,
     name: &str,
     kind: &'static str,
     cancel: &mut Cancel,
@@ -182,7 +202,7 @@ async fn serve_stream(
         tokio::select! {
             r = rd.read(&mut buf) => match r {
                 Ok(0) => return Some("closed by the peer".to_owned()),
-                Ok(n) => deliver(link, &buf[..n], catalogue, hub, health, name, kind).await,
+                Ok(n) => deliver(link, &buf[..n], hub, shared, name, kind).await,
                 Err(e) => return Some(e.to_string()),
             },
             f = hub.rx.recv() => {
@@ -196,14 +216,8 @@ async fn serve_stream(
     }
 }
 
-async fn tcp(
-    name: String,
-    to: SocketAddr,
-    mut hub: HubPort,
-    catalogue: Arc<Catalogue>,
-    health: Health,
-    mut cancel: Cancel,
-) {
+async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut cancel: Cancel) {
+    let health = shared.health.clone();
     let mut link = MavlinkLink::new(false);
     let mut wait = Duration::from_millis(50);
     loop {
@@ -222,8 +236,7 @@ async fn tcp(
                     s,
                     &mut link,
                     &mut hub,
-                    &catalogue,
-                    &health,
+                    &shared,
                     &name,
                     KIND_TCP,
                     &mut cancel,
@@ -254,16 +267,19 @@ async fn tcp(
 }
 
 /// A TCP server endpoint: listens on `cfg.tcp_listen` (rebinding with backoff if the address
-/// is taken) and serves each client as a router link of its own, with a fresh `signing()`
-/// state, until cancelled.
+/// is taken) and serves each client as a router link of its own, with fresh `signing()`
+/// states (one for its gate, one for the hub), until cancelled. A client never hosts the
+/// board: the board's system id from one is refused.
 pub async fn tcp_listen(
     cfg: MavlinkForward,
     signing: impl Fn() -> LinkSigning + Send + 'static,
     hub: tokio::sync::mpsc::Sender<ToHub>,
-    catalogue: Arc<Catalogue>,
-    health: Health,
+    board: Arc<Board>,
+    may_command: bool,
+    shared: Shared,
     mut cancel: Cancel,
 ) {
+    let health = shared.health.clone();
     let Some(at) = cfg.tcp_listen else { return };
     let name = cfg.name.clone();
     let mut clients = tokio::task::JoinSet::new();
@@ -313,6 +329,7 @@ pub async fn tcp_listen(
             kind: KIND_TCP_LISTEN,
             filters: cfg.filters.clone(),
             signing: signing(),
+            may_command,
         };
         if hub.send(ToHub::AddLink(Box::new(new), tx)).await.is_err() {
             break;
@@ -330,21 +347,17 @@ pub async fn tcp_listen(
             id,
             tx: hub.clone(),
             rx: queue,
+            gate: Gate::new(id, false, signing(), board.clone()),
         };
-        let (catalogue, health, name, mut cancel) = (
-            catalogue.clone(),
-            health.clone(),
-            name.clone(),
-            cancel.clone(),
-        );
+        let (shared, health, name, mut cancel) =
+            (shared.clone(), health.clone(), name.clone(), cancel.clone());
         clients.spawn(async move {
             let mut link = MavlinkLink::new(false);
             let why = serve_stream(
                 stream,
                 &mut link,
                 &mut port,
-                &catalogue,
-                &health,
+                &shared,
                 &name,
                 KIND_TCP_LISTEN,
                 &mut cancel,

@@ -37,6 +37,14 @@ pub struct LinkStatus {
     /// MAVLink 2 signing of the link (frames refused unsigned or badly signed, ...), when the
     /// link is a MAVLink link of the router.
     pub signing: Option<crate::signing::SigningCounts>,
+    /// Frames refused by the link's gate (signing, or the board's system id on a link that is
+    /// not the board's): never published nor routed, recorded on `/mavlink/refused`.
+    pub refused: u64,
+    /// Of those, frames claiming the board's system id on a link that is not the board's.
+    pub refused_not_board: u64,
+    /// Messages acting on the board (commands, modes, parameters, ...) received on this link
+    /// and not routed: the link is not in `[command] commands_from`.
+    pub commands_denied: u64,
     /// Frames written out on the link by the router.
     pub forwarded: u64,
     /// Frames the router had for the link that its writer could not take (queue full).

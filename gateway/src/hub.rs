@@ -3,17 +3,21 @@
 //! port, forwarding endpoints, Zenoh `mavlink/in`) send it what they receive; it answers by
 //! writing frames to the links' writer queues.
 //!
-//! For each received frame: [`LinkSigning::incoming`] (a refused frame is counted in the link's
-//! health and goes nowhere), then [`Router::route`], then [`LinkSigning::forward`] per
+//! Every received frame was admitted by its link's [`crate::trust::Gate`] in the driver, before
+//! anything else saw it (a refused frame never reaches the hub); it comes with its
+//! [`Origin`]. The hub gives it to [`Router::route`], then to [`LinkSigning::forward`] per
 //! destination; a frame for the gateway itself ([`crate::route::Route::local`]) goes to
-//! [`Commander::on_frame`]. The commander's frames are routed from the gateway's own link (to
-//! the links where the board was seen) and signed with [`LinkSigning::own`].
+//! [`Commander::on_frame`] only when it is the board's own word ([`Origin::board`]: from the
+//! board's link, authenticated where that link signs). The commander's frames are routed from
+//! the gateway's own link (to the links where the board was seen) and signed with
+//! [`LinkSigning::own`]. The hub's [`LinkSigning`]s only sign and forward; the gates check.
 
 use crate::Cancel;
 use crate::command::{Commander, Event, Outcome, SalvageCommand, Sequence, Ticket};
 use crate::health::Health;
 use crate::route::{LinkFilters, LinkId, Router};
-use crate::signing::{Admit, LinkSigning};
+use crate::signing::LinkSigning;
+use crate::trust::Origin;
 use protocols::mavlink::RawFrame;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -23,8 +27,8 @@ use tokio::sync::{mpsc, oneshot};
 // Frames, the hot path, stay inline (no allocation per frame); the rare variants are small.
 #[allow(clippy::large_enum_variant)]
 pub enum ToHub {
-    /// A frame received on a link.
-    Frame(LinkId, RawFrame),
+    /// A frame received on a link, admitted by the link's gate.
+    Frame(LinkId, RawFrame, Origin),
     /// A salvage command to send to the board; the answer comes back on the channel.
     Command(SalvageCommand, oneshot::Sender<Result<Outcome, String>>),
     /// A link that came up while running (a client accepted by a TCP server endpoint): the
@@ -47,8 +51,10 @@ pub struct NewLink {
     pub kind: &'static str,
     /// Routing filters.
     pub filters: LinkFilters,
-    /// Signing.
+    /// Signing of what is written to it (the gateway's frames signed, peers' forwarded).
     pub signing: LinkSigning,
+    /// Whether its commands may reach the board (`[command] commands_from`).
+    pub may_command: bool,
 }
 
 /// A link as the hub sees it.
@@ -59,6 +65,8 @@ struct HubLink {
     signing: LinkSigning,
     /// The driver's write queue; `None` for links nothing is written to.
     writer: Option<mpsc::Sender<RawFrame>>,
+    /// Whether messages acting on the board from this link are routed to it.
+    may_command: bool,
 }
 
 /// Builds the hub before the drivers start.
@@ -68,6 +76,7 @@ pub struct HubBuilder {
     own: LinkId,
     tx: mpsc::Sender<ToHub>,
     rx: mpsc::Receiver<ToHub>,
+    board: Option<u8>,
 }
 
 /// Capacity of each link's write queue, frames.
@@ -88,6 +97,21 @@ impl HubBuilder {
             own,
             tx,
             rx,
+            board: None,
+        }
+    }
+
+    /// Guards the board of system id `sysid`: messages acting on it
+    /// ([`crate::trust::acts_on_the_vehicle`]) from links not allowed to command
+    /// ([`HubBuilder::allow_commands`]) are not routed, and counted (`commands_denied`).
+    pub fn guard_board(&mut self, sysid: u8) {
+        self.board = Some(sysid);
+    }
+
+    /// Lets link `id`'s commands reach the board.
+    pub fn allow_commands(&mut self, id: LinkId) {
+        if let Some(l) = self.links.iter_mut().find(|l| l.id == id) {
+            l.may_command = true;
         }
     }
 
@@ -118,6 +142,7 @@ impl HubBuilder {
             kind,
             signing,
             writer,
+            may_command: false,
         });
         Ok((id, rx))
     }
@@ -130,6 +155,7 @@ impl HubBuilder {
             own,
             tx,
             mut rx,
+            board,
         } = self;
         drop(tx);
         let started = Instant::now();
@@ -171,7 +197,7 @@ impl HubBuilder {
                         health.link(&l.name, l.kind, |s| {
                             s.forwarded += 1;
                             if is_signed {
-                                s.signing = Some(counts);
+                                s.signing.get_or_insert_default().set_outgoing(&counts);
                             }
                         });
                     }
@@ -235,6 +261,7 @@ impl HubBuilder {
                                 kind: new.kind,
                                 signing: new.signing,
                                 writer: Some(t),
+                                may_command: new.may_command,
                             });
                             Ok((id, r))
                         }
@@ -250,19 +277,22 @@ impl HubBuilder {
                     router.remove_link(id);
                     links.retain(|l| l.id != id);
                 }
-                ToHub::Frame(from, frame) => {
-                    let Some(src) = links.iter_mut().find(|l| l.id == from) else {
+                ToHub::Frame(from, frame, origin) => {
+                    let Some(src) = links.iter().find(|l| l.id == from) else {
                         continue;
                     };
-                    let admit = src.signing.incoming(frame.as_frame(), now_us());
-                    if src.signing.is_signed() {
-                        let counts = src.signing.counts();
-                        health.link(&src.name, src.kind, |s| s.signing = Some(counts));
+                    // Deny by default: what acts on the board comes only from links allowed
+                    // to command (a target the dialects do not know counts as the board).
+                    if let Some(b) = board
+                        && !src.may_command
+                        && crate::trust::acts_on_the_vehicle(frame.as_frame().msgid())
+                        && crate::route::target_of(frame.as_frame())
+                            .is_none_or(|(sys, _)| sys == b || sys == 0)
+                    {
+                        health.link(&src.name, src.kind, |s| s.commands_denied += 1);
+                        continue;
                     }
-                    let authenticated = match admit {
-                        Admit::Accepted { authenticated } => authenticated,
-                        Admit::Refused(_) => continue,
-                    };
+                    let authenticated = origin.authenticated;
                     let route = router.route(from, frame.as_frame());
                     let local = route.local;
                     let dests: Vec<LinkId> = route.links.to_vec();
@@ -278,15 +308,22 @@ impl HubBuilder {
                         };
                         let Some(w) = &l.writer else { continue };
                         let ok = w.try_send(out.to_owned()).is_ok();
+                        let (is_signed, counts) = (l.signing.is_signed(), l.signing.counts());
                         health.link(&l.name, l.kind, |s| {
                             if ok {
                                 s.forwarded += 1;
                             } else {
                                 s.forward_dropped += 1;
                             }
+                            if is_signed {
+                                s.signing.get_or_insert_default().set_outgoing(&counts);
+                            }
                         });
                     }
+                    // Only the board's own word completes a command (a spoofed ACK from
+                    // another link never reaches the commander).
                     if local
+                        && origin.board
                         && let Some(Event::Done(t, o)) =
                             commander.on_frame(frame.as_frame(), mono_ns())
                         && let Some(r) = waiting.remove(&t)

@@ -9,6 +9,7 @@ use crate::link::MavlinkLink;
 use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
 use crate::route::LinkId;
+use crate::trust::{Gate, Origin, Verdict};
 use protocols::mavlink::RawFrame;
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -23,6 +24,20 @@ pub struct HubPort {
     pub tx: mpsc::Sender<ToHub>,
     /// Frames to write on the link.
     pub rx: mpsc::Receiver<RawFrame>,
+    /// What the link believes of what it receives (checked before anything is published).
+    pub gate: Gate,
+}
+
+/// A link's gate counts into its health entry.
+pub(crate) fn gate_health(l: &mut crate::health::LinkStatus, gate: &Gate) {
+    let (refused, not_board) = gate.refused();
+    l.refused = refused;
+    l.refused_not_board = not_board;
+    if gate.is_signed() {
+        l.signing
+            .get_or_insert_default()
+            .set_incoming(&gate.signing_counts());
+    }
 }
 
 async fn recv_opt(rx: Option<&mut mpsc::Receiver<RawFrame>>) -> Option<RawFrame> {
@@ -72,11 +87,15 @@ async fn pump<R: AsyncRead + Unpin>(
     let catalogue = sink.outputs().catalogue.clone();
     let health = sink.outputs().health.clone();
     let mut any_frame = false;
-    let (hub_tx, mut hub_rx) = match hub {
-        Some(h) => (Some((h.id, h.tx.clone())), Some(&mut h.rx)),
-        None => (None, None),
+    let (hub_tx, mut hub_rx, mut gate) = match hub {
+        Some(h) => (
+            Some((h.id, h.tx.clone())),
+            Some(&mut h.rx),
+            Some(&mut h.gate),
+        ),
+        None => (None, None, None),
     };
-    let mut got: Vec<RawFrame> = Vec::new();
+    let mut got: Vec<(RawFrame, Origin)> = Vec::new();
     loop {
         let read = tokio::select! {
             r = io.read(&mut buf) => r,
@@ -100,12 +119,24 @@ async fn pump<R: AsyncRead + Unpin>(
         };
         let rx = now_ns();
         let mut frames = 0u64;
-        let to_hub = hub_tx.is_some();
+        let mut admitted = 0u64;
         link.push(&buf[..n], rx, &catalogue, |f| {
             frames += 1;
-            sink.mavlink(&f);
-            if to_hub {
-                got.push(f.frame.to_owned());
+            // The gate first: nothing refused is published, logged as genuine or routed.
+            match gate
+                .as_deref_mut()
+                .map(|g| g.admit(f.frame, f.rx_ns / 1000))
+            {
+                None => {
+                    sink.mavlink(&f);
+                    admitted += 1;
+                }
+                Some(Verdict::Accepted(o)) => {
+                    sink.mavlink(&f);
+                    got.push((f.frame.to_owned(), o));
+                    admitted += 1;
+                }
+                Some(Verdict::Refused(r)) => sink.refused(&f, r),
             }
         });
         // The probe locks on this rate: its "no valid frames at N baud" no longer holds.
@@ -114,18 +145,22 @@ async fn pump<R: AsyncRead + Unpin>(
             any_frame = true;
         }
         if let Some((id, tx)) = &hub_tx {
-            for f in got.drain(..) {
-                let _ = tx.send(ToHub::Frame(*id, f)).await;
+            for (f, o) in got.drain(..) {
+                let _ = tx.send(ToHub::Frame(*id, f, o)).await;
             }
         }
         let counts = link.scan_counts();
         let undecoded = link.undecoded();
         let sources: Vec<_> = link.sources().collect();
+        let gate = gate.as_deref();
         health.link(name, kind, |l| {
             l.bytes += n as u64;
             l.frames += frames;
-            if frames > 0 {
+            if admitted > 0 {
                 l.last_frame_ns = rx;
+            }
+            if let Some(g) = gate {
+                gate_health(l, g);
             }
             if locked_now {
                 l.last_error = None;
@@ -262,7 +297,8 @@ pub async fn mavlink_serial(
 }
 
 /// MAVLink datagrams on a bound UDP socket; with a hub port, a link of the router whose frames
-/// go to the address the last datagram came from.
+/// go to the address the last datagram with an admitted frame came from (garbage, or a frame
+/// the link's gate refuses, teaches nothing: whoever sends it receives nothing).
 pub async fn mavlink_udp(
     cfg: MavlinkUdp,
     out: Outputs,
@@ -298,11 +334,16 @@ pub async fn mavlink_udp(
         });
         let mut buf = vec![0u8; 65536];
         let mut peer: Option<std::net::SocketAddr> = None;
-        let mut got: Vec<RawFrame> = Vec::new();
+        let mut got: Vec<(RawFrame, Origin)> = Vec::new();
         loop {
-            let (hub_id, hub_tx, hub_rx) = match hub.as_mut() {
-                Some(h) => (Some(h.id), Some(h.tx.clone()), Some(&mut h.rx)),
-                None => (None, None, None),
+            let (hub_id, hub_tx, hub_rx, mut gate) = match hub.as_mut() {
+                Some(h) => (
+                    Some(h.id),
+                    Some(h.tx.clone()),
+                    Some(&mut h.rx),
+                    Some(&mut h.gate),
+                ),
+                None => (None, None, None, None),
             };
             let r = tokio::select! {
                 r = sock.recv_from(&mut buf) => r,
@@ -322,11 +363,8 @@ pub async fn mavlink_udp(
                 }
                 _ = cancel.cancelled() => return,
             };
-            let n = match r {
-                Ok((n, from)) => {
-                    peer = Some(from);
-                    n
-                }
+            let (n, from) = match r {
+                Ok(x) => x,
                 Err(e) => {
                     let msg = e.to_string();
                     out.health
@@ -336,26 +374,45 @@ pub async fn mavlink_udp(
             };
             let rx = now_ns();
             let mut frames = 0;
-            let to_hub = hub_id.is_some();
+            let mut admitted = 0u64;
             link.push_datagram(&buf[..n], rx, &catalogue, |f| {
                 frames += 1;
-                sink.mavlink(&f);
-                if to_hub {
-                    got.push(f.frame.to_owned());
+                // The gate first: nothing refused is published, logged as genuine or routed.
+                match gate
+                    .as_deref_mut()
+                    .map(|g| g.admit(f.frame, f.rx_ns / 1000))
+                {
+                    None => {
+                        sink.mavlink(&f);
+                        admitted += 1;
+                    }
+                    Some(Verdict::Accepted(o)) => {
+                        sink.mavlink(&f);
+                        got.push((f.frame.to_owned(), o));
+                        admitted += 1;
+                    }
+                    Some(Verdict::Refused(r)) => sink.refused(&f, r),
                 }
             });
+            if admitted > 0 {
+                peer = Some(from);
+            }
             if let (Some(id), Some(tx)) = (hub_id, &hub_tx) {
-                for f in got.drain(..) {
-                    let _ = tx.send(ToHub::Frame(id, f)).await;
+                for (f, o) in got.drain(..) {
+                    let _ = tx.send(ToHub::Frame(id, f, o)).await;
                 }
             }
             let counts = link.scan_counts();
             let sources: Vec<_> = link.sources().collect();
+            let gate = gate.as_deref();
             out.health.link(&cfg.name, KIND, |l| {
                 l.bytes += n as u64;
                 l.frames += frames;
-                if frames > 0 {
+                if admitted > 0 {
                     l.last_frame_ns = rx;
+                }
+                if let Some(g) = gate {
+                    gate_health(l, g);
                 }
                 l.bad_crc = counts.bad_crc;
                 l.malformed = counts.bad_length;

@@ -11,7 +11,9 @@
 //! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
 //!   thread (flush, rotation, free-disk floor).
 //! * [`health`]: the status message and liveliness token.
-//! * [`hub`]: the task owning the router, the links' signing and the commander;
+//! * [`trust`]: which received frames are believed (signing, the board's link), checked in
+//!   each link's driver before anything is published, logged or routed;
+//! * [`hub`]: the task owning the router, the links' outgoing signing and the commander;
 //!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
 //! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
@@ -34,6 +36,7 @@ pub mod recorder;
 pub mod route;
 pub mod run;
 pub mod signing;
+pub mod trust;
 pub mod watch;
 
 /// Nanoseconds since the Unix epoch, now.

@@ -11,7 +11,7 @@ use crate::link::LinkFrame;
 use crate::mavjson::{self, Catalogue};
 use crate::recorder::{ChannelKind, ChannelSpec, Record, RecorderTx};
 use std::collections::HashMap;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, LazyLock, OnceLock};
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
@@ -63,6 +63,60 @@ impl Class {
             75..=77 | 80 => Class::Command,
             _ => Class::Telemetry,
         }
+    }
+}
+
+/// The MCAP channel of refused frames: each a JSON object with the link, the reason and the
+/// frame's bytes (hex), so they are kept for inspection and never mistaken for genuine traffic.
+static REFUSED_CHANNEL: LazyLock<Arc<ChannelSpec>> = LazyLock::new(|| {
+    Arc::new(ChannelSpec {
+        topic: "/mavlink/refused".into(),
+        kind: ChannelKind::Json(
+            "gateway.RefusedFrame".into(),
+            Arc::from(
+                serde_json::json!({
+                    "$schema": "https://json-schema.org/draft/2020-12/schema",
+                    "title": "gateway.RefusedFrame",
+                    "description": "A MAVLink frame the gateway refused: not published, not routed",
+                    "type": "object",
+                    "properties": {
+                        "link": {"type": "string"},
+                        "reason": {"type": "string"},
+                        "sysid": {"type": "integer"},
+                        "compid": {"type": "integer"},
+                        "msgid": {"type": "integer"},
+                        "frame": {"type": "string", "description": "the bytes, hex"},
+                    },
+                    "required": ["link", "reason", "sysid", "compid", "msgid", "frame"],
+                })
+                .to_string()
+                .as_str(),
+            ),
+        ),
+    })
+});
+
+/// A refused frame as a record of the `/mavlink/refused` channel.
+pub fn refused_record(
+    link: &str,
+    reason: crate::trust::Reason,
+    frame: protocols::mavlink::FrameRef<'_>,
+    rx_ns: u64,
+) -> Record {
+    let h = frame.header();
+    let json = serde_json::json!({
+        "link": link,
+        "reason": reason.as_str(),
+        "sysid": h.sysid,
+        "compid": h.compid,
+        "msgid": frame.msgid(),
+        "frame": hex::encode(frame.as_bytes()),
+    });
+    Record {
+        channel: REFUSED_CHANNEL.clone(),
+        log_ns: rx_ns,
+        publish_ns: rx_ns,
+        data: json.to_string().into_bytes(),
     }
 }
 
@@ -250,6 +304,13 @@ impl Sink {
         };
         self.record(ch, f.rx_ns, t, json.clone());
         self.json = json;
+    }
+
+    /// A frame the link's gate refused: only to the MCAP's `/mavlink/refused` channel.
+    pub fn refused(&self, f: &LinkFrame<'_>, reason: crate::trust::Reason) {
+        if let Some(r) = &self.out.recorder {
+            r.send(refused_record(&self.link, reason, f.frame, f.rx_ns));
+        }
     }
 
     /// A raw record of this input (CAN frame line, NMEA sentence) to MCAP and to `key`.

@@ -17,6 +17,7 @@ use crate::outputs::Outputs;
 use crate::recorder::{Attachment, ChannelKind, ChannelSpec, Record, Recorder};
 use crate::route::LinkId;
 use crate::signing::{LinkSigning, SigningConfig};
+use crate::trust::{Board, Gate, Verdict};
 use std::collections::BTreeMap;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
@@ -168,21 +169,77 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             )),
         }
     };
-    for c in cfg.input.mavlink_serial.clone() {
+    // Where the board lives: frames of its system id are believed only from there.
+    let board = Board::new(cfg.command.target_system);
+    let board_link = cfg.command.board_link.clone();
+    hub.guard_board(cfg.command.target_system);
+    let may_command = |name: &str| cfg.command.commands_from.iter().any(|n| n == name);
+    // Each MAVLink link: a router link in the hub (which signs what is written to it) and a
+    // gate in its driver (which checks what it receives, with a signing state of its own).
+    let port_of = |hub: &mut HubBuilder,
+                   name: &str,
+                   kind: &'static str,
+                   filters: crate::route::LinkFilters,
+                   signing: &Option<SigningConfig>,
+                   input: bool,
+                   what: &str|
+     -> Result<HubPort, RunError> {
         let (id, rx) = hub
-            .add_link(
-                &c.name,
-                "mavlink_serial",
-                c.filters.clone(),
-                signing_of(&c.signing)?,
-                true,
-            )
-            .map_err(|e| RunError::Link(format!("input.mavlink_serial {}: {e}", c.name)))?;
-        let port = HubPort {
+            .add_link(name, kind, filters, signing_of(signing)?, true)
+            .map_err(|e| RunError::Link(format!("{what} {name}: {e}")))?;
+        if input && board_link.as_deref() == Some(name) {
+            board.fix(id);
+        }
+        if may_command(name) {
+            hub.allow_commands(id);
+        }
+        Ok(HubPort {
             id,
             tx: hub.sender(),
             rx: rx.expect("writable"),
-        };
+            gate: Gate::new(id, input, signing_of(signing)?, board.clone()),
+        })
+    };
+    let mut ports = Vec::new();
+    for c in &cfg.input.mavlink_serial {
+        let p = port_of(
+            &mut hub,
+            &c.name,
+            "mavlink_serial",
+            c.filters.clone(),
+            &c.signing,
+            true,
+            "input.mavlink_serial",
+        )?;
+        ports.push(p);
+    }
+    let mut udp_ports = Vec::new();
+    for c in &cfg.input.mavlink_udp {
+        let p = port_of(
+            &mut hub,
+            &c.name,
+            "mavlink_udp",
+            c.filters.clone(),
+            &c.signing,
+            true,
+            "input.mavlink_udp",
+        )?;
+        udp_ports.push(p);
+    }
+    let mut tcp_ports = Vec::new();
+    for c in &cfg.input.mavlink_tcp {
+        let p = port_of(
+            &mut hub,
+            &c.name,
+            "mavlink_tcp",
+            c.filters.clone(),
+            &c.signing,
+            true,
+            "input.mavlink_tcp",
+        )?;
+        tcp_ports.push(p);
+    }
+    for (c, port) in cfg.input.mavlink_serial.clone().into_iter().zip(ports) {
         tasks.push(tokio::spawn(input::mavlink_serial(
             c,
             outputs.clone(),
@@ -190,21 +247,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             cancel.clone(),
         )));
     }
-    for c in cfg.input.mavlink_udp.clone() {
-        let (id, rx) = hub
-            .add_link(
-                &c.name,
-                "mavlink_udp",
-                c.filters.clone(),
-                signing_of(&c.signing)?,
-                true,
-            )
-            .map_err(|e| RunError::Link(format!("input.mavlink_udp {}: {e}", c.name)))?;
-        let port = HubPort {
-            id,
-            tx: hub.sender(),
-            rx: rx.expect("writable"),
-        };
+    for (c, port) in cfg.input.mavlink_udp.clone().into_iter().zip(udp_ports) {
         tasks.push(tokio::spawn(input::mavlink_udp(
             c,
             outputs.clone(),
@@ -212,21 +255,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             cancel.clone(),
         )));
     }
-    for c in cfg.input.mavlink_tcp.clone() {
-        let (id, rx) = hub
-            .add_link(
-                &c.name,
-                "mavlink_tcp",
-                c.filters.clone(),
-                signing_of(&c.signing)?,
-                true,
-            )
-            .map_err(|e| RunError::Link(format!("input.mavlink_tcp {}: {e}", c.name)))?;
-        let port = HubPort {
-            id,
-            tx: hub.sender(),
-            rx: rx.expect("writable"),
-        };
+    for (c, port) in cfg.input.mavlink_tcp.clone().into_iter().zip(tcp_ports) {
         tasks.push(tokio::spawn(input::mavlink_tcp(
             c,
             outputs.clone(),
@@ -234,6 +263,11 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             cancel.clone(),
         )));
     }
+    let shared = forward::Shared {
+        catalogue: outputs.catalogue.clone(),
+        health: health.clone(),
+        recorder: outputs.recorder.clone(),
+    };
     for c in cfg.output.mavlink_forward.clone() {
         if c.tcp_listen.is_some() {
             // Each accepted client becomes a link of its own, with fresh signing state.
@@ -248,12 +282,14 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 None => LinkSigning::unsigned(),
                 Some((k, s)) => LinkSigning::signed(k.clone(), s),
             };
+            let allowed = may_command(&c.name);
             tasks.push(tokio::spawn(forward::tcp_listen(
                 c,
                 signing,
                 hub.sender(),
-                outputs.catalogue.clone(),
-                health.clone(),
+                board.clone(),
+                allowed,
+                shared.clone(),
                 cancel.clone(),
             )));
             continue;
@@ -263,28 +299,24 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         } else {
             "mavlink_forward_tcp"
         };
-        let (id, rx) = hub
-            .add_link(
-                &c.name,
-                kind,
-                c.filters.clone(),
-                signing_of(&c.signing)?,
-                true,
-            )
-            .map_err(|e| RunError::Link(format!("output.mavlink_forward {}: {e}", c.name)))?;
-        let port = HubPort {
-            id,
-            tx: hub.sender(),
-            rx: rx.expect("writable"),
-        };
+        let port = port_of(
+            &mut hub,
+            &c.name,
+            kind,
+            c.filters.clone(),
+            &c.signing,
+            false,
+            "output.mavlink_forward",
+        )?;
         tasks.push(tokio::spawn(forward::endpoint(
             c,
             port,
-            outputs.catalogue.clone(),
-            health.clone(),
+            shared.clone(),
             cancel.clone(),
         )));
     }
+    // Every recorder sender must go for the recorder to finish its file at the end.
+    drop(shared);
     let (zenoh_in, _) = hub
         .add_link(
             "zenoh_mavlink_in",
@@ -294,6 +326,10 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             false,
         )
         .map_err(|e| RunError::Link(e.to_string()))?;
+    if may_command("zenoh_mavlink_in") {
+        hub.allow_commands(zenoh_in);
+    }
+    let zenoh_in_gate = Gate::new(zenoh_in, false, LinkSigning::unsigned(), board.clone());
     let hub_tx = hub.sender();
     tasks.push(tokio::spawn(hub.run(
         Commander::new(
@@ -314,6 +350,8 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         let health = health.clone();
         let keys_z = keys.clone();
         let hub_tx = hub_tx.clone();
+        let mavlink_in = cfg.command.mavlink_in;
+        let target = (cfg.command.target_system, cfg.command.target_component);
         tasks.push(tokio::spawn(async move {
             let mut wait = Duration::from_millis(100);
             let s = loop {
@@ -339,7 +377,8 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 let msg = format!("liveliness token: {e}");
                 health.publisher(|p| p.last_error = Some(msg));
             }
-            let served = serve_commands(&s, &keys_z, hub_tx, zenoh_in, health.clone()).await;
+            let mavlink_in = mavlink_in.then_some((zenoh_in, zenoh_in_gate, target));
+            let served = serve_commands(&s, &keys_z, hub_tx, mavlink_in, health.clone()).await;
             let _ = session.set(s);
             cancel.cancelled().await;
             drop(served);
@@ -454,7 +493,7 @@ async fn serve_commands(
     s: &zenoh::Session,
     keys: &Keys,
     hub: tokio::sync::mpsc::Sender<ToHub>,
-    zenoh_in: LinkId,
+    mavlink_in: Option<(LinkId, Gate, (u8, u8))>,
     health: Health,
 ) -> Served {
     let mut tasks = Vec::new();
@@ -503,19 +542,64 @@ async fn serve_commands(
             }
         }));
     }
+    let Some((zenoh_in, mut gate, target)) = mavlink_in else {
+        // Off unless `[command] mavlink_in = true`: nothing put on Zenoh reaches the board.
+        return Served { _tasks: tasks };
+    };
     let key = keys.mavlink_in();
     match s.declare_subscriber(key.as_str()).await {
         Ok(sub) => tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
                 let bytes = sample.payload().to_bytes();
-                match crate::command::mavlink_in_frame(&bytes) {
-                    Ok(f) => {
-                        let _ = hub.send(ToHub::Frame(zenoh_in, f)).await;
-                    }
+                let f = match crate::command::mavlink_in_frame(&bytes) {
+                    Ok(f) => f,
                     Err(e) => {
                         let msg = e.to_string();
                         health.link("zenoh_mavlink_in", "zenoh", |l| {
                             l.malformed += 1;
+                            l.last_error = Some(msg);
+                        });
+                        continue;
+                    }
+                };
+                health.link("zenoh_mavlink_in", "zenoh", |l| l.frames += 1);
+                // A salvage command is a command, whichever way it comes: the commander
+                // sends it as the gateway's own (signed where the board's link signs).
+                match crate::command::salvage_command_of(f.as_frame(), target) {
+                    Some(Ok(cmd)) => {
+                        let (tx, rx) = tokio::sync::oneshot::channel();
+                        if hub.send(ToHub::Command(cmd, tx)).await.is_err() {
+                            return;
+                        }
+                        let health = health.clone();
+                        tokio::spawn(async move {
+                            if let Ok(Err(e)) = rx.await {
+                                health
+                                    .link("zenoh_mavlink_in", "zenoh", |l| l.last_error = Some(e));
+                            }
+                        });
+                        continue;
+                    }
+                    Some(Err(e)) => {
+                        let msg = e.to_string();
+                        health.link("zenoh_mavlink_in", "zenoh", |l| {
+                            l.malformed += 1;
+                            l.last_error = Some(msg);
+                        });
+                        continue;
+                    }
+                    None => {}
+                }
+                match gate.admit(f.as_frame(), now_ns() / 1000) {
+                    Verdict::Accepted(o) => {
+                        let _ = hub.send(ToHub::Frame(zenoh_in, f, o)).await;
+                    }
+                    Verdict::Refused(r) => {
+                        let (refused, not_board) = gate.refused();
+                        let msg = format!("refused: {r}");
+                        health.link("zenoh_mavlink_in", "zenoh", |l| {
+                            l.refused = refused;
+                            l.refused_not_board = not_board;
                             l.last_error = Some(msg);
                         });
                     }

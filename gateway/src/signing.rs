@@ -234,7 +234,8 @@ pub enum Admit {
     Refused(Refusal),
 }
 
-/// Counts of one link's signing.
+/// Counts of one link's signing: the incoming half kept by the link's
+/// [`crate::trust::Gate`], the outgoing half by the hub.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct SigningCounts {
     /// Frames admitted with a good signature.
@@ -254,6 +255,24 @@ pub struct SigningCounts {
     pub unauthenticated_forwarded: u64,
     /// Unauthenticated frames not written (`unauthenticated = "drop"`).
     pub unauthenticated_dropped: u64,
+}
+
+impl SigningCounts {
+    /// Takes the incoming half (admitted, refused) from `o`.
+    pub fn set_incoming(&mut self, o: &SigningCounts) {
+        self.authenticated = o.authenticated;
+        self.unsigned_admitted = o.unsigned_admitted;
+        self.refused_unsigned = o.refused_unsigned;
+        self.refused_bad_signature = o.refused_bad_signature;
+        self.refused_replayed = o.refused_replayed;
+    }
+
+    /// Takes the outgoing half (signed out, unauthenticated forwarded or dropped) from `o`.
+    pub fn set_outgoing(&mut self, o: &SigningCounts) {
+        self.signed_out = o.signed_out;
+        self.unauthenticated_forwarded = o.unauthenticated_forwarded;
+        self.unauthenticated_dropped = o.unauthenticated_dropped;
+    }
 }
 
 struct Keyed {

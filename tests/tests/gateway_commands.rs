@@ -20,10 +20,10 @@ name = "{name}"
 name = "radio"
 path = "{}"
 baud = 115200
-{extra}
 [command]
 retry_ms = 200
 retries = 1
+{extra}
 [health]
 status_ms = 200
 [zenoh]
@@ -369,10 +369,62 @@ subjects = ["crew"]
     board.abort();
 }
 
-/// The BlueOS way to send: mavlink2rest JSON put on `mavlink/in` reaches the board as the
-/// sender's own (unsigned) frame; a put that is not a message is counted and goes nowhere.
+/// A salvage command as mavlink2rest JSON (the BlueOS way to send) for `mavlink/in`.
+fn set_depth_json(depth: f64) -> Vec<u8> {
+    serde_json::to_vec(&serde_json::json!({
+        "header": {"system_id": 255, "component_id": 190, "sequence": 9},
+        "message": {
+            "type": "COMMAND_LONG",
+            "target_system": 1, "target_component": 1,
+            "command": {"type": "MAV_CMD_SALVAGE_SET_TARGET_DEPTH"},
+            "confirmation": 0,
+            "param1": depth, "param2": 0.0, "param3": 0.0, "param4": 0.0,
+            "param5": 0.0, "param6": 0.0, "param7": 0.0
+        }
+    }))
+    .unwrap()
+}
+
+/// `mavlink/in` is off unless enabled: a salvage command put there by anyone who can reach the
+/// gateway never reaches the board (a query sent after it does, and is answered).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_message_put_on_mavlink_in_reaches_the_board_and_a_bad_one_is_counted() {
+async fn a_command_put_on_mavlink_in_reaches_nothing_unless_mavlink_in_is_enabled() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, board) = board(pty, false);
+    let gw = Gateway::start(&config("off", &link, port, ""));
+    wait_alive(&session, "off").await;
+    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+    session
+        .put("mavlink/in", set_depth_json(6.5))
+        .await
+        .unwrap();
+    // The board does not answer hold: the query ends after its retries.
+    let reply = query(&session, "salvage/command/hold").await;
+    assert_eq!(reply["outcome"], "timeout", "{reply}");
+    let kinds: Vec<_> = commands(&got).iter().map(|c| c.command).collect();
+    assert!(
+        kinds
+            .iter()
+            .all(|c| *c == salvage::MavCmd::MAV_CMD_SALVAGE_HOLD),
+        "something put on mavlink/in reached the board: {kinds:?}"
+    );
+    assert!(!kinds.is_empty(), "the hold reached the board");
+    gw.stop().await;
+    board.abort();
+}
+
+/// With `mavlink_in = true`, a salvage command put on `mavlink/in` is a command like a
+/// queryable's: the gateway sends it as its own (its system id, its sequence, signed where the
+/// board's link signs), never the sender's frame as it came; a command that is not a salvage
+/// command is not routed (the path is not in `commands_from`); a put that is not a message is
+/// counted and goes nowhere.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_salvage_command_on_mavlink_in_is_sent_as_the_gateways_own_command() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("radio");
     let port = free_port();
@@ -380,24 +432,28 @@ async fn a_message_put_on_mavlink_in_reaches_the_board_and_a_bad_one_is_counted(
     let (status, _st) = collect(&session, "gateway/in/status");
     let pty = transport::Pty::open_linked(&link).unwrap();
     let (got, board) = board(pty, false);
-    let gw = Gateway::start(&config("in", &link, port, ""));
+    let gw = Gateway::start(&config("in", &link, port, "mavlink_in = true\n"));
     wait_alive(&session, "in").await;
     let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
     wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
 
-    let msg = serde_json::json!({
-        "header": {"system_id": 255, "component_id": 190, "sequence": 9},
+    let arm = serde_json::json!({
+        "header": {"system_id": 255, "component_id": 190, "sequence": 8},
         "message": {
             "type": "COMMAND_LONG",
             "target_system": 1, "target_component": 1,
-            "command": {"type": "MAV_CMD_SALVAGE_SET_TARGET_DEPTH"},
+            "command": {"type": "MAV_CMD_COMPONENT_ARM_DISARM"},
             "confirmation": 0,
-            "param1": 4.5, "param2": 0.0, "param3": 0.0, "param4": 0.0,
+            "param1": 1.0, "param2": 0.0, "param3": 0.0, "param4": 0.0,
             "param5": 0.0, "param6": 0.0, "param7": 0.0
         }
     });
     session
-        .put("mavlink/in", serde_json::to_vec(&msg).unwrap())
+        .put("mavlink/in", serde_json::to_vec(&arm).unwrap())
+        .await
+        .unwrap();
+    session
+        .put("mavlink/in", set_depth_json(4.5))
         .await
         .unwrap();
     session.put("mavlink/in", "not a message").await.unwrap();
@@ -414,16 +470,20 @@ async fn a_message_put_on_mavlink_in_reaches_the_board_and_a_bad_one_is_counted(
         .find(|f| f.as_frame().msgid() == 76)
         .expect("the frame");
     let h = f.as_frame().header();
-    assert_eq!(
-        (h.sysid, h.compid, h.seq),
-        (255, 190, 9),
-        "the sender's header"
-    );
-    wait_until(20, "the bad put counted", || {
-        last_status(&status)
-            .is_some_and(|s| s["links"]["zenoh_mavlink_in"]["malformed"].as_u64() >= Some(1))
+    assert_eq!((h.sysid, h.compid), (245, 190), "the gateway's own header");
+    wait_until(20, "the bad put and the denied command counted", || {
+        last_status(&status).is_some_and(|s| {
+            let l = &s["links"]["zenoh_mavlink_in"];
+            l["malformed"].as_u64() >= Some(1) && l["commands_denied"].as_u64() >= Some(1)
+        })
     })
     .await;
+    assert!(
+        commands(&got)
+            .iter()
+            .all(|c| c.command != salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        "the ARM command reached the board"
+    );
     gw.stop().await;
     board.abort();
 }
