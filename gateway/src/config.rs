@@ -993,8 +993,7 @@ password = "hunter2"
         ] {
             Config::parse(text, Path::new(name)).unwrap_or_else(|e| panic!("{e}"));
         }
-        let boat =
-            Config::parse(include_str!("../config/boat.toml"), Path::new("boat.toml")).unwrap();
+        let boat = Config::parse(&boat_text, Path::new("boat.toml")).unwrap();
         // As shipped: no listening, the board's link named and signed with a key file.
         assert_eq!(boat.unauthenticated_listen(), None);
         assert_eq!(boat.command.board_link.as_deref(), Some("radio"));
