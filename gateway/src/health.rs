@@ -37,6 +37,14 @@ pub struct LinkStatus {
     /// MAVLink 2 signing of the link (frames refused unsigned or badly signed, ...), when the
     /// link is a MAVLink link of the router.
     pub signing: Option<crate::signing::SigningCounts>,
+    /// Frames refused by the link's gate (signing, or the board's system id on a link that is
+    /// not the board's): never published nor routed, recorded on `/mavlink/refused`.
+    pub refused: u64,
+    /// Of those, frames claiming the board's system id on a link that is not the board's.
+    pub refused_not_board: u64,
+    /// Messages acting on the board (commands, modes, parameters, ...) received on this link
+    /// and not routed: the link is not in `[command] commands_from`.
+    pub commands_denied: u64,
     /// Frames written out on the link by the router.
     pub forwarded: u64,
     /// Frames the router had for the link that its writer could not take (queue full).
@@ -99,6 +107,9 @@ pub struct Status {
     pub recorder: Option<RecorderStatus>,
     /// The Zenoh publisher.
     pub publisher: PublisherStatus,
+    /// Conditions an operator must know of (an unauthenticated listen address, a limit
+    /// reached), each once, in the order raised.
+    pub alarms: Vec<String>,
 }
 
 /// Shared, cheaply cloned handle on the status.
@@ -132,6 +143,15 @@ impl Health {
     pub fn recorder(&self, f: impl FnOnce(&mut RecorderStatus)) {
         let mut s = self.inner.lock().expect("health lock");
         f(s.recorder.get_or_insert_with(Default::default));
+    }
+
+    /// Raises an alarm (once: the same text again is not repeated).
+    pub fn alarm(&self, what: impl Into<String>) {
+        let what = what.into();
+        let mut s = self.inner.lock().expect("health lock");
+        if !s.alarms.contains(&what) {
+            s.alarms.push(what);
+        }
     }
 
     /// Updates the publisher's part.

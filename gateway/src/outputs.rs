@@ -1,5 +1,6 @@
-//! Where every input's traffic goes: Zenoh (telemetry with congestion control `Drop`, commands
-//! and acknowledgements `Block`, stamped with the source's clock or the receive time) and the MCAP recorder's queue.
+//! Where every input's traffic goes: Zenoh (telemetry with the configured congestion control,
+//! `Drop` by default; commands and acknowledgements always `Block`; stamped with the source's
+//! clock or the receive time) and the MCAP recorder's queue.
 //!
 //! Each input task owns a [`Sink`] (its own caches of declared publishers and MCAP channels);
 //! they share the session, the recorder queue and the health through [`Outputs`].
@@ -10,7 +11,7 @@ use crate::link::LinkFrame;
 use crate::mavjson::{self, Catalogue};
 use crate::recorder::{ChannelKind, ChannelSpec, Record, RecorderTx};
 use std::collections::HashMap;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, LazyLock, OnceLock};
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
@@ -31,6 +32,8 @@ pub struct Outputs {
     pub health: Health,
     /// MAVLink definitions.
     pub catalogue: Arc<Catalogue>,
+    /// Congestion control of the telemetry (`[output.zenoh] telemetry`).
+    pub telemetry: CongestionControl,
 }
 
 /// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
@@ -46,7 +49,7 @@ fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
 /// How a sample travels on Zenoh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Class {
-    /// Telemetry: dropped under congestion (`CongestionControl::Drop`), the newest matters.
+    /// Telemetry: `[output.zenoh] telemetry` decides (dropped under congestion by default).
     Telemetry,
     /// Commands and acknowledgements: never dropped (`Block`), in order with the telemetry.
     Command,
@@ -60,6 +63,60 @@ impl Class {
             75..=77 | 80 => Class::Command,
             _ => Class::Telemetry,
         }
+    }
+}
+
+/// The MCAP channel of refused frames: each a JSON object with the link, the reason and the
+/// frame's bytes (hex), so they are kept for inspection and never mistaken for genuine traffic.
+static REFUSED_CHANNEL: LazyLock<Arc<ChannelSpec>> = LazyLock::new(|| {
+    Arc::new(ChannelSpec {
+        topic: "/mavlink/refused".into(),
+        kind: ChannelKind::Json(
+            "gateway.RefusedFrame".into(),
+            Arc::from(
+                serde_json::json!({
+                    "$schema": "https://json-schema.org/draft/2020-12/schema",
+                    "title": "gateway.RefusedFrame",
+                    "description": "A MAVLink frame the gateway refused: not published, not routed",
+                    "type": "object",
+                    "properties": {
+                        "link": {"type": "string"},
+                        "reason": {"type": "string"},
+                        "sysid": {"type": "integer"},
+                        "compid": {"type": "integer"},
+                        "msgid": {"type": "integer"},
+                        "frame": {"type": "string", "description": "the bytes, hex"},
+                    },
+                    "required": ["link", "reason", "sysid", "compid", "msgid", "frame"],
+                })
+                .to_string()
+                .as_str(),
+            ),
+        ),
+    })
+});
+
+/// A refused frame as a record of the `/mavlink/refused` channel.
+pub fn refused_record(
+    link: &str,
+    reason: crate::trust::Reason,
+    frame: protocols::mavlink::FrameRef<'_>,
+    rx_ns: u64,
+) -> Record {
+    let h = frame.header();
+    let json = serde_json::json!({
+        "link": link,
+        "reason": reason.as_str(),
+        "sysid": h.sysid,
+        "compid": h.compid,
+        "msgid": frame.msgid(),
+        "frame": hex::encode(frame.as_bytes()),
+    });
+    Record {
+        channel: REFUSED_CHANNEL.clone(),
+        log_ns: rx_ns,
+        publish_ns: rx_ns,
+        data: json.to_string().into_bytes(),
     }
 }
 
@@ -134,7 +191,7 @@ impl Sink {
         if !self.publishers.contains_key(key) {
             match session
                 .declare_publisher(key.to_owned())
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(self.out.telemetry)
                 .wait()
             {
                 Ok(p) => {
@@ -247,6 +304,13 @@ impl Sink {
         };
         self.record(ch, f.rx_ns, t, json.clone());
         self.json = json;
+    }
+
+    /// A frame the link's gate refused: only to the MCAP's `/mavlink/refused` channel.
+    pub fn refused(&self, f: &LinkFrame<'_>, reason: crate::trust::Reason) {
+        if let Some(r) = &self.out.recorder {
+            r.send(refused_record(&self.link, reason, f.frame, f.rx_ns));
+        }
     }
 
     /// A raw record of this input (CAN frame line, NMEA sentence) to MCAP and to `key`.
