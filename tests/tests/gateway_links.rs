@@ -645,10 +645,7 @@ async fn mavlink_datagrams_on_a_udp_input_reach_zenoh_and_the_log() {
     let (raw, _r) = collect(&session, "mavlink_raw/out");
     let (json, _j) = collect(&session, "mavlink/out");
     let (status, _s) = collect(&session, "gateway/udpin/status");
-    let udp_port = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
+    let udp_port = free_port();
     let logs = dir.path().join("logs");
     let extra = format!(
         "[[input.mavlink_udp]]\nname = \"sitl\"\nlisten = \"127.0.0.1:{udp_port}\"\n{}",
@@ -1333,10 +1330,7 @@ async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_t
     let (hb, _h) = collect(&session, "mavlink/1/1/HEARTBEAT");
     let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let at = server.local_addr().unwrap();
-    let udp_port = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
+    let udp_port = free_port();
     let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let gcs_addr = gcs.local_addr().unwrap();
     let extra = format!(
@@ -1582,10 +1576,7 @@ async fn garbage_or_a_spoofed_frame_on_a_udp_input_does_not_divert_its_traffic()
     let session = listening_session(port).await;
     let (status, _st) = collect(&session, "gateway/divert/status");
     let (hb, _h) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    let udp_port = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
+    let udp_port = free_port();
     let _board = Board::start(transport::Pty::open_linked(&link).unwrap(), None, false);
     let extra =
         format!("[[input.mavlink_udp]]\nname = \"companion\"\nlisten = \"127.0.0.1:{udp_port}\"\n");
