@@ -6,6 +6,7 @@ use crate::config::{CanInput, MavlinkSerial, MavlinkTcp, MavlinkUdp, NmeaSerial}
 use crate::hub::ToHub;
 use crate::keys::{self, chunk};
 use crate::link::MavlinkLink;
+use crate::logs::layout;
 use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
 use crate::route::LinkId;
@@ -511,36 +512,6 @@ fn candump_text(f: &transport::CanFrame) -> String {
     s
 }
 
-/// The JSON Schema of a DBC message's JSON on Zenoh and in MCAP.
-fn dbc_schema(m: &protocols::dbc::MessageDef) -> String {
-    let mut signals = serde_json::Map::new();
-    for s in &m.signals {
-        let mut d = s.comment.clone().unwrap_or_default();
-        if !s.unit.is_empty() {
-            d = format!("{d} [{}]", s.unit);
-        }
-        signals.insert(
-            s.name.clone(),
-            serde_json::json!({"type": "number", "description": d.trim()}),
-        );
-    }
-    serde_json::json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": m.name,
-        "description": m.comment.clone().unwrap_or_default(),
-        "type": "object",
-        "properties": {
-            "id": {"type": "integer"},
-            "extended": {"type": "boolean"},
-            "name": {"const": m.name},
-            "signals": {"type": "object", "properties": signals},
-            "labels": {"type": "object", "additionalProperties": {"type": "string"}},
-        },
-        "required": ["id", "extended", "name", "signals"],
-    })
-    .to_string()
-}
-
 /// A CAN bus on any transport address, decoded through a DBC file.
 pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut cancel: Cancel) {
     const KIND: &str = "can";
@@ -612,30 +583,16 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
             let decoded = dbc.decode(&frame);
             let ok = decoded.is_ok();
             if let Ok(d) = decoded {
-                let mut signals = serde_json::Map::new();
-                let mut labels = serde_json::Map::new();
-                for s in &d.signals {
-                    signals.insert(s.signal.name.clone(), serde_json::json!(s.value));
-                    if let Some(l) = s.label() {
-                        labels.insert(s.signal.name.clone(), l.into());
-                    }
-                }
-                let json = serde_json::json!({
-                    "id": frame.id().raw(),
-                    "extended": frame.id().is_extended(),
-                    "name": d.message.name,
-                    "signals": signals,
-                    "labels": labels,
-                })
-                .to_string();
+                // The recording's layout has one home: what `gateway convert` writes too.
+                let json = layout::can_json(&frame, &d);
                 let name = chunk(&d.message.name);
                 let message = d.message;
                 sink.json(
                     &keys.can_message(&cfg.name, &name),
                     &format!("/can/{}/{name}", cfg.name),
                     &format!("dbc.{name}"),
-                    || dbc_schema(message),
-                    json.as_bytes(),
+                    || layout::dbc_schema(message),
+                    &json,
                     rx,
                     false,
                     rx,
