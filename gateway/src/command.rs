@@ -441,6 +441,15 @@ pub enum Outcome {
         /// Sends made.
         attempts: u8,
     },
+    /// No attempt was written to the board's link (none there, or it took nothing before each
+    /// attempt's deadline): the board never saw the command. Nothing of it is written later;
+    /// sending it again is a new command.
+    NotWritten {
+        /// Attempts made.
+        attempts: u8,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl Outcome {
@@ -454,8 +463,8 @@ impl Outcome {
 #[derive(Debug, Clone, PartialEq)]
 #[allow(clippy::large_enum_variant)] // a frame is inline by design (protocols' RawFrame: no heap)
 pub enum Event {
-    /// Send this frame (a retransmission) to the board.
-    Send(RawFrame),
+    /// Send this frame (a retransmission of the ticket's command) to the board.
+    Send(Ticket, RawFrame),
     /// The board is working on it (`MAV_RESULT_IN_PROGRESS`), `progress` percent (255:
     /// unknown); the final answer is still to come.
     Progress(Ticket, u8),
@@ -541,6 +550,13 @@ impl Commander {
             compid: self.compid,
         };
         dialect::encode(Version::V2, header, &m)
+    }
+
+    /// How long each attempt may wait to be written to the board's link: until the next
+    /// attempt (or the timeout) is due. An attempt not written by then is dropped, never
+    /// written late.
+    pub fn attempt_window(&self) -> std::time::Duration {
+        std::time::Duration::from_millis(self.cfg.retry_ms)
     }
 
     /// Starts a command at `now_ns`: the `COMMAND_LONG` to send (confirmation 0) and its ticket.
@@ -635,9 +651,9 @@ impl Commander {
                 ));
                 continue;
             }
-            let (command, confirmation) = (p.command, p.attempts);
+            let (command, confirmation, ticket) = (p.command, p.attempts, p.ticket);
             match self.frame(&command, confirmation, seq) {
-                Ok(f) => events.push(Event::Send(f)),
+                Ok(f) => events.push(Event::Send(ticket, f)),
                 Err(_) => unreachable!("the same command encoded on submit"),
             }
             let retry_ns = self.cfg.retry_ms.saturating_mul(1_000_000);
@@ -1113,7 +1129,7 @@ mod tests {
         for step in 1..=4 {
             for e in c.poll(step * S / 2, &mut seq) {
                 match e {
-                    Event::Send(f) => sends.push(f),
+                    Event::Send(_, f) => sends.push(f),
                     Event::Done(t, o) => done.push((step, t, o)),
                     Event::Progress(..) => panic!("no progress"),
                 }

@@ -207,8 +207,13 @@ async fn serve_stream(
             },
             f = hub.rx.recv() => {
                 let f = f?;
-                if let Err(e) = wr.write_all(f.as_bytes()).await {
-                    return Some(format!("writing: {e}"));
+                // A client that reads nothing holds this write, not the hub (its queue drops
+                // for it); cancellation still ends the connection.
+                tokio::select! {
+                    r = wr.write_all(f.as_bytes()) => if let Err(e) = r {
+                        return Some(format!("writing: {e}"));
+                    },
+                    _ = cancel.cancelled() => return None,
                 }
             }
             _ = cancel.cancelled() => return None,

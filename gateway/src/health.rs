@@ -45,10 +45,14 @@ pub struct LinkStatus {
     /// Messages acting on the board (commands, modes, parameters, ...) received on this link
     /// and not routed: the link is not in `[command] commands_from`.
     pub commands_denied: u64,
-    /// Frames written out on the link by the router.
+    /// Frames the router queued for the link (forwarded, and the gateway's own).
     pub forwarded: u64,
-    /// Frames the router had for the link that its writer could not take (queue full).
+    /// Of those, frames dropped from the link's full queue, oldest first (the link did not
+    /// keep up).
     pub forward_dropped: u64,
+    /// The gateway's own frames (command attempts) for the link never written: not taken by
+    /// the link's driver before the attempt's deadline, or refused by a full queue.
+    pub commands_unwritten: u64,
     /// The last error, if any.
     pub last_error: Option<String>,
     /// Receive time of the last frame, ns since the epoch.

@@ -11,10 +11,15 @@
 //! board's link, authenticated where that link signs). The commander's frames are routed from
 //! the gateway's own link (to the links where the board was seen) and signed with
 //! [`LinkSigning::own`]. The hub's [`LinkSigning`]s only sign and forward; the gates check.
+//!
+//! The hub never waits on a link: each link's writer is a [`crate::queue`] (the gateway's own
+//! frames first, each with its attempt's deadline; forwarded traffic bounded, oldest dropped),
+//! so a slow or dead link cannot stop routing, Zenoh or the recording, nor delay a command.
 
 use crate::Cancel;
 use crate::command::{Commander, Event, Outcome, SalvageCommand, Sequence, Ticket};
 use crate::health::Health;
+use crate::queue::{QueueRx, QueueTx, Taken};
 use crate::route::{LinkFilters, LinkId, Router};
 use crate::signing::LinkSigning;
 use crate::trust::Origin;
@@ -35,7 +40,7 @@ pub enum ToHub {
     /// hub adds it to the router and answers with its id and write queue.
     AddLink(
         Box<NewLink>,
-        oneshot::Sender<Result<(LinkId, mpsc::Receiver<RawFrame>), String>>,
+        oneshot::Sender<Result<(LinkId, QueueRx), String>>,
     ),
     /// A link that went away (its client disconnected): nothing is routed to it any more.
     RemoveLink(LinkId),
@@ -64,7 +69,7 @@ struct HubLink {
     kind: &'static str,
     signing: LinkSigning,
     /// The driver's write queue; `None` for links nothing is written to.
-    writer: Option<mpsc::Sender<RawFrame>>,
+    writer: Option<QueueTx>,
     /// Whether messages acting on the board from this link are routed to it.
     may_command: bool,
 }
@@ -77,20 +82,61 @@ pub struct HubBuilder {
     tx: mpsc::Sender<ToHub>,
     rx: mpsc::Receiver<ToHub>,
     board: Option<u8>,
+    health: Health,
 }
 
-/// Capacity of each link's write queue, frames.
+/// Capacity of each link's write queue for forwarded frames (the oldest is dropped beyond it).
 pub const WRITE_QUEUE: usize = 4096;
 
+/// Capacity of the channel drivers send to the hub.
+const TO_HUB: usize = 4096;
+
+/// A link's write queue, its expired commands counted in its health entry.
+fn queue_for(health: &Health, name: &str, kind: &'static str) -> (QueueTx, QueueRx) {
+    let (health, name) = (health.clone(), name.to_owned());
+    crate::queue::link_queue(WRITE_QUEUE, move || {
+        health.link(&name, kind, |s| s.commands_unwritten += 1)
+    })
+}
+
+/// A command waiting for its answer.
+struct Waiting {
+    reply: oneshot::Sender<Result<Outcome, String>>,
+    /// Its attempts written to a link.
+    taken: Taken,
+    /// Whether any attempt had a link to go to.
+    routed: bool,
+}
+
+impl Waiting {
+    /// The answer: a timeout of a command none of whose attempts was written says so.
+    fn answer(self, outcome: Outcome) {
+        let outcome = match outcome {
+            Outcome::Timeout { attempts } if self.taken.count() == 0 => Outcome::NotWritten {
+                attempts,
+                reason: if self.routed {
+                    "the board's link took none of the attempts before its deadline (link down \
+                     or blocked)"
+                        .into()
+                } else {
+                    "no link has seen the board yet".into()
+                },
+            },
+            o => o,
+        };
+        let _ = self.reply.send(Ok(outcome));
+    }
+}
+
 impl HubBuilder {
-    /// A hub whose commands go out as `sysid`/`compid`.
-    pub fn new(sysid: u8, compid: u8) -> HubBuilder {
+    /// A hub whose commands go out as `sysid`/`compid`, counting into `health`.
+    pub fn new(sysid: u8, compid: u8, health: Health) -> HubBuilder {
         let mut router = Router::new();
         router.add_local(sysid, compid);
         let own = router
             .add_link("gateway", LinkFilters::default())
             .expect("default filters are valid");
-        let (tx, rx) = mpsc::channel(WRITE_QUEUE);
+        let (tx, rx) = mpsc::channel(TO_HUB);
         HubBuilder {
             router,
             links: Vec::new(),
@@ -98,6 +144,7 @@ impl HubBuilder {
             tx,
             rx,
             board: None,
+            health,
         }
     }
 
@@ -128,10 +175,10 @@ impl HubBuilder {
         filters: LinkFilters,
         signing: LinkSigning,
         writable: bool,
-    ) -> Result<(LinkId, Option<mpsc::Receiver<RawFrame>>), crate::route::FilterError> {
+    ) -> Result<(LinkId, Option<QueueRx>), crate::route::FilterError> {
         let id = self.router.add_link(name, filters)?;
         let (writer, rx) = if writable {
-            let (t, r) = mpsc::channel(WRITE_QUEUE);
+            let (t, r) = queue_for(&self.health, name, kind);
             (Some(t), Some(r))
         } else {
             (None, None)
@@ -148,7 +195,7 @@ impl HubBuilder {
     }
 
     /// Runs the hub until cancelled.
-    pub async fn run(self, mut commander: Commander, health: Health, mut cancel: Cancel) {
+    pub async fn run(self, mut commander: Commander, mut cancel: Cancel) {
         let HubBuilder {
             mut router,
             mut links,
@@ -156,13 +203,14 @@ impl HubBuilder {
             tx,
             mut rx,
             board,
+            health,
         } = self;
         drop(tx);
         let started = Instant::now();
         let mono_ns = move || u64::try_from(started.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        let now_us = || crate::now_ns() / 1000;
+        let window = commander.attempt_window();
         let mut seq = Sequence::default();
-        let mut waiting: HashMap<Ticket, oneshot::Sender<Result<Outcome, String>>> = HashMap::new();
+        let mut waiting: HashMap<Ticket, Waiting> = HashMap::new();
         for l in &links {
             let signed = l.signing.is_signed();
             health.link(&l.name, l.kind, |s| {
@@ -172,37 +220,44 @@ impl HubBuilder {
             });
         }
 
-        // Writes one of the gateway's own frames to wherever the router sends it.
-        async fn send_own(
+        // Queues one of the gateway's own frames (an attempt of a command) for wherever the
+        // router sends it, to be written within `window` or never; whether it had anywhere to go.
+        fn send_own(
             router: &mut Router,
             links: &mut [HubLink],
             own: LinkId,
             frame: RawFrame,
-            now_us: u64,
+            window: Duration,
+            taken: &Taken,
             health: &Health,
-        ) {
+        ) -> bool {
             let dests: Vec<LinkId> = router.route(own, frame.as_frame()).links.to_vec();
+            let deadline = tokio::time::Instant::now() + window;
+            let mut routed = false;
             for d in dests {
                 let Some(l) = links.iter_mut().find(|l| l.id == d) else {
                     continue;
                 };
-                let Ok(signed) = l.signing.own(frame.clone(), now_us) else {
+                let Ok(signed) = l.signing.own(frame.clone(), crate::now_ns() / 1000) else {
                     continue;
                 };
-                if let Some(w) = &l.writer {
-                    // Commands are never dropped: wait for room.
-                    if w.send(signed).await.is_ok() {
-                        let counts = l.signing.counts();
-                        let is_signed = l.signing.is_signed();
-                        health.link(&l.name, l.kind, |s| {
-                            s.forwarded += 1;
-                            if is_signed {
-                                s.signing.get_or_insert_default().set_outgoing(&counts);
-                            }
-                        });
+                let Some(w) = &l.writer else { continue };
+                routed = true;
+                let queued = w.push_urgent(signed, deadline, taken).is_ok();
+                let counts = l.signing.counts();
+                let is_signed = l.signing.is_signed();
+                health.link(&l.name, l.kind, |s| {
+                    if queued {
+                        s.forwarded += 1;
+                    } else {
+                        s.commands_unwritten += 1;
                     }
-                }
+                    if is_signed {
+                        s.signing.get_or_insert_default().set_outgoing(&counts);
+                    }
+                });
             }
+            routed
         }
 
         loop {
@@ -221,10 +276,16 @@ impl HubBuilder {
                 _ = sleep => {
                     for e in commander.poll(mono_ns(), &mut seq) {
                         match e {
-                            Event::Send(f) => send_own(&mut router, &mut links, own, f, now_us(), &health).await,
+                            Event::Send(t, f) => {
+                                let taken = waiting.get(&t).map(|w| w.taken.clone()).unwrap_or_default();
+                                let routed = send_own(&mut router, &mut links, own, f, window, &taken, &health);
+                                if let Some(w) = waiting.get_mut(&t) {
+                                    w.routed |= routed;
+                                }
+                            }
                             Event::Done(t, o) => {
-                                if let Some(r) = waiting.remove(&t) {
-                                    let _ = r.send(Ok(o));
+                                if let Some(w) = waiting.remove(&t) {
+                                    w.answer(o);
                                 }
                             }
                             Event::Progress(..) => {}
@@ -237,8 +298,17 @@ impl HubBuilder {
             match msg {
                 ToHub::Command(cmd, reply) => match commander.submit(cmd, mono_ns(), &mut seq) {
                     Ok((ticket, frame)) => {
-                        waiting.insert(ticket, reply);
-                        send_own(&mut router, &mut links, own, frame, now_us(), &health).await;
+                        let taken = Taken::default();
+                        let routed =
+                            send_own(&mut router, &mut links, own, frame, window, &taken, &health);
+                        waiting.insert(
+                            ticket,
+                            Waiting {
+                                reply,
+                                taken,
+                                routed,
+                            },
+                        );
                     }
                     Err(e) => {
                         let _ = reply.send(Err(e.to_string()));
@@ -248,7 +318,7 @@ impl HubBuilder {
                     let new = *new;
                     let answer = match router.add_link(new.router_name, new.filters) {
                         Ok(id) => {
-                            let (t, r) = mpsc::channel(WRITE_QUEUE);
+                            let (t, r) = queue_for(&health, &new.health_name, new.kind);
                             if new.signing.is_signed() {
                                 let counts = new.signing.counts();
                                 health.link(&new.health_name, new.kind, |s| {
@@ -307,12 +377,11 @@ impl HubBuilder {
                             continue;
                         };
                         let Some(w) = &l.writer else { continue };
-                        let ok = w.try_send(out.to_owned()).is_ok();
+                        let dropped = w.push(out.to_owned());
                         let (is_signed, counts) = (l.signing.is_signed(), l.signing.counts());
                         health.link(&l.name, l.kind, |s| {
-                            if ok {
-                                s.forwarded += 1;
-                            } else {
+                            s.forwarded += 1;
+                            if dropped {
                                 s.forward_dropped += 1;
                             }
                             if is_signed {
@@ -326,9 +395,9 @@ impl HubBuilder {
                         && origin.board
                         && let Some(Event::Done(t, o)) =
                             commander.on_frame(frame.as_frame(), mono_ns())
-                        && let Some(r) = waiting.remove(&t)
+                        && let Some(w) = waiting.remove(&t)
                     {
-                        let _ = r.send(Ok(o));
+                        w.answer(o);
                     }
                 }
             }

@@ -9,6 +9,7 @@ use crate::link::MavlinkLink;
 use crate::logs::layout;
 use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
+use crate::queue::QueueRx;
 use crate::route::LinkId;
 use crate::trust::{Gate, Origin, Verdict};
 use protocols::mavlink::RawFrame;
@@ -24,7 +25,7 @@ pub struct HubPort {
     /// To the hub.
     pub tx: mpsc::Sender<ToHub>,
     /// Frames to write on the link.
-    pub rx: mpsc::Receiver<RawFrame>,
+    pub rx: QueueRx,
     /// What the link believes of what it receives (checked before anything is published).
     pub gate: Gate,
 }
@@ -41,7 +42,7 @@ pub(crate) fn gate_health(l: &mut crate::health::LinkStatus, gate: &Gate) {
     }
 }
 
-async fn recv_opt(rx: Option<&mut mpsc::Receiver<RawFrame>>) -> Option<RawFrame> {
+async fn recv_opt(rx: Option<&mut QueueRx>) -> Option<RawFrame> {
     match rx {
         Some(r) => r.recv().await,
         None => std::future::pending().await,
@@ -101,10 +102,15 @@ async fn pump<R: AsyncRead + Unpin>(
         let read = tokio::select! {
             r = io.read(&mut buf) => r,
             Some(f) = recv_opt(hub_rx.as_deref_mut()), if writer.is_some() => {
-                if let Some(w) = writer.as_mut()
-                    && let Err(e) = w.write_all(f.as_bytes()).await
-                {
-                    return Stop::Closed(format!("writing: {e}"));
+                if let Some(w) = writer.as_mut() {
+                    // A port that takes nothing (flow control stuck) holds this write, not the
+                    // hub (its queue drops for it); cancellation still ends the link.
+                    tokio::select! {
+                        r = w.write_all(f.as_bytes()) => if let Err(e) = r {
+                            return Stop::Closed(format!("writing: {e}"));
+                        },
+                        _ = cancel.cancelled() => return Stop::Cancelled,
+                    }
                 }
                 continue;
             }

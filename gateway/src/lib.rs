@@ -14,6 +14,7 @@
 //! * [`trust`]: which received frames are believed (signing, the board's link), checked in
 //!   each link's driver before anything is published, logged or routed;
 //! * [`hub`]: the task owning the router, the links' outgoing signing and the commander;
+//!   [`queue`]: each link's write queue (commands first with deadlines, the rest bounded);
 //!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
 //! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
@@ -36,6 +37,7 @@ pub mod link;
 pub mod logs;
 pub mod mavjson;
 pub mod outputs;
+pub mod queue;
 pub mod recorder;
 pub mod replay;
 pub mod route;

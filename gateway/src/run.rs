@@ -159,7 +159,11 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
 
     let mut tasks = Vec::new();
     // The MAVLink hub: router, signing, commander.
-    let mut hub = HubBuilder::new(cfg.command.system_id, cfg.command.component_id);
+    let mut hub = HubBuilder::new(
+        cfg.command.system_id,
+        cfg.command.component_id,
+        health.clone(),
+    );
     let signing_of = |s: &Option<SigningConfig>| -> Result<LinkSigning, RunError> {
         match s {
             None => Ok(LinkSigning::unsigned()),
@@ -337,7 +341,6 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             cfg.command.component_id,
             cfg.command.commander(),
         ),
-        health.clone(),
         cancel.clone(),
     )));
 

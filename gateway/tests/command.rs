@@ -122,7 +122,7 @@ fn signed_command_round_trip_through_router_and_signing() {
     let _lost = first;
 
     let events = commander.poll(ms(1010), &mut seq);
-    let [Event::Send(again)] = events.as_slice() else {
+    let [Event::Send(_, again)] = events.as_slice() else {
         panic!("{events:?}")
     };
     let again = board_signing.own(again.clone(), now_us(ms(1010))).unwrap();

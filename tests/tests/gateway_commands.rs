@@ -241,9 +241,11 @@ async fn a_signed_link_refuses_the_boards_unsigned_ack_and_counts_it() {
             .is_some_and(|s| s["links"]["radio"]["signing"]["refused_unsigned"].as_u64() > Some(0))
     })
     .await;
-    // The board never becomes routable (its frames are refused), so nothing answers the query.
+    // The board never becomes routable (its frames are refused): the command goes nowhere,
+    // and the answer says so.
     let reply = query(&session, "salvage/command/start?depth=3").await;
-    assert_eq!(reply["outcome"], "timeout", "{reply}");
+    assert_eq!(reply["outcome"], "not_written", "{reply}");
+    assert_eq!(reply["reason"], "no link has seen the board yet", "{reply}");
     let _ = got;
     gw.stop().await;
     board.abort();
@@ -486,4 +488,151 @@ async fn a_salvage_command_on_mavlink_in_is_sent_as_the_gateways_own_command() {
     );
     gw.stop().await;
     board.abort();
+}
+
+/// The radio drops out while a command is on its way: the querier is told it was not written,
+/// and when the radio returns the board never receives that stale command (the crew may have
+/// decided otherwise in the meantime; sending it again is a new command).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_command_held_up_by_a_radio_outage_is_never_written_when_the_radio_returns() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/outage/status");
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (_, first) = board(pty, true);
+    let gw = Gateway::start(&config("outage", &link, port, ""));
+    wait_alive(&session, "outage").await;
+    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+
+    // The radio goes: its pty closes and its path leads nowhere.
+    first.abort();
+    let _ = first.await;
+    assert!(!link.exists(), "the closed pty took its path with it");
+    let reply = query(&session, "salvage/command/start?depth=4").await;
+    assert_eq!(reply["outcome"], "not_written", "{reply}");
+    assert_eq!(reply["attempts"], 2, "{reply}");
+
+    // The radio returns on the same path; the gateway reopens it and reads the board again.
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (got, second) = board(pty, true);
+    let before = hb.len();
+    wait_until(30, "the board heard again after the outage", || {
+        hb.len() > before + 20
+    })
+    .await;
+    wait_until(20, "the dropped attempts counted on the radio", || {
+        last_status(&status)
+            .is_some_and(|s| s["links"]["radio"]["commands_unwritten"].as_u64() == Some(2))
+    })
+    .await;
+    assert!(
+        commands(&got).is_empty(),
+        "a command answered as not written reached the board after the outage: {:?}",
+        commands(&got)
+    );
+    gw.stop().await;
+    second.abort();
+}
+
+/// A board that sends but reads nothing (its port's flow control stuck): what the gateway has
+/// for it piles up. The hub must neither wait for it nor stop: the command is answered, and a
+/// ground station's frames are still routed to another link.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link() {
+    const FLOOD: usize = 20_000;
+    const MARK: u32 = 42;
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/deaf/status");
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    // The deaf board: heartbeats out, nothing read.
+    let board = tokio::spawn(async move {
+        let (_rd, mut wr) = tokio::io::split(pty);
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        for seq in 0u8.. {
+            tick.tick().await;
+            let _ = wr.write_all(heartbeat(seq).as_bytes()).await;
+        }
+    });
+    // A monitor on a UDP endpoint counts the ground station's marked heartbeats it is sent.
+    let monitor = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let monitor_addr = monitor.local_addr().unwrap();
+    let marks = Arc::new(Mutex::new(0usize));
+    let m = marks.clone();
+    let watcher = tokio::spawn(async move {
+        let mut buf = vec![0u8; 65536];
+        while let Ok(n) = monitor.recv(&mut buf).await {
+            if let Ok(f) = protocols::mavlink::FrameRef::parse(&buf[..n])
+                && let Ok(salvage::MavMessage::HEARTBEAT(h)) = dialect::decode_salvage(f)
+                && h.custom_mode == MARK
+            {
+                *m.lock().unwrap() += 1;
+            }
+        }
+    });
+    let gcs_port = free_port();
+    let extra = format!(
+        "[[output.mavlink_forward]]\nname = \"qgc\"\ntcp_listen = \"127.0.0.1:{gcs_port}\"\n\
+         [[output.mavlink_forward]]\nname = \"monitor\"\nudp = \"{monitor_addr}\"\n"
+    );
+    let gw = Gateway::start(&config("deaf", &link, port, &extra));
+    wait_alive(&session, "deaf").await;
+    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    wait_until(20, "the board's heartbeats on zenoh", || hb.len() > 2).await;
+
+    // The ground station's heartbeats are broadcast: the router has them for the board too.
+    let mut gcs = tokio::net::TcpStream::connect(("127.0.0.1", gcs_port))
+        .await
+        .unwrap();
+    let gcs_frame = |seq: usize, custom_mode: u32| {
+        dialect::encode(
+            Version::V2,
+            Header {
+                seq: seq as u8,
+                sysid: 255,
+                compid: 190,
+            },
+            &salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA {
+                custom_mode,
+                ..Default::default()
+            }),
+        )
+        .unwrap()
+    };
+    let flood: Vec<u8> = (0..FLOOD)
+        .flat_map(|i| gcs_frame(i, 0).as_bytes().to_vec())
+        .collect();
+    gcs.write_all(&flood).await.unwrap();
+    wait_until(
+        60,
+        "the board's full queue dropping its oldest frames",
+        || {
+            last_status(&status)
+                .is_some_and(|s| s["links"]["radio"]["forward_dropped"].as_u64() > Some(0))
+        },
+    )
+    .await;
+
+    let reply = query(&session, "salvage/command/start?depth=4").await;
+    assert_eq!(reply["outcome"], "not_written", "{reply}");
+    // After the command, the ground station's traffic still goes through the hub.
+    for i in 0..200 {
+        gcs.write_all(gcs_frame(i, MARK).as_bytes()).await.unwrap();
+        if *marks.lock().unwrap() >= 10 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(
+        *marks.lock().unwrap() >= 10,
+        "the hub stopped routing after the command to a link that takes nothing"
+    );
+    gw.stop().await;
+    board.abort();
+    watcher.abort();
 }
