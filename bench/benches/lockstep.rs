@@ -4,18 +4,11 @@
 //! report lines. One run per invocation (1500 s simulated); `HIL_BENCH_SCENARIO` picks another
 //! scenario file.
 //!
-//! `cargo bench -p bench --bench lockstep` (builds plant-sim in the same profile first).
+//! `cargo bench -p bench --bench lockstep` (builds the workspace's binaries in the same profile first).
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("the bench crate sits in the workspace")
-        .to_owned()
-}
+use test_support::workspace;
 
 fn main() {
     // `cargo bench` passes --bench; a plain `cargo test --benches` passes nothing and should not
@@ -24,22 +17,8 @@ fn main() {
         println!("lockstep: skipped (run with cargo bench)");
         return;
     }
-    let bench_exe = PathBuf::from(env!("CARGO_BIN_EXE_bench"));
-    let dir = bench_exe.parent().expect("a folder").to_owned();
-    let mut build = Command::new(env!("CARGO"));
-    build
-        .current_dir(workspace())
-        .args(["build", "-p", "plant-sim", "--bins"]);
-    if dir.file_name().is_some_and(|n| n == "release") {
-        build.arg("--release");
-    }
-    if let Some(target) = dir.parent() {
-        build.env("CARGO_TARGET_DIR", target);
-    }
-    assert!(
-        build.status().expect("cargo").success(),
-        "building plant-sim"
-    );
+    // The workspace's binaries, built as the bench build is (plant-sim is another package's).
+    let bench_exe = test_support::bin_dir().join("bench");
 
     let scenario =
         std::env::var("HIL_BENCH_SCENARIO").unwrap_or_else(|_| "scenarios/case1-30.toml".into());

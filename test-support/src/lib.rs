@@ -6,11 +6,13 @@
 //! * [`field_log`]: the real ArduSub field log, which a user's clone does not have — under CI a
 //!   missing log fails the test loudly, elsewhere the test says plainly that it skipped;
 //! * [`free_port`]: a loopback port that no other test holds, in this process or another (two
-//!   suites may run at once), and that the kernel never hands out for a port-0 bind.
+//!   suites may run at once), and that the kernel never hands out for a port-0 bind;
+//! * [`bin_dir`]: the workspace's binaries, built in the calling test's profile with the very
+//!   features `cargo test --workspace` builds with (so nothing is built twice).
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 /// The repository's root (this crate sits one folder below it).
 pub fn workspace() -> PathBuf {
@@ -101,6 +103,66 @@ pub fn free_port() -> u16 {
         PORTS.end,
         dir.display()
     );
+}
+
+/// The command that builds every binary of the workspace as the test build does:
+/// `cargo build --workspace --bins --tests`. With `--tests` the dev-dependencies take part in
+/// feature resolution exactly as in `cargo test --workspace` (and `cargo bench`), so after that
+/// build this one is a no-op, and `scripts/test` runs the same command before the tests. A
+/// narrower build (`-p gateway --bins`) resolves other features and rebuilds most of the
+/// dependency graph a second time.
+pub const BUILD_BINS: [&str; 5] = ["build", "--locked", "--workspace", "--bins", "--tests"];
+
+/// The folder holding the workspace's binaries (`bench`, `plant-sim`, `gateway`, `vcan-hub`) in
+/// the profile the calling test or benchmark was built in (`target/<profile>`), after building
+/// them with [`BUILD_BINS`] once per process.
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().expect("the test's own path");
+        // target/<profile>/deps/<test>-HASH
+        let dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("a test runs from target/<profile>/deps")
+            .to_owned();
+        let mut c = std::process::Command::new(env!("CARGO"));
+        c.current_dir(workspace()).args(BUILD_BINS);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            c.arg("--release");
+        }
+        if let Some(target) = dir.parent() {
+            c.env("CARGO_TARGET_DIR", target);
+        }
+        // What cargo sets for the running test (the package's name, version, folder, ...):
+        // ring's build script asks cargo to watch several of these, so with them the whole
+        // Zenoh stack would be rebuilt here and again by the next build from a shell.
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy();
+            if [
+                "CARGO_PKG_",
+                "CARGO_MANIFEST_",
+                "CARGO_CRATE_",
+                "CARGO_BIN_",
+                "CARGO_CFG_",
+                "CARGO_PRIMARY_PACKAGE",
+                "CARGO_TARGET_TMPDIR",
+                "CARGO_RUSTC_CURRENT_DIR",
+                "OUT_DIR",
+            ]
+            .iter()
+            .any(|p| k.starts_with(p))
+            {
+                c.env_remove(k.as_ref());
+            }
+        }
+        let st = c.status().expect("running cargo");
+        assert!(st.success(), "building the workspace's binaries failed");
+        for b in ["bench", "plant-sim", "gateway", "vcan-hub"] {
+            assert!(dir.join(b).is_file(), "{b} missing in {}", dir.display());
+        }
+        dir
+    })
 }
 
 #[cfg(test)]

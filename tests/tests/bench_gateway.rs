@@ -11,77 +11,19 @@
 //!   sent was forwarded) and the scenario's `board_events` are met;
 //! * a gateway killed during the run is reported and the run is still judged, alike.
 //!
-//! The binaries are taken from the target folder this test runs from, built first if missing
-//! (`cargo build -p bench -p plant-sim -p gateway --bins` in the same profile).
+//! The binaries are taken from the target folder this test runs from
+//! ([`test_support::bin_dir`]).
 
 mod gateway_support;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Output;
-use std::sync::OnceLock;
 
-use gateway_support::{Collected, collect, free_port, mcap_files, workspace};
+use gateway_support::{Collected, bin_dir, collect, free_port, mcap_files, workspace};
 use logbook::LogFile;
 
 const FIXTURE: &str = "tests/fixtures/hil/gateway-70.toml";
 const NAME: &str = "hil-gateway-70";
-
-/// The folder with the workspace's binaries (target/<profile>), with `bench`, `plant-sim` and
-/// `gateway` built in it.
-fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().unwrap();
-        // target/<profile>/deps/bench_gateway-HASH
-        let dir = exe.parent().unwrap().parent().unwrap().to_owned();
-        let release = dir.file_name().is_some_and(|n| n == "release");
-        let mut c = std::process::Command::new(env!("CARGO"));
-        c.current_dir(workspace()).args([
-            "build",
-            "-p",
-            "bench",
-            "-p",
-            "plant-sim",
-            "-p",
-            "gateway",
-            "--bins",
-        ]);
-        if release {
-            c.arg("--release");
-        }
-        if let Some(target) = dir.parent() {
-            c.env("CARGO_TARGET_DIR", target);
-        }
-        // What cargo sets for this test (the package's name, version, folder, ...): ring's
-        // build script asks cargo to watch several of these, so with them the whole Zenoh
-        // stack would be rebuilt here and again by the next build from a shell.
-        for (k, _) in std::env::vars_os() {
-            let k = k.to_string_lossy();
-            if [
-                "CARGO_PKG_",
-                "CARGO_MANIFEST_",
-                "CARGO_CRATE_",
-                "CARGO_BIN_",
-                "CARGO_CFG_",
-                "CARGO_PRIMARY_PACKAGE",
-                "CARGO_TARGET_TMPDIR",
-                "CARGO_RUSTC_CURRENT_DIR",
-                "OUT_DIR",
-            ]
-            .iter()
-            .any(|p| k.starts_with(p))
-            {
-                c.env_remove(k.as_ref());
-            }
-        }
-        let st = c.status().unwrap();
-        assert!(st.success(), "building bench, plant-sim and gateway failed");
-        for b in ["bench", "plant-sim", "gateway"] {
-            assert!(dir.join(b).is_file(), "{b} in {}", dir.display());
-        }
-        dir
-    })
-}
 
 /// `bench run FIXTURE --out OUT EXTRA...`, started now.
 fn bench_run(out: &Path, extra: &[String]) -> tokio::process::Child {

@@ -8,38 +8,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 use bench::sim::{RunOptions, Sink, run};
 use logbook::LogFile;
 use plant_sim::{ScenarioFile, Truth};
 
-use test_support::workspace;
-
-/// The folder with the workspace's binaries (target/<profile>), with `bench` and `plant-sim`
-/// built in it.
-fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().unwrap();
-        // target/<profile>/deps/hil-HASH
-        let dir = exe.parent().unwrap().parent().unwrap().to_owned();
-        let release = dir.file_name().is_some_and(|n| n == "release");
-        let mut c = Command::new(env!("CARGO"));
-        c.current_dir(workspace())
-            .args(["build", "-p", "bench", "-p", "plant-sim", "--bins"]);
-        if release {
-            c.arg("--release");
-        }
-        if let Some(target) = dir.parent() {
-            c.env("CARGO_TARGET_DIR", target);
-        }
-        let st = c.status().unwrap();
-        assert!(st.success(), "building bench and plant-sim failed");
-        assert!(dir.join("bench").is_file() && dir.join("plant-sim").is_file());
-        dir
-    })
-}
+use test_support::{bin_dir, workspace};
 
 fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hil-{name}-{}", std::process::id()));

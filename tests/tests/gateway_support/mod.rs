@@ -10,7 +10,7 @@ use zenoh::Wait;
 
 // Not every test binary that includes this module uses each of them.
 #[allow(unused_imports)]
-pub use test_support::{field_log, free_port, python, workspace};
+pub use test_support::{bin_dir, field_log, free_port, python, workspace};
 
 /// A Zenoh peer listening on `tcp/127.0.0.1:port`, no scouting.
 pub async fn listening_session(port: u16) -> zenoh::Session {
