@@ -11,7 +11,7 @@ use crate::Cancel;
 use crate::config::MavlinkForward;
 use crate::health::Health;
 use crate::hub::{NewLink, ToHub};
-use crate::input::HubPort;
+use crate::input::{Backoff, HubPort};
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
 use crate::recorder::RecorderTx;
@@ -136,21 +136,20 @@ async fn udp(
         }
     });
     let mut link = MavlinkLink::new(false);
-    let mut wait = Duration::from_millis(50);
+    let mut backoff = Backoff::new();
     loop {
         let sock = match tokio::net::UdpSocket::bind(bind).await {
             Ok(s) => s,
             Err(e) => {
                 let msg = format!("binding {bind}: {e}");
                 health.link(&name, KIND_UDP, |l| l.last_error = Some(msg));
-                tokio::select! {
-                    _ = tokio::time::sleep(wait) => {},
-                    _ = cancel.cancelled() => return,
+                if !backoff.wait(&mut cancel).await {
+                    return;
                 }
-                wait = (wait * 2).min(Duration::from_secs(2));
                 continue;
             }
         };
+        backoff.reset();
         health.link(&name, KIND_UDP, |l| {
             l.open = true;
             l.opens += 1;
@@ -224,7 +223,7 @@ async fn serve_stream(
 async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut cancel: Cancel) {
     let health = shared.health.clone();
     let mut link = MavlinkLink::new(false);
-    let mut wait = Duration::from_millis(50);
+    let mut backoff = Backoff::new();
     loop {
         let conn = tokio::select! {
             c = tokio::net::TcpStream::connect(to) => c,
@@ -232,7 +231,7 @@ async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut
         };
         match conn {
             Ok(s) => {
-                wait = Duration::from_millis(50);
+                backoff.reset();
                 health.link(&name, KIND_TCP, |l| {
                     l.open = true;
                     l.opens += 1;
@@ -263,11 +262,9 @@ async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut
                 });
             }
         }
-        tokio::select! {
-            _ = tokio::time::sleep(wait) => {},
-            _ = cancel.cancelled() => return,
+        if !backoff.wait(&mut cancel).await {
+            return;
         }
-        wait = (wait * 2).min(Duration::from_secs(2));
     }
 }
 
@@ -288,7 +285,7 @@ pub async fn tcp_listen(
     let Some(at) = cfg.tcp_listen else { return };
     let name = cfg.name.clone();
     let mut clients = tokio::task::JoinSet::new();
-    let mut wait = Duration::from_millis(50);
+    let mut backoff = Backoff::new();
     let listener = loop {
         match tokio::net::TcpListener::bind(at).await {
             Ok(l) => break l,
@@ -298,11 +295,9 @@ pub async fn tcp_listen(
                     l.open = false;
                     l.last_error = Some(msg);
                 });
-                tokio::select! {
-                    _ = tokio::time::sleep(wait) => {},
-                    _ = cancel.cancelled() => return,
+                if !backoff.wait(&mut cancel).await {
+                    return;
                 }
-                wait = (wait * 2).min(Duration::from_secs(2));
             }
         }
     };

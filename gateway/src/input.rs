@@ -48,21 +48,23 @@ async fn recv_opt(rx: Option<&mut QueueRx>) -> Option<RawFrame> {
         None => std::future::pending().await,
     }
 }
-use transport::CanInterface;
+use transport::{CanInterface, Retry};
 
-/// Exponential backoff between reopen attempts: 50 ms doubling to 2 s.
-struct Backoff(Duration);
+/// The wait between attempts to reopen a port or reconnect (transport's [`Backoff`] default:
+/// 50 ms doubling to 2 s), cut short by cancellation.
+pub(crate) struct Backoff(Retry);
 
 impl Backoff {
-    fn new() -> Backoff {
-        Backoff(Duration::from_millis(50))
+    pub(crate) fn new() -> Backoff {
+        Backoff(Retry::new(transport::Backoff::default()))
     }
-    fn reset(&mut self) {
-        self.0 = Duration::from_millis(50);
+    /// The port opened: the next failure waits the shortest time again.
+    pub(crate) fn reset(&mut self) {
+        self.0.succeeded();
     }
-    async fn wait(&mut self, cancel: &mut Cancel) -> bool {
-        let d = self.0;
-        self.0 = (self.0 * 2).min(Duration::from_secs(2));
+    /// Waits after a failure; false when cancelled meanwhile.
+    pub(crate) async fn wait(&mut self, cancel: &mut Cancel) -> bool {
+        let d = self.0.failed();
         tokio::select! {
             _ = tokio::time::sleep(d) => true,
             _ = cancel.cancelled() => false,

@@ -356,7 +356,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         let mavlink_in = cfg.command.mavlink_in;
         let target = (cfg.command.target_system, cfg.command.target_component);
         tasks.push(tokio::spawn(async move {
-            let mut wait = Duration::from_millis(100);
+            let mut backoff = crate::input::Backoff::new();
             let s = loop {
                 let opened = tokio::select! {
                     s = zenoh::open(zconfig.clone()) => s,
@@ -367,11 +367,9 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                     Err(e) => {
                         let msg = format!("opening the session: {e}");
                         health.publisher(|p| p.last_error = Some(msg));
-                        tokio::select! {
-                            _ = tokio::time::sleep(wait) => {},
-                            _ = cancel.cancelled() => return,
+                        if !backoff.wait(&mut cancel).await {
+                            return;
                         }
-                        wait = (wait * 2).min(Duration::from_secs(5));
                     }
                 }
             };

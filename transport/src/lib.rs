@@ -38,7 +38,7 @@ pub use bus::{CanBus, CanInterface};
 pub use error::TransportError;
 pub use hub::{LocalMember, VirtualBus, VirtualBusConfig};
 pub use protocols::can::{CanFrame, CanId};
-pub use reconnect::{Backoff, Reconnecting};
+pub use reconnect::{Backoff, Reconnecting, Retry};
 pub use serial::Pty;
 pub use slcan::{SlcanAdapter, SlcanBus};
 pub use socketcan::SocketCanBus;

@@ -25,6 +25,49 @@ impl Default for Backoff {
     }
 }
 
+impl Backoff {
+    /// The wait after `failures` failed attempts in a row (0 and 1: `initial`), doubling up to
+    /// `max`.
+    pub fn delay(&self, failures: u32) -> Duration {
+        let doublings = failures.saturating_sub(1).min(31);
+        self.initial.saturating_mul(1 << doublings).min(self.max)
+    }
+}
+
+/// Failed attempts in a row, counted against a [`Backoff`]: how long to wait before the next
+/// one. Sans-IO (the caller sleeps); every retry loop of the workspace counts with it.
+#[derive(Debug, Clone, Default)]
+pub struct Retry {
+    backoff: Backoff,
+    failures: u32,
+}
+
+impl Retry {
+    /// No failure yet.
+    pub fn new(backoff: Backoff) -> Retry {
+        Retry {
+            backoff,
+            failures: 0,
+        }
+    }
+
+    /// An attempt failed: the wait before the next one.
+    pub fn failed(&mut self) -> Duration {
+        self.failures = self.failures.saturating_add(1);
+        self.backoff.delay(self.failures)
+    }
+
+    /// An attempt succeeded: the next failure waits `initial` again.
+    pub fn succeeded(&mut self) {
+        self.failures = 0;
+    }
+
+    /// Failed attempts since the last success.
+    pub fn failures(&self) -> u32 {
+        self.failures
+    }
+}
+
 /// A [`CanBus`] that opens its address lazily and reopens it, with [`Backoff`], whenever the
 /// link is lost ([`TransportError::is_link_lost`]: a serial port unplugged, a TCP connection
 /// closed) or cannot be opened yet (device absent, connection refused).
@@ -89,7 +132,7 @@ impl Reconnecting {
         if let Some(bus) = &*current {
             return Ok(bus.clone());
         }
-        let mut delay = self.backoff.initial;
+        let mut retry = Retry::new(self.backoff);
         loop {
             match CanBus::open_address(&self.address).await {
                 Ok(bus) => {
@@ -99,8 +142,7 @@ impl Reconnecting {
                     return Ok(bus);
                 }
                 Err(e) if retryable_open(&e) => {
-                    tokio::time::sleep(delay).await;
-                    delay = (delay * 2).min(self.backoff.max);
+                    tokio::time::sleep(retry.failed()).await;
                 }
                 Err(e) => return Err(e),
             }
@@ -141,5 +183,24 @@ impl CanInterface for Reconnecting {
                 other => return other,
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wait_doubles_from_initial_up_to_max_and_a_success_starts_over() {
+        let mut r = Retry::new(Backoff {
+            initial: Duration::from_millis(50),
+            max: Duration::from_millis(300),
+        });
+        let waits: Vec<u128> = (0..5).map(|_| r.failed().as_millis()).collect();
+        assert_eq!(waits, [50, 100, 200, 300, 300]);
+        assert_eq!(r.failures(), 5);
+        r.succeeded();
+        assert_eq!(r.failed(), Duration::from_millis(50));
+        assert_eq!(Backoff::default().delay(u32::MAX), Duration::from_secs(2));
     }
 }
