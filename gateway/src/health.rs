@@ -83,6 +83,11 @@ pub struct RecorderStatus {
     pub unwritten: u64,
     /// Why the recorder is not writing, if it is not (e.g. the disk is full).
     pub error: Option<String>,
+    /// Failed opens or writes in a row (0 once a file was flushed since); each makes the wait
+    /// before the next file longer: the flush period doubling up to a minute.
+    pub failures: u32,
+    /// After a failure, how long until the next file is tried, ms.
+    pub retry_in_ms: Option<u64>,
 }
 
 /// The publisher's state.

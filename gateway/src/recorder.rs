@@ -2,7 +2,9 @@
 //! them through `logbook`, ends the open chunk every `flush_ms`, rotates files by size and by
 //! age, keeps a minimum of free disk, and reports what it does (and why it cannot write) in the
 //! health status. It never stops the bridge: when it cannot write it counts what it loses and
-//! tries again every flush period.
+//! tries again, a new file after each failure, with the wait doubling from the flush period to
+//! [`RETRY_MAX`] while the failures go on (a persistent disk error does not leave a trail of
+//! files one flush period apart).
 
 use crate::config::McapOut;
 use crate::health::Health;
@@ -12,6 +14,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant, SystemTime};
+use transport::{Backoff, Retry};
+
+/// The longest wait between attempts at a new file after failures.
+pub const RETRY_MAX: Duration = Duration::from_secs(60);
 
 /// What a channel carries.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -96,15 +102,7 @@ impl Recorder {
         let handle = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
-                let mut w = Writer {
-                    cfg,
-                    gateway,
-                    attachments,
-                    metadata,
-                    health: h2,
-                    file: None,
-                    seq: 0,
-                };
+                let mut w = Writer::new(cfg, gateway, attachments, metadata, h2);
                 w.run(rx)
             })?;
         Ok((Recorder { handle }, RecorderTx { tx, health }))
@@ -135,6 +133,9 @@ struct Writer {
     health: Health,
     file: Option<OpenFile>,
     seq: u64,
+    retry: Retry,
+    /// No new file before this, after a failure.
+    retry_at: Option<Instant>,
 }
 
 fn now_ns() -> u64 {
@@ -148,10 +149,34 @@ pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
 }
 
 impl Writer {
+    fn new(
+        cfg: McapOut,
+        gateway: String,
+        attachments: Vec<Attachment>,
+        metadata: BTreeMap<String, String>,
+        health: Health,
+    ) -> Writer {
+        let retry = Retry::new(Backoff {
+            initial: Duration::from_millis(cfg.flush_ms),
+            max: RETRY_MAX,
+        });
+        Writer {
+            cfg,
+            gateway,
+            attachments,
+            metadata,
+            health,
+            file: None,
+            seq: 0,
+            retry,
+            retry_at: None,
+        }
+    }
+
     fn run(&mut self, rx: Receiver<Record>) {
         let period = Duration::from_millis(self.cfg.flush_ms);
         let mut next = Instant::now();
-        self.tick();
+        self.tick(Instant::now());
         loop {
             let wait = next.saturating_duration_since(Instant::now());
             match rx.recv_timeout(wait) {
@@ -159,20 +184,26 @@ impl Writer {
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
-            if Instant::now() >= next {
-                self.tick();
-                next = Instant::now() + period;
+            let now = Instant::now();
+            if now >= next {
+                self.tick(now);
+                next = now + period;
             }
         }
         self.close();
     }
 
-    fn fail(&mut self, what: String) {
+    fn fail(&mut self, what: String, now: Instant) {
         // Dropping the writer leaves a file without summary; every flushed chunk reads back.
         self.file = None;
+        let wait = self.retry.failed();
+        self.retry_at = Some(now + wait);
+        let failures = self.retry.failures();
         self.health.recorder(|s| {
             s.writing = false;
             s.error = Some(what);
+            s.failures = failures;
+            s.retry_in_ms = Some(u64::try_from(wait.as_millis()).unwrap_or(u64::MAX));
         });
     }
 
@@ -207,7 +238,7 @@ impl Writer {
                     }
                     Err(e) => {
                         let msg = format!("writing {}: {e}", f.path.display());
-                        return self.fail(msg);
+                        return self.fail(msg, Instant::now());
                     }
                 }
             }
@@ -217,21 +248,29 @@ impl Writer {
             Err(e) => {
                 let msg = format!("writing {}: {e}", f.path.display());
                 self.health.recorder(|s| s.unwritten += 1);
-                self.fail(msg)
+                self.fail(msg, Instant::now())
             }
         }
     }
 
-    /// Flush, rotate, check the disk.
-    fn tick(&mut self) {
+    /// Flush, rotate, check the disk, at `now`.
+    fn tick(&mut self, now: Instant) {
         let free = free_bytes(&self.cfg.dir).ok();
         let min = self.cfg.min_free_bytes();
         self.health.recorder(|s| s.free_bytes = free);
-        if let Some(f) = self.file.as_mut()
-            && let Err(e) = f.log.flush()
-        {
-            let msg = format!("flushing {}: {e}", f.path.display());
-            return self.fail(msg);
+        if let Some(f) = self.file.as_mut() {
+            if let Err(e) = f.log.flush() {
+                let msg = format!("flushing {}: {e}", f.path.display());
+                return self.fail(msg, now);
+            }
+            // A file written and flushed: whatever failed before has passed.
+            if self.retry.failures() > 0 {
+                self.retry.succeeded();
+                self.health.recorder(|s| {
+                    s.failures = 0;
+                    s.retry_in_ms = None;
+                });
+            }
         }
         if let Some(free) = free
             && free < min
@@ -263,12 +302,13 @@ impl Writer {
         if rotate {
             self.close();
         }
-        if self.file.is_none() {
-            self.open();
+        if self.file.is_none() && self.retry_at.is_none_or(|t| now >= t) {
+            self.retry_at = None;
+            self.open(now);
         }
     }
 
-    fn open(&mut self) {
+    fn open(&mut self, now: Instant) {
         self.seq += 1;
         let stamp = humantime::format_rfc3339_seconds(SystemTime::now())
             .to_string()
@@ -279,19 +319,19 @@ impl Writer {
             .join(format!("{}-{}-{:04}.mcap", self.gateway, stamp, self.seq));
         let mut log = match JsonLog::create(&path) {
             Ok(l) => l,
-            Err(e) => return self.fail(e.to_string()),
+            Err(e) => return self.fail(e.to_string(), now),
         };
         let t = now_ns();
         for a in &self.attachments {
             if let Err(e) = log.attach(&a.name, &a.media_type, t, &a.data) {
-                return self.fail(e.to_string());
+                return self.fail(e.to_string(), now);
             }
         }
         if let Err(e) = log.metadata("gateway", self.metadata.clone()) {
-            return self.fail(e.to_string());
+            return self.fail(e.to_string(), now);
         }
         if let Err(e) = log.flush() {
-            return self.fail(e.to_string());
+            return self.fail(e.to_string(), now);
         }
         let shown = path.display().to_string();
         self.file = Some(OpenFile {
@@ -299,7 +339,7 @@ impl Writer {
             path,
             by_ptr: HashMap::new(),
             by_topic: HashMap::new(),
-            opened: Instant::now(),
+            opened: now,
         });
         self.health.recorder(|s| {
             s.writing = true;
@@ -319,5 +359,81 @@ impl Writer {
             }
             self.health.recorder(|s| s.writing = false);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(dir: PathBuf, flush_ms: u64) -> McapOut {
+        McapOut {
+            dir,
+            rotate_size_mb: 512,
+            rotate_minutes: 60.0,
+            min_free_mb: crate::config::MIN_FREE_FLOOR_MB,
+            flush_ms,
+        }
+    }
+
+    #[test]
+    fn a_persistent_error_is_retried_with_a_growing_wait_not_every_flush_period() {
+        // A folder inside a regular file: every file the recorder tries to create fails.
+        let blocker = tempfile::NamedTempFile::new().unwrap();
+        let health = Health::new("t");
+        let mut w = Writer::new(
+            config(blocker.path().join("logs"), 10),
+            "t".into(),
+            Vec::new(),
+            BTreeMap::new(),
+            health.clone(),
+        );
+        let start = Instant::now();
+        let mut attempts = Vec::new();
+        // Ten simulated seconds of flush periods.
+        for k in 0..1000u64 {
+            let now = start + Duration::from_millis(10 * k);
+            let before = w.retry.failures();
+            w.tick(now);
+            if w.retry.failures() > before {
+                attempts.push(10 * k);
+            }
+        }
+        // 10 ms doubling: tries at 0, 10, 30, 70, ... 5110 ms, then at most once a minute.
+        assert_eq!(attempts, [0, 10, 30, 70, 150, 310, 630, 1270, 2550, 5110]);
+        let st = health.snapshot(0, 0.0, 1.0, 0).recorder.unwrap();
+        assert_eq!(st.failures, 10);
+        assert_eq!(st.retry_in_ms, Some(5_120));
+        assert!(!st.writing && st.error.is_some(), "{st:?}");
+        assert_eq!(st.files, 0);
+    }
+
+    #[test]
+    fn a_file_flushed_after_failures_resets_the_wait() {
+        let dir = tempfile::tempdir().unwrap();
+        let blocked = dir.path().join("logs");
+        std::fs::write(&blocked, b"in the way").unwrap();
+        let health = Health::new("t");
+        let mut w = Writer::new(
+            config(blocked.clone(), 10),
+            "t".into(),
+            Vec::new(),
+            BTreeMap::new(),
+            health.clone(),
+        );
+        let start = Instant::now();
+        w.tick(start);
+        w.tick(start + Duration::from_millis(10));
+        assert_eq!(w.retry.failures(), 2);
+        // The folder becomes writable: the next attempt opens a file, the flush after it
+        // clears the failures.
+        std::fs::remove_file(&blocked).unwrap();
+        std::fs::create_dir(&blocked).unwrap();
+        w.tick(start + Duration::from_millis(30));
+        assert!(w.file.is_some());
+        w.tick(start + Duration::from_millis(40));
+        let st = health.snapshot(0, 0.0, 1.0, 0).recorder.unwrap();
+        assert_eq!((st.failures, st.retry_in_ms, st.writing), (0, None, true));
+        w.close();
     }
 }
