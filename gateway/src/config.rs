@@ -78,6 +78,9 @@ pub struct Config {
     /// The gateway's MAVLink identity and command settings.
     #[serde(default)]
     pub command: Command,
+    /// Bounds on what the wire can make the gateway hold.
+    #[serde(default)]
+    pub limits: Limits,
     /// Zenoh's own configuration (mode, connect/listen endpoints, TLS, access control, ...),
     /// passed through. When it does not say, the gateway listens nowhere (zenoh's own default
     /// is every interface) and multicast and gossip scouting are off.
@@ -438,6 +441,36 @@ pub struct Health {
     pub link_timeout_ms: u64,
 }
 
+/// Bounds on what traffic from the wire can make the gateway hold: each input's Zenoh
+/// publishers and MCAP channels (one per key or topic seen: the sysid, compid and message name
+/// come from the wire), the sources listed per link in the status, the clients of a TCP server
+/// endpoint. What goes past a limit is counted (`limits` in the status) and raises an alarm;
+/// no sample is lost for it: past the publisher limit a sample is put without a publisher, past
+/// the channel limit a record is kept on the input's raw channel only.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Zenoh publishers declared per input.
+    pub zenoh_publishers: usize,
+    /// JSON channels per input in the recording.
+    pub mcap_channels: usize,
+    /// Sources (`sysid/compid`) listed per link in the status.
+    pub status_sources: usize,
+    /// Clients at once per TCP server endpoint.
+    pub tcp_clients: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            zenoh_publishers: 1024,
+            mcap_channels: 512,
+            status_sources: 64,
+            tcp_clients: 8,
+        }
+    }
+}
+
 impl Default for Health {
     fn default() -> Self {
         Health {
@@ -486,6 +519,17 @@ impl Config {
         };
         if self.name.is_empty() || !is_key_chunk(&self.name) {
             return Err(bad("name".into(), "must be a non-empty key chunk"));
+        }
+        let l = &self.limits;
+        for (key, v) in [
+            ("limits.zenoh_publishers", l.zenoh_publishers),
+            ("limits.mcap_channels", l.mcap_channels),
+            ("limits.status_sources", l.status_sources),
+            ("limits.tcp_clients", l.tcp_clients),
+        ] {
+            if v == 0 {
+                return Err(bad(key.into(), "must be at least 1"));
+            }
         }
         let mut names = std::collections::BTreeSet::new();
         let mut link = |key: String, name: &str| -> Result<(), ConfigError> {

@@ -37,6 +37,8 @@ pub struct Shared {
     pub health: Health,
     /// Recorder queue, if recording.
     pub recorder: Option<RecorderTx>,
+    /// Clients at once per TCP server endpoint (`limits.tcp_clients`).
+    pub tcp_clients: usize,
 }
 
 /// Runs one endpoint until cancelled.
@@ -321,6 +323,14 @@ pub async fn tcp_listen(
                 continue;
             }
         };
+        if clients.len() >= shared.tcp_clients {
+            // Full: the client is closed at once (each would hold a link and its queue).
+            drop(stream);
+            let msg = format!("{peer} turned away: {} clients already", clients.len());
+            health.link(&name, KIND_TCP_LISTEN, |l| l.last_error = Some(msg));
+            health.over_limit(crate::health::Limit::TcpClients, 1);
+            continue;
+        }
         let _ = stream.set_nodelay(true);
         let (tx, rx) = tokio::sync::oneshot::channel();
         let new = NewLink {

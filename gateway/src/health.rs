@@ -62,6 +62,25 @@ pub struct LinkStatus {
     pub(crate) frames_at_last_status: u64,
 }
 
+/// Sets a link's per-source counts, listing at most `max` sources; returns how many were left
+/// out (for [`Health::over_limit`]).
+pub fn set_sources(
+    l: &mut LinkStatus,
+    sources: impl IntoIterator<Item = ((u8, u8), crate::link::SourceCounts)>,
+    max: usize,
+) -> u64 {
+    let mut left_out = 0;
+    for ((s, c), v) in sources {
+        let key = format!("{s}/{c}");
+        if l.sources.len() < max || l.sources.contains_key(&key) {
+            l.sources.insert(key, v);
+        } else {
+            left_out += 1;
+        }
+    }
+    left_out
+}
+
 /// The recorder's state.
 #[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
 pub struct RecorderStatus {
@@ -116,9 +135,37 @@ pub struct Status {
     pub recorder: Option<RecorderStatus>,
     /// The Zenoh publisher.
     pub publisher: PublisherStatus,
+    /// What went past the `[limits]` (counted; the samples themselves are not lost).
+    pub limits: LimitCounts,
     /// Conditions an operator must know of (an unauthenticated listen address, a limit
     /// reached), each once, in the order raised.
     pub alarms: Vec<String>,
+}
+
+/// What went past each of the `[limits]`.
+#[derive(Debug, Clone, Default, Serialize, schemars::JsonSchema)]
+pub struct LimitCounts {
+    /// Samples put without a publisher of their own (an input's publishers all declared).
+    pub zenoh_unpublished_keys: u64,
+    /// Records kept on their input's raw channel only (its JSON channels all made).
+    pub mcap_raw_only: u64,
+    /// Sources left out of a link's list in the status (the most of any link).
+    pub status_sources_left_out: u64,
+    /// TCP clients turned away (their endpoint full).
+    pub tcp_clients_refused: u64,
+}
+
+/// Which limit was reached, for [`Health::over_limit`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Limit {
+    /// `limits.zenoh_publishers`.
+    ZenohPublishers,
+    /// `limits.mcap_channels`.
+    McapChannels,
+    /// `limits.status_sources`.
+    StatusSources,
+    /// `limits.tcp_clients`.
+    TcpClients,
 }
 
 /// Shared, cheaply cloned handle on the status.
@@ -152,6 +199,41 @@ impl Health {
     pub fn recorder(&self, f: impl FnOnce(&mut RecorderStatus)) {
         let mut s = self.inner.lock().expect("health lock");
         f(s.recorder.get_or_insert_with(Default::default));
+    }
+
+    /// Counts `n` past a limit, raising its alarm the first time.
+    pub fn over_limit(&self, which: Limit, n: u64) {
+        if n == 0 {
+            return;
+        }
+        let mut s = self.inner.lock().expect("health lock");
+        let (count, what) = match which {
+            Limit::ZenohPublishers => (
+                &mut s.limits.zenoh_unpublished_keys,
+                "limits.zenoh_publishers reached: more keys put without a publisher",
+            ),
+            Limit::McapChannels => (
+                &mut s.limits.mcap_raw_only,
+                "limits.mcap_channels reached: more messages recorded raw only",
+            ),
+            Limit::StatusSources => (
+                &mut s.limits.status_sources_left_out,
+                "limits.status_sources reached: more sources left out of the status",
+            ),
+            Limit::TcpClients => (
+                &mut s.limits.tcp_clients_refused,
+                "limits.tcp_clients reached: TCP clients turned away",
+            ),
+        };
+        if which == Limit::StatusSources {
+            // A gauge: the same sources are left out again at every update.
+            *count = (*count).max(n);
+        } else {
+            *count += n;
+        }
+        if !s.alarms.iter().any(|a| a == what) {
+            s.alarms.push(what.to_owned());
+        }
     }
 
     /// Raises an alarm (once: the same text again is not repeated).

@@ -162,6 +162,8 @@ async fn pump<R: AsyncRead + Unpin>(
         let undecoded = link.undecoded();
         let sources: Vec<_> = link.sources().collect();
         let gate = gate.as_deref();
+        let max_sources = sink.outputs().limits.status_sources;
+        let mut left_out = 0;
         health.link(name, kind, |l| {
             l.bytes += n as u64;
             l.frames += frames;
@@ -178,10 +180,9 @@ async fn pump<R: AsyncRead + Unpin>(
             l.malformed = counts.bad_length;
             l.garbage_bytes = counts.garbage_bytes;
             l.undecoded = undecoded;
-            for ((s, c), v) in sources {
-                l.sources.insert(format!("{s}/{c}"), v);
-            }
+            left_out = crate::health::set_sources(l, sources, max_sources);
         });
+        health.over_limit(crate::health::Limit::StatusSources, left_out);
     }
 }
 
@@ -414,6 +415,8 @@ pub async fn mavlink_udp(
             let counts = link.scan_counts();
             let sources: Vec<_> = link.sources().collect();
             let gate = gate.as_deref();
+            let max_sources = out.limits.status_sources;
+            let mut left_out = 0;
             out.health.link(&cfg.name, KIND, |l| {
                 l.bytes += n as u64;
                 l.frames += frames;
@@ -426,10 +429,10 @@ pub async fn mavlink_udp(
                 l.bad_crc = counts.bad_crc;
                 l.malformed = counts.bad_length;
                 l.garbage_bytes = counts.garbage_bytes;
-                for ((s, c), v) in sources {
-                    l.sources.insert(format!("{s}/{c}"), v);
-                }
+                left_out = crate::health::set_sources(l, sources, max_sources);
             });
+            out.health
+                .over_limit(crate::health::Limit::StatusSources, left_out);
         }
     }
 }

@@ -6,6 +6,7 @@
 //! they share the session, the recorder queue and the health through [`Outputs`].
 
 use crate::health::Health;
+use crate::health::Limit;
 use crate::keys::{self, Keys};
 use crate::link::LinkFrame;
 use crate::mavjson::{self, Catalogue};
@@ -34,6 +35,8 @@ pub struct Outputs {
     pub catalogue: Arc<Catalogue>,
     /// Congestion control of the telemetry (`[output.zenoh] telemetry`).
     pub telemetry: CongestionControl,
+    /// Bounds on publishers, channels and sources (`[limits]`).
+    pub limits: crate::config::Limits,
 }
 
 /// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
@@ -156,6 +159,11 @@ impl Sink {
         &self.out
     }
 
+    /// JSON channels this input made in the recording.
+    fn channels(&self) -> usize {
+        self.mav_channels.len() + self.other_channels.len()
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn put(
         &mut self,
@@ -185,6 +193,22 @@ impl Sink {
                 .attachment(time_attachment(time_ns, source, rx_ns))
                 .congestion_control(CongestionControl::Block)
                 .wait();
+            self.count_put(key, r);
+            return;
+        }
+        if !self.publishers.contains_key(key)
+            && self.publishers.len() >= self.out.limits.zenoh_publishers
+        {
+            // Every publisher this input may declare is declared: put without one (the
+            // sample goes out, nothing more is held for the key).
+            let r = session
+                .put(key, payload)
+                .encoding(encoding)
+                .timestamp(ts)
+                .attachment(time_attachment(time_ns, source, rx_ns))
+                .congestion_control(self.out.telemetry)
+                .wait();
+            self.out.health.over_limit(Limit::ZenohPublishers, 1);
             self.count_put(key, r);
             return;
         }
@@ -287,6 +311,12 @@ impl Sink {
         let id = f.frame.msgid();
         let ch = match self.mav_channels.get(&id) {
             Some(c) => c.clone(),
+            None if self.channels() >= self.out.limits.mcap_channels => {
+                // Kept raw only (the raw channel has the frame already).
+                self.out.health.over_limit(Limit::McapChannels, 1);
+                self.json = json;
+                return;
+            }
             None => {
                 let schema: Arc<str> = self
                     .out
@@ -362,6 +392,10 @@ impl Sink {
         }
         let ch = match self.other_channels.get(topic) {
             Some(c) => c.clone(),
+            None if self.channels() >= self.out.limits.mcap_channels => {
+                self.out.health.over_limit(Limit::McapChannels, 1);
+                return;
+            }
             None => {
                 let c = Arc::new(ChannelSpec {
                     topic: topic.to_owned(),

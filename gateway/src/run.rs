@@ -155,6 +155,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         health: health.clone(),
         catalogue,
         telemetry: cfg.output.zenoh.telemetry.zenoh(),
+        limits: cfg.limits.clone(),
     };
 
     let mut tasks = Vec::new();
@@ -271,6 +272,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         catalogue: outputs.catalogue.clone(),
         health: health.clone(),
         recorder: outputs.recorder.clone(),
+        tcp_clients: cfg.limits.tcp_clients,
     };
     for c in cfg.output.mavlink_forward.clone() {
         if c.tcp_listen.is_some() {
