@@ -3,6 +3,8 @@
 //! every sample, and waiting on conditions with generous timeouts.
 #![allow(dead_code)]
 
+pub mod board;
+
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
