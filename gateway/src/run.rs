@@ -355,8 +355,12 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         let health = health.clone();
         let keys_z = keys.clone();
         let hub_tx = hub_tx.clone();
-        let mavlink_in = cfg.command.mavlink_in;
-        let target = (cfg.command.target_system, cfg.command.target_component);
+        let mavlink_in = cfg.command.mavlink_in.then(|| MavlinkIn {
+            link: zenoh_in,
+            gate: zenoh_in_gate,
+            target: (cfg.command.target_system, cfg.command.target_component),
+            recorder: outputs.recorder.clone(),
+        });
         tasks.push(tokio::spawn(async move {
             let mut backoff = crate::input::Backoff::new();
             let s = loop {
@@ -380,7 +384,6 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 let msg = format!("liveliness token: {e}");
                 health.publisher(|p| p.last_error = Some(msg));
             }
-            let mavlink_in = mavlink_in.then_some((zenoh_in, zenoh_in_gate, target));
             let served = serve_commands(&s, &keys_z, hub_tx, mavlink_in, health.clone()).await;
             let _ = session.set(s);
             cancel.cancelled().await;
@@ -488,6 +491,18 @@ impl Drop for Served {
     }
 }
 
+/// What `mavlink/in` needs when it is on (`[command] mavlink_in`).
+struct MavlinkIn {
+    /// Its link in the router.
+    link: LinkId,
+    /// What it believes (never the board's system id: the board is not on Zenoh).
+    gate: Gate,
+    /// The board (system, component): a salvage command to it runs as the gateway's own.
+    target: (u8, u8),
+    /// Where a refused frame is recorded (`/mavlink/refused`), if recording.
+    recorder: Option<crate::recorder::RecorderTx>,
+}
+
 /// Declares a queryable per salvage command and the `mavlink/in` subscriber on `s`. A query
 /// becomes a command to the hub; its reply is the board's answer as JSON (the
 /// [`crate::command::Outcome`]), or an error reply naming what was wrong. Replies are sent
@@ -496,7 +511,7 @@ async fn serve_commands(
     s: &zenoh::Session,
     keys: &Keys,
     hub: tokio::sync::mpsc::Sender<ToHub>,
-    mavlink_in: Option<(LinkId, Gate, (u8, u8))>,
+    mavlink_in: Option<MavlinkIn>,
     health: Health,
 ) -> Served {
     let mut tasks = Vec::new();
@@ -545,7 +560,13 @@ async fn serve_commands(
             }
         }));
     }
-    let Some((zenoh_in, mut gate, target)) = mavlink_in else {
+    let Some(MavlinkIn {
+        link: zenoh_in,
+        mut gate,
+        target,
+        recorder,
+    }) = mavlink_in
+    else {
         // Off unless `[command] mavlink_in = true`: nothing put on Zenoh reaches the board.
         return Served { _tasks: tasks };
     };
@@ -598,6 +619,15 @@ async fn serve_commands(
                         let _ = hub.send(ToHub::Frame(zenoh_in, f, o)).await;
                     }
                     Verdict::Refused(r) => {
+                        // Like every link's refusals: recorded, never as genuine.
+                        if let Some(rec) = &recorder {
+                            rec.send(crate::outputs::refused_record(
+                                "zenoh_mavlink_in",
+                                r,
+                                f.as_frame(),
+                                now_ns(),
+                            ));
+                        }
                         let (refused, not_board) = gate.refused();
                         let msg = format!("refused: {r}");
                         health.link("zenoh_mavlink_in", "zenoh", |l| {

@@ -636,3 +636,55 @@ async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link(
     board.abort();
     watcher.abort();
 }
+
+/// A frame in the board's name put on `mavlink/in` (a spoofer forging the board's telemetry
+/// through Zenoh) is refused like on any link that is not the board's: counted, and recorded on
+/// `/mavlink/refused` with the link and the reason, never published or routed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_boards_name_forged_on_mavlink_in_is_refused_and_recorded_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("radio");
+    let logs = dir.path().join("logs");
+    let port = free_port();
+    let session = listening_session(port).await;
+    let (status, _st) = collect(&session, "gateway/forged/status");
+    let pty = transport::Pty::open_linked(&link).unwrap();
+    let (_got, board) = board(pty, false);
+    let extra = format!(
+        "mavlink_in = true\n[output.mcap]\ndir = \"{}\"\nflush_ms = 100\n",
+        logs.display()
+    );
+    let gw = Gateway::start(&config("forged", &link, port, &extra));
+    wait_alive(&session, "forged").await;
+    // The board's own heartbeat, as mavlink2rest JSON (the gateway's encoder, so the shape is
+    // what a BlueOS client would put).
+    let hb = heartbeat(3);
+    let mut forged = Vec::new();
+    gateway::mavjson::write_json(
+        hb.as_frame(),
+        &gateway::mavjson::decode(hb.as_frame()).unwrap(),
+        &mut forged,
+    );
+    session.put("mavlink/in", forged).await.unwrap();
+    wait_until(20, "the forged frame refused", || {
+        last_status(&status).is_some_and(|s| {
+            s["links"]["zenoh_mavlink_in"]["refused_not_board"].as_u64() == Some(1)
+        })
+    })
+    .await;
+    gw.stop().await;
+    board.abort();
+    let refused: Vec<serde_json::Value> = mcap_files(&logs)
+        .iter()
+        .flat_map(|p| {
+            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
+            msgs.into_iter()
+                .filter(|m| m.topic == "/mavlink/refused")
+                .map(|m| serde_json::from_slice(&m.data).unwrap())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(refused.len(), 1, "{refused:?}");
+    assert_eq!(refused[0]["link"], "zenoh_mavlink_in", "{}", refused[0]);
+    assert_eq!(refused[0]["sysid"], 1, "{}", refused[0]);
+}
