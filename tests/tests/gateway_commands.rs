@@ -674,15 +674,9 @@ async fn the_boards_name_forged_on_mavlink_in_is_refused_and_recorded_as_such() 
     .await;
     gw.stop().await;
     board.abort();
-    let refused: Vec<serde_json::Value> = mcap_files(&logs)
+    let refused: Vec<serde_json::Value> = logged(&logs, "/mavlink/refused")
         .iter()
-        .flat_map(|p| {
-            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
-            msgs.into_iter()
-                .filter(|m| m.topic == "/mavlink/refused")
-                .map(|m| serde_json::from_slice(&m.data).unwrap())
-                .collect::<Vec<_>>()
-        })
+        .map(|d| serde_json::from_slice(d).unwrap())
         .collect();
     assert_eq!(refused.len(), 1, "{refused:?}");
     assert_eq!(refused[0]["link"], "zenoh_mavlink_in", "{}", refused[0]);

@@ -461,21 +461,6 @@ fn mcap(dir: &Path) -> String {
     )
 }
 
-/// Every message on `topic` in the MCAP files of `dir`, in file order; an open file (no
-/// summary yet) is read up to its last complete chunk.
-fn logged(dir: &Path, topic: &str) -> Vec<Vec<u8>> {
-    mcap_files(dir)
-        .iter()
-        .flat_map(|p| {
-            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
-            msgs.into_iter()
-                .filter(|m| m.topic == topic)
-                .map(|m| m.data)
-                .collect::<Vec<_>>()
-        })
-        .collect()
-}
-
 /// The raw frames of one source system among the collected `mavlink_raw/out` samples.
 fn raw_of(c: &Collected, sysid: u8) -> Vec<Vec<u8>> {
     c.samples()

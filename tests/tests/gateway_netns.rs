@@ -421,17 +421,11 @@ async fn across_namespaces_only_the_console_commands_and_a_cut_link_loses_nothin
     let out = gateway.stop();
     assert!(out.status.success(), "the gateway failed: {:?}", out.status);
     drop(router);
-    let seqs: Vec<u8> = mcap_files(&logs)
+    let seqs: Vec<u8> = logged(&logs, "/mavlink_raw/radio")
         .iter()
-        .flat_map(|p| {
-            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
-            msgs.into_iter()
-                .filter(|m| m.topic == "/mavlink_raw/radio")
-                .filter_map(|m| {
-                    let f = protocols::mavlink::FrameRef::parse_unchecked(&m.data).ok()?;
-                    (f.header().sysid == 1).then(|| f.header().seq)
-                })
-                .collect::<Vec<_>>()
+        .filter_map(|d| {
+            let f = protocols::mavlink::FrameRef::parse_unchecked(d).ok()?;
+            (f.header().sysid == 1).then(|| f.header().seq)
         })
         .collect();
     assert!(

@@ -126,6 +126,21 @@ pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// Every message on `topic` in the MCAP files of `dir`, in file order; an open file (no
+/// summary yet) is read up to its last complete chunk.
+pub fn logged(dir: &Path, topic: &str) -> Vec<Vec<u8>> {
+    mcap_files(dir)
+        .iter()
+        .flat_map(|p| {
+            let (msgs, _) = logbook::LogFile::open(p).unwrap().messages_until_damage();
+            msgs.into_iter()
+                .filter(|m| m.topic == topic)
+                .map(|m| m.data)
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 /// The latest status message the collector holds, as JSON.
 pub fn last_status(c: &Collected) -> Option<serde_json::Value> {
     c.samples()
