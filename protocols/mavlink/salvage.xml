@@ -3,7 +3,7 @@
   The salvage bench's MAVLink dialect: the lift controller's telemetry and its commands.
 
   Ids are chosen to be free in common.xml, ardupilotmega.xml and everything they include
-  (checked by protocols/tests/mavlink_ids.rs against the XML shipped in the mavlink crate):
+  (checked by protocols/tests/it/mavlink_ids.rs against the XML shipped in the mavlink crate):
   message 53200, commands 47100..=47103.
 -->
 <mavlink>

@@ -1,4 +1,4 @@
-"""pymavlink as the surface station of the controller board (driven by bench/tests/board.rs).
+"""pymavlink as the surface station of the controller board (driven by bench/tests/it/board.rs).
 
   board_surface.py DIR SALVAGE_XML PORT [KEYHEX]
 

@@ -1,4 +1,4 @@
-"""cantools as the independent oracle for the Rust DBC code (tests/tests/interop_dbc.rs).
+"""cantools as the independent oracle for the Rust DBC code (tests/tests/system/interop_dbc.rs).
 
 Usage: dbc_interop.py DBC_FILE < requests.jsonl > responses.jsonl
 

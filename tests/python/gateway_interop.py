@@ -1,4 +1,4 @@
-"""Independent peers of the gateway for its interop tests (tests/tests/gateway_python.rs).
+"""Independent peers of the gateway for its interop tests (tests/tests/gateway/python.rs).
 
     gateway_interop.py subscribe ENDPOINT GATEWAY COUNT
         an eclipse-zenoh peer connected to ENDPOINT (tcp/127.0.0.1:PORT, no scouting) that

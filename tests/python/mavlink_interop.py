@@ -1,4 +1,4 @@
-"""pymavlink side of the MAVLink interop tests (driven by tests/tests/interop_mavlink.rs).
+"""pymavlink side of the MAVLink interop tests (driven by tests/tests/system/interop_mavlink.rs).
 
   gen DIR SALVAGE_XML           generate DIR/salvage.py with pymavlink's mavgen from our dialect
                                 and pymavlink's own common/standard/minimal.xml

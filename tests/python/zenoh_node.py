@@ -1,4 +1,4 @@
-"""One Zenoh node of the multi-host test (tests/tests/gateway_netns.rs), run inside a network
+"""One Zenoh node of the multi-host test (tests/tests/gateway/netns.rs), run inside a network
 namespace with `ip netns exec`: the boat's router, the surface console or a stranger.
 
     zenoh_node.py CONFIG.json5 router

@@ -2,13 +2,13 @@
 //! forged sources and message names, and more TCP clients than an endpoint serves. Each limit
 //! reached is counted and raises an alarm in the status; no sample is lost for it.
 
-mod gateway_support;
+use crate::support;
 
-use gateway_support::*;
 use protocols::mavlink::dialect::{self, salvage};
 use protocols::mavlink::{Header, RawFrame, Version};
 use std::path::Path;
 use std::time::Duration;
+use support::*;
 use tokio::io::AsyncReadExt;
 
 fn config(name: &str, port: u16, extra: &str) -> String {

@@ -1,7 +1,7 @@
 //! The plant's discrete events (MODEL.md sections 2 and 3): breakout in force and time mode,
 //! the relief valve at capacity, landing back on the seabed, and the surface breach.
 
-mod common;
+use crate::common;
 
 use common::*;
 use plant_sim::config::BreakoutMode;

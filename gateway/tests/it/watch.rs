@@ -4,7 +4,7 @@
 //! the rendered table compared with the checked-in snapshot `table.txt`.
 //!
 //! After a deliberate change of the format or the table, regenerate with
-//! `WATCH_FIXTURES=update cargo test -p gateway --test watch` and review the diff.
+//! `WATCH_FIXTURES=update cargo test -p gateway --test it watch::` and review the diff.
 
 use gateway::health::Health;
 use gateway::mavjson;

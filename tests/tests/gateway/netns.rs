@@ -13,14 +13,14 @@
 //! Needs root and `ip netns` (iproute2). Where the kernel refuses namespaces the test fails and
 //! says so, unless `SALVAGE_NO_NETNS=1`, where it says plainly that it skipped.
 
-mod gateway_support;
+use crate::support;
 
-use gateway_support::board::*;
-use gateway_support::*;
 use protocols::mavlink::dialect::{self, salvage};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
+use support::board::*;
+use support::*;
 
 const KEY: [u8; 32] = [0x3c; 32];
 const BOAT_IP: &str = "10.201.1.1";
@@ -269,7 +269,7 @@ async fn across_namespaces_only_the_console_commands_and_a_cut_link_loses_nothin
 
     // The router, from the shipped file.
     let router_text = edited(
-        include_str!("../../gateway/config/boat-router.json5"),
+        include_str!("../../../gateway/config/boat-router.json5"),
         &[
             ("/etc/salvage/tls/", tls_prefix.clone()),
             (
@@ -318,7 +318,7 @@ async fn across_namespaces_only_the_console_commands_and_a_cut_link_loses_nothin
     }
     let logs = dir.path().join("logs");
     let gateway_text = edited(
-        include_str!("../../gateway/config/boat.toml"),
+        include_str!("../../../gateway/config/boat.toml"),
         &[
             ("/dev/serial/by-id/usb-radio", radio.display().to_string()),
             ("/etc/salvage/board.key", key_file.display().to_string()),

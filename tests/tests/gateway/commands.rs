@@ -1,13 +1,13 @@
 //! The gateway's MAVLink hub end to end: salvage command queryables answered by a board played
 //! by the test on a pty, a UDP forwarding endpoint, and a signed link refusing unsigned frames.
 
-mod gateway_support;
+use crate::support;
 
-use gateway_support::*;
 use protocols::mavlink::dialect::{self, salvage};
 use protocols::mavlink::{Header, RawFrame, Scanner, Version};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use support::*;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a";

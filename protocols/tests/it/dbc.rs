@@ -16,7 +16,7 @@ static SALVAGE: LazyLock<Database> =
     LazyLock::new(|| Database::parse(SALVAGE_DBC).expect("salvage.dbc parses"));
 
 static LAYOUTS: LazyLock<Database> = LazyLock::new(|| {
-    Database::from_bytes(include_bytes!("fixtures/dbc/layouts.dbc")).expect("layouts.dbc parses")
+    Database::from_bytes(include_bytes!("../fixtures/dbc/layouts.dbc")).expect("layouts.dbc parses")
 });
 
 fn frame(id: u32, data: &[u8]) -> CanFrame {

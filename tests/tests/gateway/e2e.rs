@@ -1,11 +1,11 @@
 //! End-to-end tests of the gateway over real transports: a pty as its serial input, a Zenoh
 //! peer of the test's own on loopback, the MCAP files it writes.
 
-mod gateway_support;
+use crate::support;
 
-use gateway_support::*;
 use protocols::mavlink::{Header, RawFrame, Version, dialect, tlog};
 use std::time::Duration;
+use support::*;
 use tokio::io::AsyncWriteExt;
 
 /// A gateway with its radio on `pty`, logging to `logs`, a Zenoh peer of `port`; `extra` is

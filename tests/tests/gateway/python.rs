@@ -3,12 +3,12 @@
 //! order; the reference mcap reader reads the log; python-can traffic on the virtual bus
 //! appears decoded (as cantools decodes it) on Zenoh.
 
-mod gateway_support;
+use crate::support;
 
-use gateway_support::*;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
+use support::*;
 
 fn script() -> std::path::PathBuf {
     workspace().join("tests/python/gateway_interop.py")

@@ -1,7 +1,7 @@
 //! The reference controller's design (MODEL.md section 5): the linear model against a
 //! numerical Jacobian of the plant, the closed-loop poles, and the sliding vector.
 
-mod common;
+use crate::common;
 
 use bench::controller::design::{Design, LinearModel, design, linearise, trim_pitch};
 use common::*;

@@ -95,7 +95,7 @@ fn every_fault_scenario_states_its_outcome_and_is_checked_here_or_marked_hil_onl
     }
     let listed: BTreeSet<String> = IN_PROCESS.iter().map(|s| s.to_string()).collect();
     assert_eq!(in_process, listed);
-    // The cases that only the HIL bench can check (tests/tests/hil.rs runs them).
+    // The cases that only the HIL bench can check (tests/tests/system/hil.rs runs them).
     for required in [
         "hil-can-depth-off",
         "hil-command-link-drop",

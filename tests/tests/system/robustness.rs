@@ -1,7 +1,7 @@
 //! Bad input and fast reactions: garbled readings are counted and dropped, a breakout gets a
 //! command at once, breached bags vent even with the fill open, absurd durations are refused.
 
-mod common;
+use crate::common;
 
 use bench::controller::sliding_mode::{SlidingMode, SlidingModeConfig};
 use bench::controller::{Controller, Phase};

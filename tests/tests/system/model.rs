@@ -2,7 +2,7 @@
 //! independent transcription of the document, equilibrium at the trim, Boyle's law, the bag
 //! capacity, and the order of the RK4 integrator.
 
-mod common;
+use crate::common;
 
 use common::*;
 use plant_sim::model::{StateVector, ix};

@@ -14,13 +14,13 @@
 //! The binaries are taken from the target folder this test runs from
 //! ([`test_support::bin_dir`]).
 
-mod gateway_support;
+use crate::support;
 
 use std::path::Path;
 use std::process::Output;
 
-use gateway_support::{Collected, bin_dir, collect, free_port, mcap_files, workspace};
 use logbook::LogFile;
+use support::{Collected, bin_dir, collect, free_port, mcap_files, workspace};
 
 const FIXTURE: &str = "tests/fixtures/hil/gateway-70.toml";
 const NAME: &str = "hil-gateway-70";
@@ -242,7 +242,7 @@ async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() 
     let session = connect_while(port, &mut run).await;
     // CAN traffic on Zenoh: the plant is stepping, the run has begun.
     let (syncs, _sub) = collect(&session, "can/can0/Sync");
-    gateway_support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
+    support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
     let bench = run.id().unwrap();
     let gateways = children_named(bench, "gateway");
     assert_eq!(gateways.len(), 1, "{gateways:?}");

@@ -299,7 +299,7 @@ async fn lockstep_board_answers_every_sync_and_talks_mavlink() {
         wall * 1e3,
         f64::from(steps) * 1e-3 / wall
     );
-    // Exactly one command per Sync is checked without timing in tests/tests/board_core.rs
+    // Exactly one command per Sync is checked without timing in tests/tests/system/board_core.rs
     // (lockstep_answers_every_sync_once_and_follows_bench_sim).
 
     // The surface: periodic streams, and a command answered.
