@@ -36,7 +36,7 @@
 //! assert!(matches!(events[2], gateway::command::Event::Done(t, Outcome::Timeout { attempts: 3 }) if t == ticket));
 //! ```
 
-use protocols::mavlink::dialect::{self, ardupilotmega, common, salvage};
+use protocols::mavlink::dialect::{self, ardupilotmega, salvage};
 use protocols::mavlink::{FrameError, FrameRef, Header, RawFrame, Version};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -794,8 +794,10 @@ pub fn salvage_command_of(
 /// A message put on `mavlink/in` (mavlink2rest JSON) as an unsigned MAVLink 2 frame with the
 /// header's system, component and sequence (the sender's identity: the gateway does not take
 /// it over, and it is never signed, see [`crate::signing`]). The message is read with the
-/// `mavlink` crate's serde representation through `ardupilotmega` (which includes `common`),
-/// then `common`; a `COMMAND_LONG` carrying a salvage command through the salvage dialect.
+/// `mavlink` crate's serde representation through `ardupilotmega` (which includes every `common`
+/// message: a second reading through `common` would add nothing, see the `mavlink/in` test of
+/// every `common` message); a `COMMAND_LONG` carrying a salvage command through the salvage
+/// dialect.
 pub fn mavlink_in_frame(json: &[u8]) -> Result<RawFrame, MavlinkInError> {
     let env: InEnvelope =
         serde_json::from_slice(json).map_err(|e| MavlinkInError::Shape(e.to_string()))?;
@@ -838,16 +840,13 @@ pub fn mavlink_in_frame(json: &[u8]) -> Result<RawFrame, MavlinkInError> {
         debug_assert_eq!(c.command.name, format!("{:?}", kind.mav_cmd()));
         return Ok(dialect::encode(Version::V2, header, &m)?);
     }
-    match serde_json::from_value::<ardupilotmega::MavMessage>(message.clone()) {
-        Ok(m) => Ok(dialect::encode(Version::V2, header, &m)?),
-        Err(first) => match serde_json::from_value::<common::MavMessage>(message) {
-            Ok(m) => Ok(dialect::encode(Version::V2, header, &m)?),
-            Err(_) => Err(MavlinkInError::Message {
-                name,
-                reason: first.to_string(),
-            }),
-        },
-    }
+    let m = serde_json::from_value::<ardupilotmega::MavMessage>(message).map_err(|e| {
+        MavlinkInError::Message {
+            name,
+            reason: e.to_string(),
+        }
+    })?;
+    Ok(dialect::encode(Version::V2, header, &m)?)
 }
 
 #[cfg(test)]

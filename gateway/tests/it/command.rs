@@ -229,3 +229,28 @@ fn signed_command_round_trip_through_router_and_signing() {
     assert_eq!(board_signing.counts().unauthenticated_forwarded, 2);
     assert_eq!(board_signing.counts().signed_out, 2);
 }
+
+/// Every `common` message put on `mavlink/in` in the `mavlink` crate's JSON is read through the
+/// `ardupilotmega` dialect (which includes `common`) into the frame `common` itself encodes:
+/// `mavlink_in_frame` needs no second reading through `common`.
+#[test]
+fn every_common_message_on_mavlink_in_is_read_as_common_encodes_it() {
+    use mavlink::Message;
+    let header = Header {
+        seq: 7,
+        sysid: 255,
+        compid: 190,
+    };
+    for &id in common::MavMessage::all_ids() {
+        let m = common::MavMessage::default_message_from_id(id).unwrap();
+        let json = serde_json::json!({
+            "header": {"system_id": 255, "component_id": 190, "sequence": 7},
+            "message": serde_json::to_value(&m).unwrap(),
+        });
+        let got = mavlink_in_frame(json.to_string().as_bytes())
+            .unwrap_or_else(|e| panic!("{}: {e}", m.message_name()));
+        let want = dialect::encode(Version::V2, header, &m).unwrap();
+        assert_eq!(got.as_bytes(), want.as_bytes(), "{}", m.message_name());
+    }
+    assert!(common::MavMessage::all_ids().len() > 200);
+}
