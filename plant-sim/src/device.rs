@@ -5,7 +5,8 @@
 //! Per step ([`Device::step`]): the plant advances with the current command (or both valves
 //! shut while the fail-safe holds), every delivered reading becomes its DBC frame with a 4-bit
 //! sequence counter per message, a `PlantHeartbeat` goes out once per second of plant time and a
-//! `Sync` (step index, plant time after the step) closes the step. Frames from the bus go to
+//! `Sync` (step index, plant time after the step) closes the step, after a `SerialMark` (the bytes
+//! written to the serial backup line so far) when the step wrote to that line. Frames from the bus go to
 //! [`Device::on_frame`]; a `ValveCommand` whose `Seq` equals the last `Sync`'s answers that step.
 //!
 //! Fail-safe: no `ValveCommand` for [`FAILSAFE_TIMEOUT_NS`] of plant time closes both valves and
@@ -106,7 +107,8 @@ pub struct DeviceStep<'a> {
     pub state: &'a StateVector,
     /// The plant's events.
     pub events: &'a [Event],
-    /// Frames to send, in order: sensor frames, heartbeat, then the Sync.
+    /// Frames to send, in order: sensor frames, heartbeat, the `SerialMark` of a step that wrote
+    /// to the backup line, then the Sync.
     pub frames: &'a [CanFrame],
     /// The Sync's Seq the answer must carry.
     pub sync_seq: u8,
@@ -217,6 +219,7 @@ pub struct Device {
     sync_seq: u8,
     next_sync_seq: u8,
     heartbeat_seq: u8,
+    mark_seq: u8,
     next_heartbeat: SimTime,
     frames: Vec<CanFrame>,
     nmea: Vec<u8>,
@@ -241,6 +244,7 @@ impl Device {
             sync_seq: 0,
             next_sync_seq: 0,
             heartbeat_seq: 0,
+            mark_seq: 0,
             next_heartbeat: SimTime::ZERO,
             frames: Vec::with_capacity(16),
             nmea: Vec::with_capacity(256),
@@ -373,6 +377,18 @@ impl Device {
                 now,
             );
             self.frames.push(f);
+        }
+        if !self.nmea.is_empty() {
+            // Before the Sync: a lockstep board waits for these bytes before it answers it.
+            self.frames.push(
+                messages::SerialMark {
+                    nmea_bytes: self.stats.nmea_bytes as u32,
+                    seq: self.mark_seq,
+                }
+                .encode()
+                .frame,
+            );
+            self.mark_seq = (self.mark_seq + 1) & 0x0F;
         }
         let f = sync_frame(
             &mut self.sync_seq,

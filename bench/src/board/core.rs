@@ -159,10 +159,21 @@ pub struct BoardStats {
     /// Lockstep: readings dropped, oldest first, because more than
     /// [`MAX_PENDING`] waited for a Sync that did not come.
     pub pending_dropped: u64,
+    /// Lockstep: Syncs answered only once the backup line's bytes that the plant wrote before
+    /// them (its `SerialMark`) had arrived.
+    pub nmea_waits: u64,
+    /// Lockstep: of those, Syncs answered without them, after [`NMEA_WAIT_NS`] or when the
+    /// plant went on (a line that lost bytes).
+    pub nmea_waits_expired: u64,
 }
 
 /// Lockstep: readings kept waiting for the next Sync at most (a plant sends a few per step).
 pub const MAX_PENDING: usize = 4096;
+
+/// Lockstep: how long (board clock) a Sync waits for the backup line's bytes announced before
+/// it, at most: less than the plant's wait for an answer, so a line that lost bytes costs a
+/// step this much and no more.
+pub const NMEA_WAIT_NS: u64 = 500_000_000;
 
 impl fmt::Display for BoardStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -195,7 +206,7 @@ impl fmt::Display for BoardStats {
         )?;
         writeln!(
             f,
-            "nmea: {} bytes, {} sentences, {} backup readings, {} unrecognised, {} bad checksum, {} malformed, {} overlong, {} noise bytes",
+            "nmea: {} bytes, {} sentences, {} backup readings, {} unrecognised, {} bad checksum, {} malformed, {} overlong, {} noise bytes; {} syncs waited for the line ({} in vain)",
             self.nmea_bytes,
             n.decoded,
             self.backup_readings,
@@ -203,7 +214,9 @@ impl fmt::Display for BoardStats {
             n.bad_checksum,
             n.malformed,
             n.overlong,
-            n.noise_bytes
+            n.noise_bytes,
+            self.nmea_waits,
+            self.nmea_waits_expired
         )?;
         let v = &self.mavlink_verify;
         write!(
@@ -252,6 +265,10 @@ pub struct Board {
     cfg: BoardConfig,
     ctrl: Box<dyn Controller + Send>,
     pending: Vec<Pending>,
+    /// Lockstep: the backup line's bytes the plant had written at its last `SerialMark`.
+    nmea_mark: Option<u32>,
+    /// Lockstep: a Sync waiting for those bytes, the board time it came and until when it waits.
+    waiting_sync: Option<(messages::Sync, SimTime, SimTime)>,
     /// The control clock: the last Sync's time (lockstep) or the board's clock (real time).
     control_now: SimTime,
     last_sync: Option<SimTime>,
@@ -339,6 +356,8 @@ impl Board {
             last_output: first,
             ctrl: controller,
             pending: Vec::new(),
+            nmea_mark: None,
+            waiting_sync: None,
             control_now: SimTime::ZERO,
             last_sync: None,
             plant_now: SimTime::ZERO,
@@ -424,7 +443,16 @@ impl Board {
     /// A CAN frame arrived at board time `now`.
     pub fn handle_can(&mut self, now: SimTime, frame: &CanFrame) {
         self.stats.can_frames += 1;
-        match catalog::from_frame(frame) {
+        let decoded = catalog::from_frame(frame);
+        // The plant's next frames while a Sync waits: it went on without the answer.
+        if let Ok(
+            Decoded::Measurement { .. }
+            | Decoded::Other(Message::Sync(_) | Message::SerialMark(_) | Message::PlantHeartbeat(_)),
+        ) = &decoded
+        {
+            self.release_sync(true);
+        }
+        match decoded {
             Ok(Decoded::Measurement { measurement, .. }) => {
                 self.stats.sensor_frames += 1;
                 match self.cfg.timing {
@@ -441,7 +469,17 @@ impl Board {
                 let ms = (sync.sim_time * 1000.0).round().max(0.0) as u64;
                 self.plant_now = SimTime::from_nanos(ms * 1_000_000);
                 if self.cfg.timing == Timing::Lockstep {
-                    self.on_sync(now, &sync);
+                    if self.nmea_behind() {
+                        self.stats.nmea_waits += 1;
+                        self.waiting_sync = Some((sync, now, now.plus_nanos(NMEA_WAIT_NS)));
+                    } else {
+                        self.on_sync(now, &sync);
+                    }
+                }
+            }
+            Ok(Decoded::Other(Message::SerialMark(m))) => {
+                if self.cfg.timing == Timing::Lockstep {
+                    self.nmea_mark = Some(m.nmea_bytes);
                 }
             }
             Ok(Decoded::Other(Message::PlantHeartbeat(hb))) => {
@@ -478,6 +516,9 @@ impl Board {
                 }
             }
         }
+        if !self.nmea_behind() {
+            self.release_sync(false);
+        }
     }
 
     /// Bytes from the surface (MAVLink) arrived at board time `now`.
@@ -502,7 +543,10 @@ impl Board {
             .min(self.next_attitude)
             .min(self.next_pressure);
         match self.cfg.timing {
-            Timing::Lockstep => m,
+            Timing::Lockstep => match self.waiting_sync {
+                Some((_, _, until)) => m.min(until),
+                None => m,
+            },
             Timing::Realtime => m
                 .min(self.next_ctrl)
                 .min(self.next_status)
@@ -513,6 +557,9 @@ impl Board {
     /// Does what is due at board time `now`: the MAVLink streams and, in real time, the
     /// control tick and the CAN status frames.
     pub fn handle_timeout(&mut self, now: SimTime) {
+        if self.waiting_sync.is_some_and(|(_, _, until)| now >= until) {
+            self.release_sync(true);
+        }
         if self.cfg.timing == Timing::Realtime {
             self.control_now = self.control_now.max(now);
             if now >= self.next_ctrl {
@@ -566,6 +613,22 @@ impl Board {
             self.stats.events_dropped += 1;
         }
         self.events.push_back(e);
+    }
+
+    /// Lockstep: whether the backup line's bytes announced by the last `SerialMark` are still on
+    /// their way (the counts compared modulo 2^32, as the mark carries them).
+    fn nmea_behind(&self) -> bool {
+        self.nmea_mark
+            .is_some_and(|mark| ((self.stats.nmea_bytes as u32).wrapping_sub(mark) as i32) < 0)
+    }
+
+    /// Lockstep: answers the Sync that waited for the backup line, if one did; `expired` when
+    /// it goes without the bytes it waited for.
+    fn release_sync(&mut self, expired: bool) {
+        if let Some((sync, now, _)) = self.waiting_sync.take() {
+            self.stats.nmea_waits_expired += u64::from(expired);
+            self.on_sync(now, &sync);
+        }
     }
 
     /// Lockstep: keeps a reading for the next Sync, dropping the oldest beyond [`MAX_PENDING`].

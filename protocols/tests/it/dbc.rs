@@ -94,8 +94,11 @@ fn periodic_frames_have_a_sequence_counter_and_ids_follow_priority() {
         .map(|m| (m.id.raw(), m.name.as_str()))
         .collect();
     ids.sort();
-    assert_eq!(ids[0].1, "Sync");
-    assert_eq!(ids[1].1, "ValveCommand");
+    // The lockstep's frames first (the SerialMark ahead of the Sync it announces), then the
+    // controller's command.
+    assert_eq!(ids[0].1, "SerialMark");
+    assert_eq!(ids[1].1, "Sync");
+    assert_eq!(ids[2].1, "ValveCommand");
 }
 
 #[test]

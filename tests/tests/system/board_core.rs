@@ -1088,3 +1088,83 @@ fn lockstep_readings_without_a_sync_are_capped_oldest_dropped_and_counted() {
     assert_eq!(out.commands.len(), 1);
     assert_eq!(out.commands[0].1, 5);
 }
+
+fn serial_mark(nmea_bytes: u32) -> CanFrame {
+    messages::SerialMark { nmea_bytes, seq: 0 }.encode().frame
+}
+
+/// The answers and controller events a lockstep board gives for one scenario of arrivals:
+/// the CAN hull pressure fresh at 10 ms, then silent; at 310 ms (past the 0.25 s staleness)
+/// the plant's step wrote the backup's sentence and announced it in a `SerialMark` before the
+/// Sync. `sentence_first` says whether the line delivered it before the Sync or after.
+fn backup_step(sentence_first: bool) -> (CanOut, Vec<BoardEvent>, u64) {
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t0 = SimTime::from_nanos(10_000_000);
+    b.handle_can(t0, &hull_frame(401_000.0, 0));
+    b.handle_can(t0, &sync_frame(10, t0, 0));
+    drain_can(&mut b);
+    let t1 = SimTime::from_nanos(310_000_000);
+    let sentence = hull_sentence(401_000.0);
+    if sentence_first {
+        b.handle_nmea(t1, &sentence);
+    }
+    b.handle_can(t1, &serial_mark(sentence.len() as u32));
+    b.handle_can(t1, &sync_frame(310, t1, 1));
+    if !sentence_first {
+        assert!(
+            drain_can(&mut b).commands.is_empty(),
+            "no answer while the announced bytes are on their way"
+        );
+        // The line delivers 40 ms later on the board's clock.
+        b.handle_nmea(SimTime::from_nanos(350_000_000), &sentence);
+    }
+    let out = drain_can(&mut b);
+    let events = std::iter::from_fn(|| b.poll_event())
+        .filter(|e| matches!(e, BoardEvent::Controller(..)))
+        .collect();
+    (out, events, b.stats().nmea_waits)
+}
+
+/// Lockstep: a Sync announced with the backup line's bytes is answered once they arrived, and
+/// the backup reading counts at that Sync's time: the board does the same whether the line
+/// delivered before the Sync or after it (its latency never reaches the trajectory).
+#[test]
+fn lockstep_a_sync_waits_for_the_backup_bytes_the_plant_wrote_before_it() {
+    let (early, early_events, early_waits) = backup_step(true);
+    let (late, late_events, late_waits) = backup_step(false);
+    assert_eq!((early_waits, late_waits), (0, 1));
+    assert_eq!(early.commands.len(), 1);
+    assert_eq!(early.commands, late.commands);
+    assert!(
+        early_events.iter().any(|e| matches!(
+            e,
+            BoardEvent::Controller(t, ControllerEvent::SensorFallback { .. })
+                if *t == SimTime::from_nanos(310_000_000)
+        )),
+        "{early_events:?}"
+    );
+    assert_eq!(format!("{early_events:?}"), format!("{late_events:?}"));
+}
+
+/// Lockstep: bytes announced that never come (a line that lost them) hold the Sync for
+/// `NMEA_WAIT_NS` of the board's clock and no longer; it is then answered and counted.
+#[test]
+fn lockstep_a_sync_waits_for_lost_backup_bytes_no_longer_than_its_bound() {
+    use bench::board::core::NMEA_WAIT_NS;
+    let file = scenario("case1-30.toml");
+    let mut b = board(&file, Timing::Lockstep);
+    let t = SimTime::from_nanos(1_000_000);
+    b.handle_can(t, &serial_mark(64));
+    b.handle_can(t, &sync_frame(1, t, 3));
+    assert!(drain_can(&mut b).commands.is_empty());
+    let until = t.plus_nanos(NMEA_WAIT_NS);
+    assert!(b.poll_timeout() <= until);
+    b.handle_timeout(SimTime::from_nanos(until.as_nanos() - 1));
+    assert!(drain_can(&mut b).commands.is_empty());
+    b.handle_timeout(until);
+    let out = drain_can(&mut b);
+    assert_eq!(out.commands.len(), 1);
+    assert_eq!(out.commands[0].1, 3);
+    assert_eq!((b.stats().nmea_waits, b.stats().nmea_waits_expired), (1, 1));
+}
