@@ -370,6 +370,10 @@ impl Monitor {
 /// How long a bus the bench hosts waits at the end for its members to read it to its end.
 const BUS_CLOSE: Duration = Duration::from_secs(20);
 
+/// At the end of a run, how long the NMEA relay may take to pass the last bytes the plant wrote
+/// before the bench counts without them (a guard against a stuck pty, not an expected delay).
+const NMEA_DRAIN: Duration = Duration::from_secs(10);
+
 /// Reads the bench's member to the end of a bus that ends in order (the hub closes every
 /// member's connection once it has written everything), then drops it so the hub sees it
 /// close. Bounded, for a hub that never ends.
@@ -1136,8 +1140,21 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
     }
     drop(monitor);
     if let Some(t) = nmea_task {
-        // The last sentences still in the ptys.
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        // Every byte the plant wrote crosses the relay before the count is taken (in lockstep
+        // the board has read them all already; in real time some may still be in the ptys).
+        let relayed = || nmea_counts.lock().map(|c| c.bytes).unwrap_or(u64::MAX);
+        let give_up = tokio::time::Instant::now() + NMEA_DRAIN;
+        while relayed() < device.nmea_bytes && tokio::time::Instant::now() < give_up {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        if relayed() < device.nmea_bytes {
+            eprintln!(
+                "warning: the NMEA relay passed {} of the {} bytes the plant wrote within {} s",
+                relayed(),
+                device.nmea_bytes,
+                NMEA_DRAIN.as_secs()
+            );
+        }
         t.abort();
     }
     let nmea = nmea_counts.lock().map(|c| *c).unwrap_or_default();
