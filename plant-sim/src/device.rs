@@ -402,7 +402,14 @@ impl Device {
             let before = self.frames.len();
             let faults = &mut self.can_faults;
             let sync_id = messages::Sync::ID.raw();
+            let mark_id = messages::SerialMark::ID.raw();
             self.frames.retain(|f| {
+                // The mark is the bench's bookkeeping for the lockstep, not the vessel's traffic:
+                // a link fault that took it would let the backup line's timing into the
+                // trajectory again.
+                if f.id().raw() == mark_id {
+                    return true;
+                }
                 let lost = faults.can_lost(now, f.id().raw());
                 if lost && f.id().raw() == sync_id {
                     expect_answer = false;
@@ -899,6 +906,36 @@ mod tests {
         assert!(d.on_frame(&command(seq)));
         assert_eq!(d.stats().stale_commands, 1);
         assert_eq!(d.applied_command().fill, 0.1);
+    }
+
+    #[test]
+    fn a_link_fault_that_loses_every_frame_still_sends_the_serial_mark() {
+        let text = "[scenario]\nname = \"t\"\nseabed_depth = 30.0\ntarget_depth = 5.0\n\
+                    duration = 2.0\n\n[[faults]]\nstart = 0.0\nlink = \"can\"\n\
+                    mode = \"frame_loss\"\nprobability = 1.0\n";
+        let file = ScenarioFile::parse(text, std::path::Path::new("t.toml")).unwrap();
+        let mut d = Device::new(&file);
+        d.start();
+        let mut marks = 0;
+        for _ in 0..1500 {
+            let s = d.step();
+            let decoded: Vec<_> = s.frames.iter().map(|f| catalog::from_frame(f)).collect();
+            if s.nmea.is_empty() {
+                assert!(decoded.is_empty(), "every other frame is lost: {decoded:?}");
+                continue;
+            }
+            let written = d.stats().nmea_bytes;
+            let [Ok(Decoded::Other(messages::Message::SerialMark(m)))] = decoded.as_slice() else {
+                panic!("a step that wrote to the backup line sends its mark alone: {decoded:?}");
+            };
+            assert_eq!(u64::from(m.nmea_bytes), written);
+            marks += 1;
+        }
+        assert!(marks > 10, "the backup line wrote in {marks} steps");
+        assert!(
+            d.stats().can_lost_out > 1500,
+            "the Syncs and readings were lost"
+        );
     }
 
     #[test]

@@ -50,6 +50,9 @@
 //! | `nmea`, `mavlink` | `byte_loss` | `probability` (per byte) |
 //! | `nmea`, `mavlink` | `corruption` | `probability` (per byte) |
 //!
+//! No CAN fault takes the plant's `SerialMark`: it is the lockstep's bookkeeping (`device`), not
+//! the vessel's traffic.
+//!
 //! **`valve`**: `fill` or `dump`. `stuck_open` (optional `flow`, Nm3/s, default the valve's full
 //! capacity) or `stuck_shut`. Applied in the plant: the valve's set-point is the fault's, whatever
 //! the controller commands.
