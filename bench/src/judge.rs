@@ -8,7 +8,9 @@ use plant_sim::{Event, EventKind, ScenarioFile, Truth};
 use protocols::time::SimTime;
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{ControlOutput, ControllerEvent, Detector, Phase};
+use protocols::valve::ValveCommand;
+
+use crate::controller::{ControllerEvent, Detector, Phase};
 
 /// Pass limits of MODEL.md section 7.
 pub const MAX_ASCENT_SPEED: f64 = 0.6;
@@ -30,9 +32,10 @@ pub const FAULT_AFTERMATH: f64 = 60.0;
 pub struct FaultEvent {
     /// When, s.
     pub time: f64,
-    /// `plant` or `controller`.
+    /// `plant`, `controller` (`bench sim`: the controller's own events) or `board` (`bench
+    /// run`: what the board reported on the bus).
     pub source: String,
-    /// The event's snake_case name (`breakout`, `hold_started`, ...).
+    /// The event's snake_case name (`breakout`, `hold_started`, ..., `phase_changed`).
     pub kind: String,
     /// As a sentence.
     pub text: String,
@@ -352,23 +355,23 @@ impl Judge {
         }
     }
 
-    /// Every control tick.
-    pub fn control(&mut self, c: &ControlOutput) {
-        self.phase = c.phase;
+    /// Every control tick: the command the controller sent at `t` in phase `phase`.
+    pub fn command(&mut self, t: SimTime, phase: Phase, command: &ValveCommand) {
+        self.phase = phase;
         for (w, o) in self.watches.iter().zip(&mut self.summary.faults) {
-            if c.time >= w.start && c.time <= w.until {
+            if t >= w.start && t <= w.until {
                 o.max_command = (
-                    o.max_command.0.max(c.command.fill),
-                    o.max_command.1.max(c.command.dump),
+                    o.max_command.0.max(command.fill),
+                    o.max_command.1.max(command.dump),
                 );
             }
         }
         let s = &mut self.summary;
-        s.peak_dump_command = s.peak_dump_command.max(c.command.dump);
+        s.peak_dump_command = s.peak_dump_command.max(command.dump);
         if let Some(t0) = s.detection_time {
-            let t = c.time.as_secs_f64();
+            let t = t.as_secs_f64();
             if t >= t0 && t < t0 + POST_BREAKOUT_WINDOW {
-                self.flow_sum += c.command.net();
+                self.flow_sum += command.net();
                 self.flow_n += 1;
             }
         }
@@ -394,23 +397,47 @@ impl Judge {
         }
     }
 
-    /// Every controller event.
+    /// Every controller event (`bench sim`: the controller is in the process).
     pub fn controller_event(&mut self, t: SimTime, e: &ControllerEvent) {
         // Redesigns come every quarter metre of depth: not news.
         if !self.watches.is_empty() && !matches!(e, ControllerEvent::Redesign { .. }) {
-            let (_, text) = crate::record::describe_controller_event(e);
-            self.watch_event(t, "controller", event_name(e), text);
+            self.watch_event(t, "controller", e.name().into(), e.describe().1);
         }
-        let s = &mut self.summary;
         match *e {
-            ControllerEvent::BreakoutDetected { by, .. } if s.detection_time.is_none() => {
-                s.detection_time = Some(t.as_secs_f64());
-                s.detected_by = Some(by);
-            }
-            ControllerEvent::HoldStarted { .. } if s.hold_phase_time.is_none() => {
-                s.hold_phase_time = Some(t.as_secs_f64());
-            }
+            ControllerEvent::BreakoutDetected { by, .. } => self.detected(t, Some(by)),
+            ControllerEvent::HoldStarted { .. } => self.holding(t),
             _ => {}
+        }
+    }
+
+    /// A phase change a board reported (`bench run`: its `ControllerStatus` on the bus, which
+    /// names no detector). Leaving the inflation is the breakout's detection, entering the
+    /// hold the start of the hold, as the controller's events say in `bench sim`.
+    pub fn board_phase(&mut self, t: SimTime, from: Phase, to: Phase) {
+        if !self.watches.is_empty() {
+            let text = format!("board phase {from:?} -> {to:?}");
+            self.watch_event(t, "board", "phase_changed".into(), text);
+        }
+        if from == Phase::Inflate && matches!(to, Phase::Ascend | Phase::Hold) {
+            self.detected(t, None);
+        }
+        if to == Phase::Hold {
+            self.holding(t);
+        }
+    }
+
+    fn detected(&mut self, t: SimTime, by: Option<Detector>) {
+        let s = &mut self.summary;
+        if s.detection_time.is_none() {
+            s.detection_time = Some(t.as_secs_f64());
+            s.detected_by = by;
+        }
+    }
+
+    fn holding(&mut self, t: SimTime) {
+        let s = &mut self.summary;
+        if s.hold_phase_time.is_none() {
+            s.hold_phase_time = Some(t.as_secs_f64());
         }
     }
 
@@ -573,7 +600,9 @@ pub struct HilObservations<'a> {
     pub nmea_intact_sent: u64,
     /// NMEA sentences that arrived at the board's end with a good checksum.
     pub nmea_arrived: u64,
-    /// The board's `STATUSTEXT`s on its telemetry line, in order.
+    /// The controller events the board announced on its telemetry line (their names), in order.
+    pub board_events: &'a [&'static str],
+    /// The board's `STATUSTEXT`s on its telemetry line, in order (for the failure's message).
     pub board_texts: &'a [String],
 }
 
@@ -586,13 +615,8 @@ pub fn check_hil_expectations(e: &Expect, o: &HilObservations<'_>) -> Vec<String
             out.push(format!("no device event `{k}` from the plant"));
         }
     }
-    let announced: Vec<&str> = o
-        .board_texts
-        .iter()
-        .filter_map(|t| crate::board::telemetry::event_of_text(t))
-        .collect();
     for k in &e.board_events {
-        if !announced.contains(&k.as_str()) {
+        if !o.board_events.contains(&k.as_str()) {
             out.push(format!(
                 "the board did not announce `{k}` on its telemetry line (its texts: {:?})",
                 o.board_texts

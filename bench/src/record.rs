@@ -324,7 +324,7 @@ impl Sink for McapSink {
                 event: *event,
             },
         );
-        let (level, msg) = describe_controller_event(event);
+        let (level, msg) = event.describe();
         self.text(time, level, "controller", msg);
     }
 }
@@ -351,29 +351,5 @@ pub fn describe_plant_event(kind: &EventKind) -> (u8, String) {
         EventKind::ReliefClosed => (2, "relief valves closed".into()),
         EventKind::SupplyExhausted => (4, "gas supply exhausted".into()),
         EventKind::Breached => (5, "breached the surface: bags purging".into()),
-    }
-}
-
-/// A controller event as a log level and a sentence.
-pub fn describe_controller_event(event: &ControllerEvent) -> (u8, String) {
-    match *event {
-        ControllerEvent::BreakoutDetected { by, depth } => {
-            (2, format!("breakout detected by {by:?} at {depth:.2} m"))
-        }
-        ControllerEvent::HoldStarted { depth } => (2, format!("holding {depth:.2} m")),
-        ControllerEvent::Redesign { depth } => (1, format!("design recomputed at {depth:.2} m")),
-        ControllerEvent::DesignFailed { depth } => (
-            3,
-            format!("design failed at {depth:.2} m; keeping the last"),
-        ),
-        ControllerEvent::SensorFallback { sensor, to_backup } => (
-            3,
-            if to_backup {
-                format!("{} stale: using the serial backup", sensor.name())
-            } else {
-                format!("{} back: primary in use", sensor.name())
-            },
-        ),
-        ControllerEvent::TargetChanged { depth } => (2, format!("target depth now {depth:.2} m")),
     }
 }

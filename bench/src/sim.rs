@@ -84,7 +84,7 @@ pub fn run<S: Sink + ?Sized>(
     next_truth = next_truth.plus_nanos(truth_ns);
     let first = ctrl.tick(SimTime::ZERO);
     inputs.valve = first.command;
-    judge.control(&first);
+    judge.command(first.time, first.phase, &first.command);
     sink.control(&first);
     next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
 
@@ -108,7 +108,7 @@ pub fn run<S: Sink + ?Sized>(
         if periodic || ctrl.wants_tick() {
             let co = ctrl.tick(now);
             inputs.valve = co.command;
-            judge.control(&co);
+            judge.command(co.time, co.phase, &co.command);
             sink.control(&co);
             ctrl.drain_events(&mut cev);
             for (t, e) in cev.drain(..) {

@@ -773,8 +773,8 @@ impl Board {
 
     /// A `STATUSTEXT` for the events the surface should hear of.
     fn announce(&mut self, e: &ControllerEvent) {
-        if let Some((severity, text)) = telemetry::event_text(e) {
-            self.send_text(severity, &text);
+        if let Some(a) = e.announcement() {
+            self.send_text(telemetry::mav_severity(a.severity), &a.text);
         }
     }
 

@@ -36,7 +36,7 @@
 use protocols::mavlink::dialect::salvage;
 use protocols::mavlink::{Header, RawFrame, Scanner, SigningKey, Version, dialect};
 
-use crate::controller::ControllerEvent;
+use crate::controller::{ControllerEvent, Severity};
 
 /// MAVLink settings of the board.
 #[derive(Debug, Clone)]
@@ -129,55 +129,12 @@ pub fn status_text(text: &str) -> [u8; 50] {
     buf
 }
 
-/// The `STATUSTEXT` the board sends for a controller event, or `None` for the events the
-/// surface does not hear of (redesigns).
-pub fn event_text(e: &ControllerEvent) -> Option<(salvage::MavSeverity, String)> {
-    use salvage::MavSeverity::*;
-    Some(match *e {
-        ControllerEvent::BreakoutDetected { by, depth } => (
-            MAV_SEVERITY_NOTICE,
-            format!("breakout at {depth:.2} m ({by:?})"),
-        ),
-        ControllerEvent::HoldStarted { depth } => (
-            MAV_SEVERITY_NOTICE,
-            format!("target reached: holding {depth:.2} m"),
-        ),
-        ControllerEvent::DesignFailed { depth } => (
-            MAV_SEVERITY_WARNING,
-            format!("alarm: design failed at {depth:.2} m"),
-        ),
-        ControllerEvent::SensorFallback { sensor, to_backup } => {
-            if to_backup {
-                (
-                    MAV_SEVERITY_WARNING,
-                    format!("{} stale: serial backup", sensor.name()),
-                )
-            } else {
-                (MAV_SEVERITY_INFO, format!("{} back on CAN", sensor.name()))
-            }
-        }
-        ControllerEvent::TargetChanged { depth } => {
-            (MAV_SEVERITY_INFO, format!("target depth {depth:.2} m"))
-        }
-        ControllerEvent::Redesign { .. } => return None,
-    })
-}
-
-/// The controller event (its snake_case name, as in `[expect] controller_events`) a
-/// `STATUSTEXT` of [`event_text`] announces; `None` for the board's other texts.
-pub fn event_of_text(text: &str) -> Option<&'static str> {
-    if text.starts_with("breakout at ") {
-        Some("breakout_detected")
-    } else if text.starts_with("target reached: holding ") {
-        Some("hold_started")
-    } else if text.starts_with("alarm: design failed at ") {
-        Some("design_failed")
-    } else if text.ends_with(" stale: serial backup") || text.ends_with(" back on CAN") {
-        Some("sensor_fallback")
-    } else if text.starts_with("target depth ") {
-        Some("target_changed")
-    } else {
-        None
+/// The `STATUSTEXT` severity of an announcement.
+pub fn mav_severity(s: Severity) -> salvage::MavSeverity {
+    match s {
+        Severity::Info => salvage::MavSeverity::MAV_SEVERITY_INFO,
+        Severity::Notice => salvage::MavSeverity::MAV_SEVERITY_NOTICE,
+        Severity::Warning => salvage::MavSeverity::MAV_SEVERITY_WARNING,
     }
 }
 
@@ -187,6 +144,7 @@ pub fn event_of_text(text: &str) -> Option<&'static str> {
 pub struct StatusTexts {
     scanner: Scanner,
     texts: Vec<String>,
+    events: Vec<&'static str>,
 }
 
 impl StatusTexts {
@@ -196,7 +154,9 @@ impl StatusTexts {
         while let Some(f) = self.scanner.next_frame() {
             if let Ok(salvage::MavMessage::STATUSTEXT(t)) = dialect::decode_salvage(f) {
                 let text = t.text.to_str().unwrap_or_default();
-                self.texts.push(text.trim_end_matches('\0').to_string());
+                let text = text.trim_end_matches('\0');
+                self.events.extend(ControllerEvent::announced(text));
+                self.texts.push(text.to_string());
             }
         }
     }
@@ -204,5 +164,10 @@ impl StatusTexts {
     /// The texts so far, in order.
     pub fn texts(&self) -> &[String] {
         &self.texts
+    }
+
+    /// The controller events the texts so far announced (their names), in order.
+    pub fn events(&self) -> &[&'static str] {
+        &self.events
     }
 }

@@ -3,9 +3,12 @@
 //!
 //! - [`sliding_mode`]: the paper's sliding-mode depth controller (MODEL.md section 5).
 //! - [`open_loop`]: a piecewise-constant flow schedule, for what-if studies.
+//! - [`event`]: what a controller decided ([`ControllerEvent`]), its name, its log sentence and
+//!   the `STATUSTEXT` wording a board announces it with (and reads it back from).
 
 pub mod design;
 pub mod estimator;
+pub mod event;
 pub mod open_loop;
 pub mod sliding_mode;
 
@@ -14,6 +17,8 @@ use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+
+pub use event::{Announcement, ControllerEvent, Detector, Severity};
 
 /// The controller's phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
@@ -27,57 +32,6 @@ pub enum Phase {
     Hold,
     /// Playing an open-loop schedule.
     Schedule,
-}
-
-/// How breakout was detected.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, JsonSchema, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Detector {
-    /// Upward heave acceleration beyond the threshold for consecutive IMU samples.
-    HeaveAcceleration,
-    /// Depth risen above the resting depth.
-    DepthRise,
-}
-
-/// Something the controller decided, for the log and the report.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum ControllerEvent {
-    /// Breakout seen in the sensor readings.
-    BreakoutDetected {
-        /// Which detector fired.
-        by: Detector,
-        /// Estimated depth then, m.
-        depth: f64,
-    },
-    /// The depth reference reached the target: holding.
-    HoldStarted {
-        /// Target depth, m.
-        depth: f64,
-    },
-    /// The design was recomputed for a new depth.
-    Redesign {
-        /// Depth of the new operating point, m.
-        depth: f64,
-    },
-    /// A design failed; the previous one stays in use.
-    DesignFailed {
-        /// Depth of the failed operating point, m.
-        depth: f64,
-    },
-    /// The primary (CAN) sensor of a kind went stale and the serial backup took over
-    /// (`to_backup`), or the primary came back.
-    SensorFallback {
-        /// The primary sensor concerned.
-        sensor: SensorId,
-        /// True when switching to the backup, false when back on the primary.
-        to_backup: bool,
-    },
-    /// The target depth changed on a request (a surface command).
-    TargetChanged {
-        /// New target depth, m.
-        depth: f64,
-    },
 }
 
 /// Conditions the controller reports alongside its commands (the `ControllerStatus` alarms).

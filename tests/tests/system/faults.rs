@@ -448,6 +448,7 @@ fn the_bench_run_only_expectations_fail_when_their_outcome_is_missing() {
         valve_time_constant: file.vessel.gas.valve_time_constant,
         nmea_intact_sent: 10,
         nmea_arrived: 10,
+        board_events: &["sensor_fallback"],
         board_texts: &texts,
     };
     let missed = check_hil_expectations(&expect, &seen);
@@ -459,6 +460,7 @@ fn the_bench_run_only_expectations_fail_when_their_outcome_is_missing() {
         &HilObservations {
             device_events: &[],
             nmea_arrived: 9,
+            board_events: &[],
             board_texts: &[],
             ..seen
         },

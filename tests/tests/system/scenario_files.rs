@@ -309,12 +309,11 @@ fn every_shipped_scenario_file_loads() {
 
 #[test]
 fn the_event_names_expect_accepts_are_the_events_tags() {
-    use bench::controller::{ControllerEvent, Detector};
+    use bench::controller::ControllerEvent;
     use bench::judge::event_name;
     use plant_sim::EventKind;
     use plant_sim::config::{CONTROLLER_EVENT_NAMES, DEVICE_EVENT_NAMES, PLANT_EVENT_NAMES};
     use plant_sim::device::DeviceEventKind;
-    use protocols::sensor::SensorId;
     let plant: Vec<String> = [
         EventKind::Breakout {
             lift_ratio: 1.0,
@@ -330,24 +329,9 @@ fn the_event_names_expect_accepts_are_the_events_tags() {
     .map(event_name)
     .collect();
     assert_eq!(plant, PLANT_EVENT_NAMES);
-    let controller: Vec<String> = [
-        ControllerEvent::BreakoutDetected {
-            by: Detector::HeaveAcceleration,
-            depth: 1.0,
-        },
-        ControllerEvent::HoldStarted { depth: 1.0 },
-        ControllerEvent::Redesign { depth: 1.0 },
-        ControllerEvent::DesignFailed { depth: 1.0 },
-        ControllerEvent::SensorFallback {
-            sensor: SensorId::HullPressure,
-            to_backup: true,
-        },
-        ControllerEvent::TargetChanged { depth: 1.0 },
-    ]
-    .iter()
-    .map(event_name)
-    .collect();
-    assert_eq!(controller, CONTROLLER_EVENT_NAMES);
+    // The controller's names are `ControllerEvent::NAMES`, checked against its serde tags in
+    // `bench::controller::event`; `[expect]` takes exactly those.
+    assert_eq!(CONTROLLER_EVENT_NAMES, ControllerEvent::NAMES);
     let device: Vec<String> = [
         DeviceEventKind::FailSafeEngaged { last_command: None },
         DeviceEventKind::FailSafeCleared,
@@ -356,28 +340,4 @@ fn the_event_names_expect_accepts_are_the_events_tags() {
     .map(event_name)
     .collect();
     assert_eq!(device, DEVICE_EVENT_NAMES);
-    // And each announced controller event is read back from its STATUSTEXT by name.
-    for e in [
-        ControllerEvent::BreakoutDetected {
-            by: Detector::DepthRise,
-            depth: 29.5,
-        },
-        ControllerEvent::HoldStarted { depth: 5.0 },
-        ControllerEvent::DesignFailed { depth: 3.0 },
-        ControllerEvent::SensorFallback {
-            sensor: SensorId::Attitude,
-            to_backup: false,
-        },
-        ControllerEvent::TargetChanged { depth: 7.0 },
-    ] {
-        let (_, text) = bench::board::telemetry::event_text(&e).unwrap();
-        assert_eq!(
-            bench::board::telemetry::event_of_text(&text),
-            Some(event_name(&e).as_str()),
-            "{text}"
-        );
-    }
-    assert!(
-        bench::board::telemetry::event_text(&ControllerEvent::Redesign { depth: 1.0 }).is_none()
-    );
 }
