@@ -372,9 +372,9 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         nmea: a.nmea.clone(),
     });
     let mode = if a.realtime || (hardware.is_some() && !a.lockstep) {
-        run::Mode::Realtime
+        bench::board::Timing::Realtime
     } else {
-        run::Mode::Lockstep
+        bench::board::Timing::Lockstep
     };
     let gateway_exe = if a.gateway {
         Some(run::sibling_exe("gateway")?)

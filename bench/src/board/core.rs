@@ -18,19 +18,35 @@ use protocols::nmea;
 use protocols::sensor::{Measurement, Reading, SensorId};
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
+use super::phase;
 use super::telemetry::{self, MavlinkConfig};
 use crate::controller::{
-    Alarms, ControlOutput, Controller, ControllerEvent, Phase, Request, RequestOutcome,
+    Alarms, ControlOutput, Controller, ControllerEvent, Request, RequestOutcome,
 };
 
-/// How the board keeps time with the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How the board keeps time with the plant (and so how `bench run` runs them both).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum Timing {
-    /// One `ValveCommand` per `Sync`, readings stamped with the Sync's time.
+    /// One `ValveCommand` per `Sync`, readings stamped with the Sync's time: the plant waits
+    /// for the board's command after every step.
     Lockstep,
-    /// Readings stamped on receipt, ticks on the board's clock.
+    /// Readings stamped on receipt, ticks on the board's clock: the plant steps at 1 kHz on
+    /// the wall clock.
     Realtime,
+}
+
+impl Timing {
+    /// The command-line flag that chooses it (`plant-sim` and `bench controller` take both).
+    pub fn flag(self) -> &'static str {
+        match self {
+            Timing::Lockstep => "--lockstep",
+            Timing::Realtime => "--realtime",
+        }
+    }
 }
 
 /// The board's configuration.
@@ -790,16 +806,7 @@ impl Board {
     fn can_periodic(&mut self, t: SimTime, uptime: SimTime) {
         if t >= self.next_status {
             self.next_status = t.plus_nanos(self.cfg.status_period_ns);
-            let phase = if self.abort_dump.is_some() {
-                messages::Phase::Other(4)
-            } else {
-                match self.last_output.phase {
-                    Phase::Inflate => messages::Phase::Inflate,
-                    Phase::Ascend => messages::Phase::Ascend,
-                    Phase::Hold => messages::Phase::Hold,
-                    Phase::Schedule => messages::Phase::Schedule,
-                }
-            };
+            let phase = phase::to_can(self.last_output.phase, self.abort_dump.is_some());
             let a = self.alarms;
             let status = messages::ControllerStatus {
                 phase,
@@ -911,16 +918,7 @@ impl Board {
         if self.latest.relief_open {
             alarms |= salvage::SalvageAlarm::SALVAGE_ALARM_RELIEF_OPEN;
         }
-        let phase = if self.abort_dump.is_some() {
-            salvage::SalvagePhase::SALVAGE_PHASE_ABORT
-        } else {
-            match o.phase {
-                Phase::Inflate => salvage::SalvagePhase::SALVAGE_PHASE_INFLATE,
-                Phase::Ascend => salvage::SalvagePhase::SALVAGE_PHASE_ASCEND,
-                Phase::Hold => salvage::SalvagePhase::SALVAGE_PHASE_HOLD,
-                Phase::Schedule => salvage::SalvagePhase::SALVAGE_PHASE_SCHEDULE,
-            }
-        };
+        let phase = phase::to_mavlink(o.phase, self.abort_dump.is_some());
         let frac = |v: f64, max: f64| if max > 0.0 { (v / max) as f32 } else { 0.0 };
         salvage::MavMessage::SALVAGE_TELEMETRY(salvage::SALVAGE_TELEMETRY_DATA {
             time_boot_ms: ms(now),

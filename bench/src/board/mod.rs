@@ -4,6 +4,7 @@
 //! * [`core`]: the sans-IO board ([`Board`]). Bytes and frames in, frames out; time is an
 //!   argument (the board's clock, nanoseconds since boot). No I/O, no clock, deterministic.
 //! * [`nmea`]: the serial backup sensors' `XDR` sentences (the names both ends use).
+//! * [`phase`]: the phase the board reports, to and from its CAN status and its telemetry.
 //! * [`telemetry`]: the MAVLink side: what goes to the surface, the salvage commands, and the
 //!   link budget at 57600 baud.
 //! * [`link_faults`]: the scenario's byte loss and corruption on the telemetry serial line.
@@ -29,11 +30,11 @@
 //!   controller ticks on the board's clock at its rate (and at once when it wants a tick);
 //!   each tick sends a `ValveCommand` with the board's own `Seq`. `Sync` frames are counted
 //!   and otherwise ignored.
-//! * Lockstep is deterministic on CAN alone. The serial backup line is not synchronised with
-//!   the bus: which Sync a backup sentence lands before depends on how the two links are
-//!   scheduled, so a run that uses the backups (a CAN sensor off) can differ between two runs
-//!   by a Sync or so in when a backup reading is taken. Runs with healthy CAN sensors are
-//!   unaffected, since the controller ignores backups while its primaries are fresh.
+//! * Lockstep is deterministic, the serial backup line included: in a step that wrote to that
+//!   line the plant sends a `SerialMark` (the bytes written so far) before its `Sync`, and the
+//!   board answers that Sync only once as many bytes have arrived (or after
+//!   [`core::NMEA_WAIT_NS`] of its clock, for a line that lost bytes). So a backup reading is
+//!   fed at the Sync that follows it whatever the load on the machine.
 //! * The scenario's `mavlink` link faults act in plant time: the last Sync's
 //!   ([`Board::plant_time`]), in both modes.
 //! * MAVLink goes out on the board's clock in both modes: the radio is real even when the
@@ -43,6 +44,7 @@ pub mod core;
 pub mod driver;
 pub mod link_faults;
 pub mod nmea;
+pub mod phase;
 pub mod telemetry;
 
 pub use self::core::{Board, BoardConfig, BoardEvent, BoardStats, Timing};

@@ -14,15 +14,14 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use bench::board::Timing;
 use bench::judge::{Judge, Summary};
 use bench::record::McapSink;
 use bench::sim::Sink;
-use plant_sim::device::link::{Decoder, Record, Report, Timing};
+use plant_sim::device::link::{self, Decoder, Record, Report};
 use plant_sim::device::{DeviceEvent, DeviceEventKind, DeviceStats};
 use plant_sim::{ScenarioFile, Truth};
 use protocols::time::SimTime;
-use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
 use tokio::io::AsyncReadExt;
 use tokio::net::TcpListener;
 use transport::{CanBus, Pty, VirtualBus};
@@ -42,16 +41,6 @@ pub use procs::sibling_exe;
 pub use records::{BusCounts, NmeaCounts, TimingRecord, topics};
 pub use text::{gateway_text, timing_text};
 
-/// How plant and board keep time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    /// The plant waits for the board's command after every step.
-    Lockstep,
-    /// The plant steps at 1 kHz on the wall clock.
-    Realtime,
-}
-
 /// A real board's links.
 #[derive(Debug, Clone)]
 pub struct Hardware {
@@ -70,8 +59,8 @@ pub struct Setup {
     pub scenario_path: PathBuf,
     /// The scenario, seed applied.
     pub file: ScenarioFile,
-    /// Timing mode.
-    pub mode: Mode,
+    /// Lockstep or real time.
+    pub mode: Timing,
     /// A real board, or `None` for the virtual one.
     pub hardware: Option<Hardware>,
     /// The `plant-sim` executable.
@@ -94,7 +83,7 @@ pub struct Outcome {
     /// Ground truth at the recording rate.
     pub truth: Vec<Truth>,
     /// The plant's wall-clock figures.
-    pub timing: Timing,
+    pub timing: link::Timing,
     /// The plant's counts.
     pub device: DeviceStats,
     /// The bus as the bench saw it.
@@ -164,7 +153,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         Some(hw) => (None, hw.can.clone(), false),
         None => match kernel_vcan() {
             Some(a) => (None, a, false),
-            None if setup.mode == Mode::Lockstep => (None, String::new(), true),
+            None if setup.mode == Timing::Lockstep => (None, String::new(), true),
             None => {
                 let hub = VirtualBus::start("127.0.0.1:0")
                     .await
@@ -260,10 +249,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
         plant_args.push("--nmea".into());
         plant_args.push(p.clone());
     }
-    plant_args.push(match setup.mode {
-        Mode::Lockstep => "--lockstep".into(),
-        Mode::Realtime => "--realtime".into(),
-    });
+    plant_args.push(setup.mode.flag().into());
     let truth_listener = &truth_listener;
     let start_plant = |args: Vec<String>| async move {
         let mut plant = spawn(&setup.plant_exe, &args, "plant-sim")?;
@@ -351,10 +337,7 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
             "--mavlink".into(),
             format!("{}@57600", board_mav.path().display()),
         ];
-        args.push(match setup.mode {
-            Mode::Lockstep => "--lockstep".into(),
-            Mode::Realtime => "--realtime".into(),
-        });
+        args.push(setup.mode.flag().into());
         let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
         controller = Some(child);
         mavlink_task = Some(match gateway_mav.take() {

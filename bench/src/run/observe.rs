@@ -19,16 +19,6 @@ use transport::{CanBus, CanInterface, LocalMember};
 
 use super::records::{BusCounts, CommandRecord, FrameRecord, PhaseRecord, topics};
 
-fn phase_of(p: messages::Phase) -> Option<Phase> {
-    Some(match p {
-        messages::Phase::Inflate => Phase::Inflate,
-        messages::Phase::Ascend => Phase::Ascend,
-        messages::Phase::Hold => Phase::Hold,
-        messages::Phase::Schedule => Phase::Schedule,
-        messages::Phase::Other(_) => return None,
-    })
-}
-
 /// What the truth link gives the judge.
 enum TruthInput {
     Step(SimTime, plant_sim::model::StateVector),
@@ -277,7 +267,7 @@ impl BusView {
             }
             Ok(Decoded::Other(messages::Message::ControllerStatus(st))) => {
                 self.counts.statuses += 1;
-                if let Some(p) = phase_of(st.phase)
+                if let Some(p) = bench::board::phase::from_can(st.phase)
                     && p != self.phase
                 {
                     // What the board's status says, no more: the detector and the depths of

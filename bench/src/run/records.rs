@@ -1,6 +1,7 @@
 //! What `bench run` writes to its MCAP log beside `bench sim`'s topics, and the counts it
 //! reports.
 
+use bench::board;
 use bench::controller::Phase;
 use plant_sim::device::DeviceStats;
 use plant_sim::device::link::Timing;
@@ -8,8 +9,6 @@ use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-
-use super::Mode;
 
 /// What the bench saw on the bus.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -105,8 +104,8 @@ pub mod topics {
 /// The end-of-run record on [`topics::TIMING`].
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct TimingRecord {
-    /// Timing mode.
-    pub mode: Mode,
+    /// Lockstep or real time.
+    pub mode: board::Timing,
     /// The plant's wall-clock figures.
     pub timing: Timing,
     /// The plant's counts.
