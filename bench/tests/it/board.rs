@@ -15,7 +15,6 @@ use protocols::can::CanFrame;
 use protocols::catalog::{self, Decoded, messages};
 use protocols::mavlink::dialect::{self, salvage};
 use protocols::mavlink::{Header, SALVAGE_TELEMETRY_ID, Scanner, Version};
-use protocols::nmea::{Measurement as Xm, Talker, Transducer, Xdr};
 use protocols::sensor::Measurement;
 use protocols::time::SimTime;
 use protocols::valve::ValveCommand;
@@ -73,18 +72,11 @@ fn plant_heartbeat(state: messages::State) -> CanFrame {
     .frame
 }
 
+/// The sentence the plant's backup hull-pressure device sends (its own encoder).
 fn hull_sentence(pressure: f64) -> Vec<u8> {
     let mut out = Vec::new();
-    Xdr {
-        talker: Talker::YX,
-        measurements: vec![Xm {
-            transducer: Transducer::PressurePascal,
-            value: Some(pressure.round()),
-            name: "HULL".into(),
-        }],
-    }
-    .emit(&mut out)
-    .unwrap();
+    let m = Measurement::HullPressure { pressure };
+    assert!(plant_sim::device::backup_sentence(&m, &mut out), "{m:?}");
     out
 }
 

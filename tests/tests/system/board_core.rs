@@ -44,19 +44,15 @@ fn sync_frame(step: u32, t: SimTime, seq: u8) -> CanFrame {
     .frame
 }
 
-fn hull_sentence(pressure: f64) -> Vec<u8> {
+/// The sentence the plant's backup device sends for a reading (its own encoder).
+fn backup_sentence(m: &Measurement) -> Vec<u8> {
     let mut out = Vec::new();
-    Xdr {
-        talker: Talker::YX,
-        measurements: vec![XdrMeasurement {
-            transducer: Transducer::PressurePascal,
-            value: Some(pressure.round()),
-            name: "HULL".into(),
-        }],
-    }
-    .emit(&mut out)
-    .unwrap();
+    assert!(plant_sim::device::backup_sentence(m, &mut out), "{m:?}");
     out
+}
+
+fn hull_sentence(pressure: f64) -> Vec<u8> {
+    backup_sentence(&Measurement::HullPressure { pressure })
 }
 
 /// What the board sent on CAN, decoded.
@@ -319,19 +315,7 @@ fn backup_readings_change_nothing_while_the_primary_is_fresh() {
 }
 
 fn inclination_sentence(pitch: f64, roll: f64) -> Vec<u8> {
-    let angle = |v: f64, name: &str| XdrMeasurement {
-        transducer: Transducer::AngleDegrees,
-        value: Some((v.to_degrees() * 100.0).round() / 100.0),
-        name: name.into(),
-    };
-    let mut out = Vec::new();
-    Xdr {
-        talker: Talker::YX,
-        measurements: vec![angle(pitch, "PITCH"), angle(roll, "ROLL")],
-    }
-    .emit(&mut out)
-    .unwrap();
-    out
+    backup_sentence(&Measurement::Inclination { pitch, roll })
 }
 
 #[test]
