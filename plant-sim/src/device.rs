@@ -919,7 +919,7 @@ mod tests {
         let mut marks = 0;
         for _ in 0..1500 {
             let s = d.step();
-            let decoded: Vec<_> = s.frames.iter().map(|f| catalog::from_frame(f)).collect();
+            let decoded: Vec<_> = s.frames.iter().map(catalog::from_frame).collect();
             if s.nmea.is_empty() {
                 assert!(decoded.is_empty(), "every other frame is lost: {decoded:?}");
                 continue;
