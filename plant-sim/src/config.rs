@@ -11,7 +11,7 @@ use protocols::sensor::SensorId;
 use serde::{Deserialize, Serialize};
 
 use crate::faults::{FaultError, FaultSchedule, FaultSpec};
-use crate::sensors::SensorDevice;
+use crate::ids::SensorDevice;
 
 /// A whole scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -995,8 +995,8 @@ impl ScenarioFile {
                     continue;
                 };
                 let (name, max) = match valve {
-                    crate::faults::Valve::Fill => ("vessel.gas.fill_max", m.fill_max),
-                    crate::faults::Valve::Dump => ("vessel.gas.dump_max", m.dump_max),
+                    crate::ids::Valve::Fill => ("vessel.gas.fill_max", m.fill_max),
+                    crate::ids::Valve::Dump => ("vessel.gas.dump_max", m.dump_max),
                 };
                 if flow > max {
                     c.fail(

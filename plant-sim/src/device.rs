@@ -25,9 +25,11 @@ use serde::{Deserialize, Serialize};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::faults::{Link, LinkFault, LinkFaultWindow, fault_rng};
+use crate::faults::{LinkFault, LinkFaultWindow};
+use crate::ids::Link;
 use crate::model::StateVector;
 use crate::plant::{Event, Plant, PlantInputs};
+use crate::rng::fault_rng;
 use crate::{ScenarioFile, Truth};
 
 /// No command for this long (plant time) shuts both valves.

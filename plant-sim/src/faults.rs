@@ -68,11 +68,10 @@
 use std::fmt;
 
 use protocols::time::SimTime;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use crate::sensors::SensorDevice;
+pub use crate::ids::{ForceTarget, Link, SensorDevice, Valve};
+pub use crate::rng::fault_rng;
 
 /// One `[[faults]]` entry as written in the scenario file (before validation).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -139,57 +138,6 @@ pub struct FaultSpec {
     /// `external`: pitch moment, N m, positive bow up.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pitch: Option<f64>,
-}
-
-/// A communication link the HIL drivers can disturb.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Link {
-    /// The CAN bus between the plant and the board.
-    Can,
-    /// The plant's serial NMEA line (backup sensors).
-    Nmea,
-    /// The board's MAVLink telemetry serial line.
-    Mavlink,
-}
-
-impl Link {
-    /// The name used in scenario files.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Link::Can => "can",
-            Link::Nmea => "nmea",
-            Link::Mavlink => "mavlink",
-        }
-    }
-}
-
-/// One of the vessel's two valves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Valve {
-    /// The fill valve (gas from the supply into the bags).
-    Fill,
-    /// The dump valve (gas out of the bags).
-    Dump,
-}
-
-impl Valve {
-    /// The name used in scenario files.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Valve::Fill => "fill",
-            Valve::Dump => "dump",
-        }
-    }
-}
-
-/// What an external force acts on: the vessel (the only choice).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ForceTarget {
-    /// The vessel's rigid body.
-    Vessel,
 }
 
 /// A sensor failure mode with its parameters (see the module documentation).
@@ -481,15 +429,6 @@ pub struct FaultSchedule {
 /// Every sensor mode name, for error messages.
 const SENSOR_MODES: &str =
     "off, stuck, garbage, wrong, slow, delayed, intermittent, noise, bias, drift";
-
-/// The random stream of fault entry `index` in a run with `seed`: independent of the sensors'
-/// streams (and of every other fault's). The HIL drivers use it for link faults.
-pub fn fault_rng(seed: u64, index: usize) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    // Streams 0 .. 63 belong to the sensors.
-    rng.set_stream(64 + index as u64);
-    rng
-}
 
 impl FaultSchedule {
     /// Validates the `[[faults]]` entries of a scenario.
@@ -1105,16 +1044,5 @@ mod tests {
             assert_eq!(e.key, key, "{body}: {e}");
             assert!(!e.reason.is_empty());
         }
-    }
-
-    #[test]
-    fn the_fault_streams_are_apart_from_the_sensors() {
-        use rand::Rng;
-        let mut a = fault_rng(1, 0);
-        let mut b = fault_rng(1, 1);
-        let mut s = ChaCha8Rng::seed_from_u64(1);
-        let (x, y, z) = (a.next_u64(), b.next_u64(), s.next_u64());
-        assert!(x != y && y != z && x != z);
-        assert_eq!(fault_rng(1, 0).next_u64(), x);
     }
 }

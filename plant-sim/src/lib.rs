@@ -15,12 +15,14 @@
 pub mod config;
 pub mod device;
 pub mod faults;
+pub mod ids;
 pub mod model;
 pub mod plant;
+pub mod rng;
 pub mod sensors;
 
 pub use config::{ConfigError, ScenarioFile};
 pub use faults::{FaultSchedule, FaultSpec};
+pub use ids::SensorDevice;
 pub use model::Model;
 pub use plant::{Event, EventKind, Plant, PlantInputs, StepOutput, Truth};
-pub use sensors::SensorDevice;

@@ -12,7 +12,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BreakoutMode, ScenarioFile};
-use crate::faults::{FaultSchedule, Valve, ValveFault};
+use crate::faults::{FaultSchedule, ValveFault};
+use crate::ids::Valve;
 use crate::model::{Forces, Model, NX, StateVector, StepConstants, StepInputs, ix, rotate};
 use crate::sensors::{Measurand, SensorSuite};
 

@@ -8,80 +8,20 @@
 //!
 //! The sensor faults of the run's [`FaultSchedule`] act on each sample taken in their window,
 //! after the sensor's own noise (which is drawn whatever the fault, so the stream stays aligned);
-//! the faults' random effects draw from streams of their own ([`crate::faults::fault_rng`]).
+//! the faults' random effects draw from streams of their own ([`crate::rng::fault_rng`]).
 
 use std::collections::VecDeque;
 
-use protocols::sensor::{Measurement, Reading, SensorId};
+use protocols::sensor::{Measurement, Reading};
 use protocols::time::SimTime;
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 
 use crate::config::{Channel, Sensors};
-use crate::faults::{FaultSchedule, SensorFault, Window, fault_rng};
-
-/// A sensor device of the vessel: the five CAN sensors and the two serial backups.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SensorDevice {
-    /// Hull pressure transducer (CAN).
-    HullPressure,
-    /// Inclinometer / IMU (CAN).
-    Attitude,
-    /// Bag pressure sensor (CAN).
-    BagStatus,
-    /// Gas line flow meters (CAN).
-    GasLine,
-    /// Water temperature probe (CAN).
-    WaterTemperature,
-    /// Backup hull pressure transducer (serial NMEA).
-    BackupHullPressure,
-    /// Backup inclinometer (serial NMEA).
-    BackupAttitude,
-}
-
-impl SensorDevice {
-    /// Every device: the CAN sensors in the order of [`SensorId::ALL`], then the backups.
-    pub const ALL: [SensorDevice; 7] = [
-        SensorDevice::HullPressure,
-        SensorDevice::Attitude,
-        SensorDevice::BagStatus,
-        SensorDevice::GasLine,
-        SensorDevice::WaterTemperature,
-        SensorDevice::BackupHullPressure,
-        SensorDevice::BackupAttitude,
-    ];
-
-    /// The snake_case name of its `[sensors.*]` section.
-    pub const fn name(self) -> &'static str {
-        match self {
-            SensorDevice::BackupHullPressure => "backup_hull_pressure",
-            SensorDevice::BackupAttitude => "backup_attitude",
-            _ => self.kind().name(),
-        }
-    }
-
-    /// The kind of sensor it is (a backup is of its primary's kind).
-    pub const fn kind(self) -> SensorId {
-        match self {
-            SensorDevice::HullPressure | SensorDevice::BackupHullPressure => SensorId::HullPressure,
-            SensorDevice::Attitude | SensorDevice::BackupAttitude => SensorId::Attitude,
-            SensorDevice::BagStatus => SensorId::BagStatus,
-            SensorDevice::GasLine => SensorId::GasLine,
-            SensorDevice::WaterTemperature => SensorId::WaterTemperature,
-        }
-    }
-
-    /// Whether it is one of the serial backup devices.
-    pub const fn is_backup(self) -> bool {
-        matches!(
-            self,
-            SensorDevice::BackupHullPressure | SensorDevice::BackupAttitude
-        )
-    }
-}
+use crate::faults::{FaultSchedule, SensorFault, Window};
+pub use crate::ids::SensorDevice;
+use crate::rng::{fault_rng, sensor_rng};
 
 /// The true quantities the sensors measure at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,8 +85,7 @@ impl Sensor {
         latency: f64,
         enabled: bool,
     ) -> Sensor {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(index);
+        let rng = sensor_rng(seed, index);
         let period_ns = ((1e9 / rate).round() as u64).max(1);
         Sensor {
             device,
@@ -495,6 +434,7 @@ impl SensorSuite {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use protocols::sensor::SensorId;
 
     fn truth() -> Measurand {
         Measurand {
@@ -590,6 +530,7 @@ mod tests {
 mod fault_tests {
     use super::*;
     use crate::faults::FaultSpec;
+    use protocols::sensor::SensorId;
 
     fn truth() -> Measurand {
         Measurand {
