@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use protocols::sensor::SensorId;
 use serde::{Deserialize, Serialize};
 
+use crate::events::{DeviceEventKind, EventKind};
 use crate::faults::{FaultError, FaultSchedule, FaultSpec};
 use crate::ids::SensorDevice;
 
@@ -88,16 +89,8 @@ pub struct Expect {
     pub nmea_all_intact_arrive: bool,
 }
 
-/// The names `[expect]` may give in `plant_events` and `no_plant_events` (the tags of
-/// [`crate::EventKind`]).
-pub const PLANT_EVENT_NAMES: &[&str] = &[
-    "breakout",
-    "landed",
-    "relief_opened",
-    "relief_closed",
-    "supply_exhausted",
-    "breached",
-];
+/// The names `[expect]` may give in `plant_events` and `no_plant_events`: [`EventKind::NAMES`].
+pub const PLANT_EVENT_NAMES: &[&str] = EventKind::NAMES;
 
 /// The names `[expect]` may give in `controller_events` and `board_events` (the tags of
 /// `bench::controller::ControllerEvent`; a test in `bench` keeps the two in step).
@@ -110,9 +103,8 @@ pub const CONTROLLER_EVENT_NAMES: &[&str] = &[
     "target_changed",
 ];
 
-/// The names `[expect] device_events` may give (the tags of
-/// [`crate::device::DeviceEventKind`]).
-pub const DEVICE_EVENT_NAMES: &[&str] = &["fail_safe_engaged", "fail_safe_cleared"];
+/// The names `[expect] device_events` may give: [`DeviceEventKind::NAMES`].
+pub const DEVICE_EVENT_NAMES: &[&str] = DeviceEventKind::NAMES;
 
 /// The `[reference]` section: what the paper (or another tool) reports for this scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

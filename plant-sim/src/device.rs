@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+pub use crate::events::{DeviceEvent, DeviceEventKind};
 use crate::faults::{LinkFault, LinkFaultWindow};
 use crate::ids::Link;
 use crate::model::StateVector;
@@ -38,29 +39,6 @@ pub const FAILSAFE_TIMEOUT_NS: u64 = 500_000_000;
 pub const HEARTBEAT_NS: u64 = 1_000_000_000;
 /// The plant's node id on the bus.
 pub const NODE_ID: u8 = 1;
-
-/// Something the device (not the physics) did.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum DeviceEventKind {
-    /// No valve command for 500 ms: both valves closed.
-    FailSafeEngaged {
-        /// When the last command arrived (plant time), if one ever did.
-        last_command: Option<SimTime>,
-    },
-    /// A command arrived again: the valves follow it.
-    FailSafeCleared,
-}
-
-/// A device event with its plant time.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-pub struct DeviceEvent {
-    /// When.
-    pub time: SimTime,
-    /// What.
-    #[serde(flatten)]
-    pub kind: DeviceEventKind,
-}
 
 /// What the device counted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, JsonSchema, Serialize, Deserialize)]

@@ -14,6 +14,7 @@
 
 pub mod config;
 pub mod device;
+pub mod events;
 pub mod faults;
 pub mod ids;
 pub mod model;

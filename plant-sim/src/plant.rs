@@ -12,6 +12,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{BreakoutMode, ScenarioFile};
+pub use crate::events::{Event, EventKind};
 use crate::faults::{FaultSchedule, ValveFault};
 use crate::ids::Valve;
 use crate::model::{Forces, Model, NX, StateVector, StepConstants, StepInputs, ix, rotate};
@@ -26,42 +27,6 @@ pub struct PlantInputs {
     pub external_heave: f64,
     /// External pitch moment, N m, positive bow up.
     pub external_pitch: f64,
-}
-
-/// A discrete event of the plant.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum EventKind {
-    /// The vessel left the seabed; `lift_ratio` is B_a / G at that instant.
-    Breakout {
-        /// Gas lift over submerged weight at release.
-        lift_ratio: f64,
-        /// Whether suction still held it (the first release) or it rested freely.
-        suction: bool,
-    },
-    /// The vessel came down on the seabed again and settled.
-    Landed {
-        /// Heave speed at touchdown, m/s.
-        speed: f64,
-    },
-    /// The relief valves began to spill.
-    ReliefOpened,
-    /// The relief valves closed.
-    ReliefClosed,
-    /// The gas supply is spent; the fill line gives nothing more.
-    SupplyExhausted,
-    /// The vessel reached the surface: the bags purge and it sinks back. The run has failed.
-    Breached,
-}
-
-/// An event with the time it happened.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-pub struct Event {
-    /// When.
-    pub time: SimTime,
-    /// What.
-    #[serde(flatten)]
-    pub kind: EventKind,
 }
 
 /// The whole true state, derived quantities included: what the bench logs as ground truth.
