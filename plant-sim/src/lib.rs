@@ -21,6 +21,7 @@ pub mod model;
 pub mod plant;
 pub mod rng;
 pub mod sensors;
+mod validate;
 
 pub use config::{ConfigError, ScenarioFile};
 pub use faults::{FaultSchedule, FaultSpec};
