@@ -25,13 +25,14 @@ use serde::{Deserialize, Serialize};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+use crate::config::ScenarioFile;
+use crate::events::Event;
 pub use crate::events::{DeviceEvent, DeviceEventKind};
 use crate::faults::{LinkFault, LinkFaultWindow};
 use crate::ids::Link;
 use crate::model::StateVector;
-use crate::plant::{Event, Plant, PlantInputs};
+use crate::plant::{Plant, PlantInputs, Truth};
 use crate::rng::fault_rng;
-use crate::{ScenarioFile, Truth};
 
 /// No command for this long (plant time) shuts both valves.
 pub const FAILSAFE_TIMEOUT_NS: u64 = 500_000_000;
@@ -558,13 +559,14 @@ fn sync_frame(seq: &mut u8, next: &mut u8, step: u64, now: SimTime) -> CanFrame 
 /// Each record is a tag byte then its body:
 /// * `0x01` step: the plant time (u64 ns) and the [`StateVector`] (8 f64), little-endian,
 ///   72 bytes, once per plant step, so the bench's judge sees every step as in `bench sim`;
-/// * `0x02` message: a u32 little-endian length and that many bytes of JSON, one [`Report`].
+/// * `0x02` message: a u32 little-endian length and that many bytes of JSON, one [`Report`](link::Report).
 ///
-/// [`Decoder`] reads them back from any chunking of the stream.
+/// [`Decoder`](link::Decoder) reads them back from any chunking of the stream.
 pub mod link {
-    use super::{DeviceEvent, DeviceStats, StateVector};
-    use crate::model::NX;
-    use crate::{Event, Truth};
+    use super::DeviceStats;
+    use crate::events::{DeviceEvent, Event};
+    use crate::model::{NX, StateVector};
+    use crate::plant::Truth;
     use protocols::time::SimTime;
     use schemars::JsonSchema;
     use serde::{Deserialize, Serialize};

@@ -13,6 +13,10 @@
 //!
 //! A fault is active from `start` (inclusive) to `end` (exclusive), in plant time.
 //!
+//! The entries as written are [`FaultSpec`]s of the schema (`config`); the validation module
+//! (`FaultSchedule::from_specs`) checks each and makes it a [`Fault`] of this module, which only
+//! holds the validated types and answers queries on them.
+//!
 //! # Targets, modes and parameters
 //!
 //! **`sensor`**: `hull_pressure`, `attitude`, `bag_status`, `gas_line`, `water_temperature`

@@ -2,8 +2,8 @@
 //!
 //! Nothing here keeps time or has side effects: [`Model::derivative`] is the right-hand side of
 //! the equations of motion, [`Model::rk4`] one fixed step of the classical fourth-order
-//! Runge-Kutta scheme. The discrete events (breakout, relief, landing, breach) are handled by
-//! [`crate::plant::Plant`] between steps.
+//! Runge-Kutta scheme. The discrete events (breakout, relief, landing, breach) are handled
+//! between steps by the plant's state machine, the module above this one.
 
 use crate::config::ScenarioFile;
 
