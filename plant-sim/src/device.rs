@@ -25,10 +25,14 @@ use serde::{Deserialize, Serialize};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::faults::{Link, LinkFault, LinkFaultWindow, fault_rng};
+use crate::config::ScenarioFile;
+use crate::events::Event;
+pub use crate::events::{DeviceEvent, DeviceEventKind};
+use crate::faults::{LinkFault, LinkFaultWindow};
+use crate::ids::Link;
 use crate::model::StateVector;
-use crate::plant::{Event, Plant, PlantInputs};
-use crate::{ScenarioFile, Truth};
+use crate::plant::{Plant, PlantInputs, Truth};
+use crate::rng::fault_rng;
 
 /// No command for this long (plant time) shuts both valves.
 pub const FAILSAFE_TIMEOUT_NS: u64 = 500_000_000;
@@ -36,29 +40,6 @@ pub const FAILSAFE_TIMEOUT_NS: u64 = 500_000_000;
 pub const HEARTBEAT_NS: u64 = 1_000_000_000;
 /// The plant's node id on the bus.
 pub const NODE_ID: u8 = 1;
-
-/// Something the device (not the physics) did.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum DeviceEventKind {
-    /// No valve command for 500 ms: both valves closed.
-    FailSafeEngaged {
-        /// When the last command arrived (plant time), if one ever did.
-        last_command: Option<SimTime>,
-    },
-    /// A command arrived again: the valves follow it.
-    FailSafeCleared,
-}
-
-/// A device event with its plant time.
-#[derive(Debug, Clone, Copy, PartialEq, JsonSchema, Serialize, Deserialize)]
-pub struct DeviceEvent {
-    /// When.
-    pub time: SimTime,
-    /// What.
-    #[serde(flatten)]
-    pub kind: DeviceEventKind,
-}
 
 /// What the device counted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, JsonSchema, Serialize, Deserialize)]
@@ -578,13 +559,14 @@ fn sync_frame(seq: &mut u8, next: &mut u8, step: u64, now: SimTime) -> CanFrame 
 /// Each record is a tag byte then its body:
 /// * `0x01` step: the plant time (u64 ns) and the [`StateVector`] (8 f64), little-endian,
 ///   72 bytes, once per plant step, so the bench's judge sees every step as in `bench sim`;
-/// * `0x02` message: a u32 little-endian length and that many bytes of JSON, one [`Report`].
+/// * `0x02` message: a u32 little-endian length and that many bytes of JSON, one [`Report`](link::Report).
 ///
-/// [`Decoder`] reads them back from any chunking of the stream.
+/// [`Decoder`](link::Decoder) reads them back from any chunking of the stream.
 pub mod link {
-    use super::{DeviceEvent, DeviceStats, StateVector};
-    use crate::model::NX;
-    use crate::{Event, Truth};
+    use super::DeviceStats;
+    use crate::events::{DeviceEvent, Event};
+    use crate::model::{NX, StateVector};
+    use crate::plant::Truth;
     use protocols::time::SimTime;
     use schemars::JsonSchema;
     use serde::{Deserialize, Serialize};
