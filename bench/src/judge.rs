@@ -380,8 +380,8 @@ impl Judge {
     /// Every plant event.
     pub fn plant_event(&mut self, e: &Event) {
         if !self.watches.is_empty() {
-            let (_, text) = crate::record::describe_plant_event(&e.kind);
-            self.watch_event(e.time, "plant", event_name(&e.kind), text);
+            let text = e.kind.describe().1;
+            self.watch_event(e.time, "plant", e.kind.name().into(), text);
         }
         let s = &mut self.summary;
         match e.kind {
@@ -485,14 +485,6 @@ impl Judge {
         s.pass = s.failures.is_empty();
         self.summary
     }
-}
-
-/// The snake_case name of a plant or controller event (its serde tag `event`).
-pub fn event_name<T: Serialize>(e: &T) -> String {
-    serde_json::to_value(e)
-        .ok()
-        .and_then(|v| v.get("event").and_then(|n| n.as_str().map(str::to_owned)))
-        .unwrap_or_else(|| "unknown".into())
 }
 
 /// `x <= max`, false when either is NaN (a NaN figure never meets a bound).
@@ -611,7 +603,7 @@ pub struct HilObservations<'a> {
 pub fn check_hil_expectations(e: &Expect, o: &HilObservations<'_>) -> Vec<String> {
     let mut out = Vec::new();
     for k in &e.device_events {
-        if !o.device_events.iter().any(|d| event_name(&d.kind) == *k) {
+        if !o.device_events.iter().any(|d| d.kind.name() == k) {
             out.push(format!("no device event `{k}` from the plant"));
         }
     }

@@ -5,4 +5,5 @@ pub mod controller;
 pub mod judge;
 pub mod record;
 pub mod report;
+pub mod scenario;
 pub mod sim;

@@ -233,12 +233,14 @@ fn load_scenarios(paths: &[PathBuf]) -> Result<Vec<ScenarioFile>, BadInput> {
     if paths.is_empty() {
         return DEFAULT_SCENARIOS
             .iter()
-            .map(|(name, text)| ScenarioFile::parse(text, Path::new(name)).map_err(BadInput::from))
+            .map(|(name, text)| {
+                bench::scenario::parse(text, Path::new(name)).map_err(BadInput::from)
+            })
             .collect();
     }
     paths
         .iter()
-        .map(|p| ScenarioFile::load(p).map_err(BadInput::from))
+        .map(|p| bench::scenario::load(p).map_err(BadInput::from))
         .collect()
 }
 
@@ -355,11 +357,11 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         .into());
     }
     let (path, mut file) = match &a.scenario {
-        Some(p) => (p.clone(), ScenarioFile::load(p)?),
+        Some(p) => (p.clone(), bench::scenario::load(p)?),
         None => {
             let p = PathBuf::from("scenarios/case1-30.toml");
-            let f =
-                ScenarioFile::load(&p).context("the default scenario (run from the repository)")?;
+            let f = bench::scenario::load(&p)
+                .context("the default scenario (run from the repository)")?;
             (p, f)
         }
     };

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use logbook::{Channel, JsonLog, LogError};
-use plant_sim::{Event, EventKind, FaultSchedule, ScenarioFile, Truth};
+use plant_sim::{Event, FaultSchedule, ScenarioFile, Truth};
 use protocols::sensor::{Reading, SensorId};
 use protocols::time::SimTime;
 use schemars::JsonSchema;
@@ -309,7 +309,7 @@ impl Sink for McapSink {
     fn plant_event(&mut self, event: &Event) {
         self.faults_until(event.time);
         self.put(self.plant_events, event.time, event.time, event);
-        let (level, msg) = describe_plant_event(&event.kind);
+        let (level, msg) = event.kind.describe();
         self.text(event.time, level, "plant", msg);
     }
 
@@ -326,30 +326,5 @@ impl Sink for McapSink {
         );
         let (level, msg) = event.describe();
         self.text(time, level, "controller", msg);
-    }
-}
-
-/// A plant event as a log level (Foxglove's: 1 debug .. 5 fatal) and a sentence.
-pub fn describe_plant_event(kind: &EventKind) -> (u8, String) {
-    match *kind {
-        EventKind::Breakout {
-            lift_ratio,
-            suction,
-        } => (
-            2,
-            format!(
-                "breakout: lift {lift_ratio:.3} G{}",
-                if suction {
-                    ""
-                } else {
-                    " (resting, no suction)"
-                }
-            ),
-        ),
-        EventKind::Landed { speed } => (3, format!("landed on the seabed at {speed:.3} m/s")),
-        EventKind::ReliefOpened => (2, "relief valves open".into()),
-        EventKind::ReliefClosed => (2, "relief valves closed".into()),
-        EventKind::SupplyExhausted => (4, "gas supply exhausted".into()),
-        EventKind::Breached => (5, "breached the surface: bags purging".into()),
     }
 }

@@ -74,7 +74,8 @@ pub struct Expect {
     /// Plant events (snake_case, e.g. `relief_opened`) that must occur while a fault is watched
     /// (its window and the minute after).
     pub plant_events: Vec<String>,
-    /// Controller events (e.g. `hold_started`) that must occur while a fault is watched.
+    /// Controller events (e.g. `hold_started`) that must occur while a fault is watched. The
+    /// controller is the bench's: `bench::scenario` checks these names, and `board_events`'.
     pub controller_events: Vec<String>,
     /// Plant events that must not occur while a fault is watched (e.g. `breached`).
     pub no_plant_events: Vec<String>,
@@ -96,17 +97,6 @@ pub struct Expect {
 
 /// The names `[expect]` may give in `plant_events` and `no_plant_events`: [`EventKind::NAMES`].
 pub const PLANT_EVENT_NAMES: &[&str] = EventKind::NAMES;
-
-/// The names `[expect]` may give in `controller_events` and `board_events` (the tags of
-/// `bench::controller::ControllerEvent`; a test in `bench` keeps the two in step).
-pub const CONTROLLER_EVENT_NAMES: &[&str] = &[
-    "breakout_detected",
-    "hold_started",
-    "redesign",
-    "design_failed",
-    "sensor_fallback",
-    "target_changed",
-];
 
 /// The names `[expect] device_events` may give: [`DeviceEventKind::NAMES`].
 pub const DEVICE_EVENT_NAMES: &[&str] = DeviceEventKind::NAMES;

@@ -424,7 +424,7 @@ fn serial_address(s: &str, default_baud: u32) -> anyhow::Result<SerialAddress> {
 /// Runs `bench controller` to its end: `Ok(true)` after a clean shutdown.
 pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
     use anyhow::Context;
-    let file = plant_sim::ScenarioFile::load(&args.scenario)?;
+    let file = crate::scenario::load(&args.scenario)?;
     let timing = if args.lockstep {
         super::Timing::Lockstep
     } else {

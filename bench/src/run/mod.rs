@@ -19,7 +19,7 @@ use bench::judge::{Judge, Summary};
 use bench::record::McapSink;
 use bench::sim::Sink;
 use plant_sim::device::link::{self, Decoder, Record, Report};
-use plant_sim::device::{DeviceEvent, DeviceEventKind, DeviceStats};
+use plant_sim::device::{DeviceEvent, DeviceStats};
 use plant_sim::{ScenarioFile, Truth};
 use protocols::time::SimTime;
 use tokio::io::AsyncReadExt;
@@ -488,11 +488,8 @@ pub async fn run(setup: &Setup, sink: &mut McapSink) -> anyhow::Result<Outcome> 
                             }
                             Report::Device(e) => {
                                 sink.write(device_ch, e.time, &e);
-                                let msg = match e.kind {
-                                    DeviceEventKind::FailSafeEngaged { .. } => "fail-safe: no valve command for 500 ms, both valves closed",
-                                    DeviceEventKind::FailSafeCleared => "fail-safe cleared: valve commands again",
-                                };
-                                sink.log_line(e.time, 4, "plant", msg.into());
+                                let (level, msg) = e.kind.describe();
+                                sink.log_line(e.time, level, "plant", msg);
                                 device_events.push(e);
                             }
                             Report::End { stats, timing, truth: last, bus } => {

@@ -11,8 +11,7 @@ mod faults;
 use std::path::Path;
 
 use crate::config::{
-    CONTROLLER_EVENT_NAMES, ConfigError, ControllerKind, DEVICE_EVENT_NAMES, MAX_DURATION,
-    PLANT_EVENT_NAMES, ScenarioFile,
+    ConfigError, ControllerKind, DEVICE_EVENT_NAMES, MAX_DURATION, PLANT_EVENT_NAMES, ScenarioFile,
 };
 use crate::faults::{FaultError, FaultSchedule};
 use crate::ids::Valve;
@@ -241,16 +240,6 @@ impl ScenarioFile {
                     "expect.no_plant_events",
                     &e.no_plant_events,
                     PLANT_EVENT_NAMES,
-                ),
-                (
-                    "expect.controller_events",
-                    &e.controller_events,
-                    CONTROLLER_EVENT_NAMES,
-                ),
-                (
-                    "expect.board_events",
-                    &e.board_events,
-                    CONTROLLER_EVENT_NAMES,
                 ),
                 ("expect.device_events", &e.device_events, DEVICE_EVENT_NAMES),
             ] {

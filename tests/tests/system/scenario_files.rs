@@ -302,42 +302,8 @@ fn every_shipped_scenario_file_loads() {
     walk(&crate_dir().join("../scenarios"), &mut files);
     assert!(files.len() >= 6, "{files:?}");
     for p in files {
-        let f = ScenarioFile::load(&p).unwrap_or_else(|e| panic!("{e}"));
+        // As the bench reads them: its controller's event names in `[expect]` are checked too.
+        let f = bench::scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
         assert!(f.scenario.seabed_depth > f.scenario.target_depth);
     }
-}
-
-#[test]
-fn the_event_names_expect_accepts_are_the_events_tags() {
-    use bench::controller::ControllerEvent;
-    use bench::judge::event_name;
-    use plant_sim::EventKind;
-    use plant_sim::config::{CONTROLLER_EVENT_NAMES, DEVICE_EVENT_NAMES, PLANT_EVENT_NAMES};
-    use plant_sim::device::DeviceEventKind;
-    let plant: Vec<String> = [
-        EventKind::Breakout {
-            lift_ratio: 1.0,
-            suction: true,
-        },
-        EventKind::Landed { speed: 0.1 },
-        EventKind::ReliefOpened,
-        EventKind::ReliefClosed,
-        EventKind::SupplyExhausted,
-        EventKind::Breached,
-    ]
-    .iter()
-    .map(event_name)
-    .collect();
-    assert_eq!(plant, PLANT_EVENT_NAMES);
-    // The controller's names are `ControllerEvent::NAMES`, checked against its serde tags in
-    // `bench::controller::event`; `[expect]` takes exactly those.
-    assert_eq!(CONTROLLER_EVENT_NAMES, ControllerEvent::NAMES);
-    let device: Vec<String> = [
-        DeviceEventKind::FailSafeEngaged { last_command: None },
-        DeviceEventKind::FailSafeCleared,
-    ]
-    .iter()
-    .map(event_name)
-    .collect();
-    assert_eq!(device, DEVICE_EVENT_NAMES);
 }
