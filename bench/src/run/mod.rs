@@ -4,9 +4,11 @@
 //! member, takes the ground truth from the plant's truth link (plant_sim::device::link), judges
 //! it as `bench sim` does and writes one MCAP log.
 //!
-//! Links in virtual mode: a [`transport::VirtualBus`] on 127.0.0.1 (ephemeral port; kernel
-//! `vcan0` is used instead where it exists), and pty pairs for the board's serial lines (the
-//! NMEA backup line and the MAVLink radio). With `--can` (and `--mavlink`, `--nmea`) the board
+//! Links in virtual mode: a [`transport::VirtualBus`] on 127.0.0.1 (ephemeral port), hosted by
+//! the plant in lockstep (`plant-sim --host-bus`: a step's round trip then never passes through
+//! the bench) and by the bench in real time; kernel `vcan0` instead where it exists. Pty pairs
+//! for the board's serial lines (the NMEA backup line, relayed by the bench, and the MAVLink
+//! radio). With `--can` (and `--mavlink`, `--nmea`) the board
 //! is real and no virtual controller starts. With `--gateway` the telemetry gateway is the
 //! surface end of the radio and one more member of the bus ([`gateway`]).
 
