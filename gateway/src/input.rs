@@ -11,6 +11,7 @@ use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
 use crate::queue::QueueRx;
 use crate::route::LinkId;
+use crate::topics;
 use crate::trust::{Gate, Origin, Verdict};
 use protocols::mavlink::RawFrame;
 use std::time::Duration;
@@ -239,8 +240,8 @@ pub async fn mavlink_serial(
     let mut sink = Sink::new(
         out.clone(),
         &cfg.name,
-        format!("/mavlink_raw/{}", cfg.name),
-        "mavlink",
+        topics::mavlink_raw(&cfg.name),
+        layout::MAVLINK_ENCODING,
     );
     let mut link = MavlinkLink::new(true);
     let bauds = cfg.baud.list();
@@ -319,8 +320,8 @@ pub async fn mavlink_udp(
     let mut sink = Sink::new(
         out.clone(),
         &cfg.name,
-        format!("/mavlink_raw/{}", cfg.name),
-        "mavlink",
+        topics::mavlink_raw(&cfg.name),
+        layout::MAVLINK_ENCODING,
     );
     let mut link = MavlinkLink::new(true);
     let mut backoff = Backoff::new();
@@ -449,8 +450,8 @@ pub async fn mavlink_tcp(
     let mut sink = Sink::new(
         out.clone(),
         &cfg.name,
-        format!("/mavlink_raw/{}", cfg.name),
-        "mavlink",
+        topics::mavlink_raw(&cfg.name),
+        layout::MAVLINK_ENCODING,
     );
     let mut link = MavlinkLink::new(true);
     let mut backoff = Backoff::new();
@@ -529,8 +530,8 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
     let mut sink = Sink::new(
         out.clone(),
         &cfg.name,
-        format!("/can_raw/{}", cfg.name),
-        "candump",
+        topics::can_raw(&cfg.name),
+        layout::CAN_ENCODING,
     );
     let mut backoff = Backoff::new();
     let keys = out.keys.clone();
@@ -600,8 +601,8 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
                 let message = d.message;
                 sink.json(
                     &keys.can_message(&cfg.name, &name),
-                    &format!("/can/{}/{name}", cfg.name),
-                    &format!("dbc.{name}"),
+                    &topics::can(&cfg.name, &name),
+                    &layout::can_schema_name(&name),
                     || layout::dbc_schema(message),
                     &json,
                     rx,
@@ -681,8 +682,8 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
     let mut sink = Sink::new(
         out.clone(),
         &cfg.name,
-        format!("/nmea/{}", cfg.name),
-        "nmea0183",
+        topics::nmea_raw(&cfg.name),
+        layout::NMEA_ENCODING,
     );
     let keys = out.keys.clone();
     let raw_key = keys.nmea_raw(&cfg.name);
@@ -749,7 +750,7 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                 let (t, f) = (chunk(&talker), chunk(&formatter));
                 sink.json(
                     &keys.nmea(&t, &f),
-                    &format!("/nmea/{t}/{f}"),
+                    &topics::nmea(&t, &f),
                     "nmea.Sentence",
                     || {
                         serde_json::json!({

@@ -3,7 +3,8 @@
 //! that fill.
 //!
 //! * [`config`]: the TOML file (`deny_unknown_fields`, validated before anything opens).
-//! * [`keys`]: every Zenoh key expression (only this crate knows them).
+//! * [`keys`]: every Zenoh key expression (only this crate knows them); [`topics`]: every MCAP
+//!   topic of a recording, live or converted.
 //! * [`link`]: one MAVLink link as a sans-IO state machine (framing, sequence losses per source,
 //!   source clock, decoding); [`mavjson`]: mavlink2rest JSON and the JSON Schemas generated from
 //!   the MAVLink XML definitions.
@@ -43,6 +44,7 @@ pub mod replay;
 pub mod route;
 pub mod run;
 pub mod signing;
+pub mod topics;
 pub mod trust;
 pub mod watch;
 

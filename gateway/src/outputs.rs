@@ -9,8 +9,10 @@ use crate::health::Health;
 use crate::health::Limit;
 use crate::keys::{self, Keys};
 use crate::link::LinkFrame;
+use crate::logs::layout;
 use crate::mavjson::{self, Catalogue};
 use crate::recorder::{ChannelKind, ChannelSpec, Record, RecorderTx};
+use crate::topics;
 use std::collections::HashMap;
 use std::sync::{Arc, LazyLock, OnceLock};
 use std::time::Duration;
@@ -73,7 +75,7 @@ impl Class {
 /// frame's bytes (hex), so they are kept for inspection and never mistaken for genuine traffic.
 static REFUSED_CHANNEL: LazyLock<Arc<ChannelSpec>> = LazyLock::new(|| {
     Arc::new(ChannelSpec {
-        topic: "/mavlink/refused".into(),
+        topic: topics::MAVLINK_REFUSED.into(),
         kind: ChannelKind::Json(
             "gateway.RefusedFrame".into(),
             Arc::from(
@@ -325,8 +327,8 @@ impl Sink {
                     .map(|i| Arc::from(i.schema.as_str()))
                     .unwrap_or_else(|| Arc::from("{}"));
                 let c = Arc::new(ChannelSpec {
-                    topic: format!("/mavlink/{}", m.name()),
-                    kind: ChannelKind::Json(format!("mavlink.{}", m.name()), schema),
+                    topic: topics::mavlink(m.name()),
+                    kind: ChannelKind::Json(layout::mavlink_schema_name(m.name()), schema),
                 });
                 self.mav_channels.insert(id, c.clone());
                 c

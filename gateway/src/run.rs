@@ -419,7 +419,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             let started = Instant::now();
             let mut last = Instant::now();
             let channel = Arc::new(ChannelSpec {
-                topic: "/gateway/status".into(),
+                topic: crate::topics::GATEWAY_STATUS.into(),
                 kind: ChannelKind::Json(
                     "gateway.Status".into(),
                     Arc::from(

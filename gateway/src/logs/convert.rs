@@ -12,6 +12,7 @@ use super::{LogsError, for_each_block, io_err};
 use crate::keys::chunk;
 use crate::link::MavlinkLink;
 use crate::mavjson::{self, Catalogue};
+use crate::topics;
 use logbook::{Channel, JsonLog, ReadOptions, Recording};
 use protocols::can::AnyFrame;
 use protocols::candump::{LogEntry, Precision, Timestamp};
@@ -255,7 +256,7 @@ fn tlog_to_mcap(input: &Path, out: &Path, opts: &ConvertOptions) -> Result<Conve
         )?;
     }
     log.metadata("gateway", metadata(input, LogKind::Tlog))?;
-    let raw_topic = layout::mavlink_raw_topic(&opts.link);
+    let raw_topic = topics::mavlink_raw(&opts.link);
     let mut channels = Channels {
         by_topic: HashMap::new(),
     };
@@ -300,7 +301,7 @@ fn tlog_to_mcap(input: &Path, out: &Path, opts: &ConvertOptions) -> Result<Conve
                 if name.is_empty() {
                     continue;
                 }
-                let topic = layout::mavlink_topic(name);
+                let topic = topics::mavlink(name);
                 if !opts.wants_topic(&topic) {
                     continue;
                 }
@@ -372,7 +373,7 @@ fn candump_to_mcap(
                 dbc.text.as_bytes(),
             )?;
         }
-        let raw_topic = layout::can_raw_topic(bus);
+        let raw_topic = topics::can_raw(bus);
         if opts.wants_topic(&raw_topic) {
             let ch = channels.raw(log, &raw_topic, layout::CAN_ENCODING)?;
             log.write_bytes(ch, t, t, &layout::can_text(&e.frame))?;
@@ -387,7 +388,7 @@ fn candump_to_mcap(
         match dbc.db.decode(frame) {
             Ok(d) => {
                 let name = chunk(&d.message.name);
-                let topic = layout::can_topic(bus, &name);
+                let topic = topics::can(bus, &name);
                 if opts.wants_topic(&topic) {
                     let ch = channels.json(log, &topic, &layout::can_schema_name(&name), || {
                         layout::dbc_schema(d.message)
@@ -566,7 +567,7 @@ fn mcap_to_candump(
     let mut stream = rec.messages(&read_options(opts, topics))?;
     for m in stream.by_ref() {
         let m = m?;
-        let bus = layout::can_bus_of(&m.channel.topic).unwrap_or(&m.channel.topic);
+        let bus = topics::can_bus_of(&m.channel.topic).unwrap_or(&m.channel.topic);
         let (Ok(frame), Ok(interface)) = (
             protocols::candump::parse_frame(&m.data),
             protocols::candump::IfName::new(bus.as_bytes()),

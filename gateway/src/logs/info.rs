@@ -6,6 +6,7 @@ use super::layout;
 use super::{LogsError, for_each_block};
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
+use crate::topics;
 use logbook::{ReadOptions, Recording};
 use protocols::can::AnyFrame;
 use std::collections::BTreeMap;
@@ -390,7 +391,7 @@ fn describe_mcap(
             ins.damage(format!("{}: {d}", f.path().display()));
         }
         for (name, media, data) in f.attachments()? {
-            if name.starts_with("mavlink/") || media == layout::MAVLINK_XML_MEDIA {
+            if layout::is_mavlink_attachment(&name) || media == layout::MAVLINK_XML_MEDIA {
                 ins.decoded_with(Some(name), None);
             } else if media.contains("dbc") || name.ends_with(".dbc") {
                 if dbc.is_none()
@@ -399,10 +400,7 @@ fn describe_mcap(
                         .and_then(|t| protocols::dbc::Database::parse(t).map_err(|e| e.to_string()))
                 {
                     // `can/<bus>/<file>` names the bus it decoded.
-                    let bus = name
-                        .strip_prefix("can/")
-                        .and_then(|r| r.split('/').next())
-                        .map(str::to_owned);
+                    let bus = layout::dbc_attachment_bus(&name).map(str::to_owned);
                     ins.set_dbc(bus.as_deref(), db);
                 }
                 ins.decoded_with(None, Some(name));
@@ -422,7 +420,7 @@ fn describe_mcap(
         match c.message_encoding.as_str() {
             layout::MAVLINK_ENCODING => ins.mavlink_frame(m.log_time, &m.data),
             layout::CAN_ENCODING => {
-                let bus = layout::can_bus_of(&c.topic).unwrap_or(&c.topic);
+                let bus = topics::can_bus_of(&c.topic).unwrap_or(&c.topic);
                 ins.can_text(m.log_time, bus, &m.data);
             }
             layout::NMEA_ENCODING => {

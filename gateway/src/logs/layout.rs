@@ -1,9 +1,7 @@
-//! The layout of a gateway recording: which MCAP topics, encodings and schemas carry what, so
-//! that a log converted from a `.tlog` or a candump file has the shape of a live recording and
-//! every command reads both alike.
-//!
-//! The live gateway's drivers (`input`, `outputs`) spell the same layout; they are being
-//! rewritten and are to take it from here (one home) when that lands.
+//! The layout of a gateway recording beside its topics ([`crate::topics`]): the message
+//! encodings, schema names, JSON and attachments, so that a log converted from a `.tlog` or a
+//! candump file has the shape of a live recording (`input` and `outputs` take them from here
+//! too) and every command reads both alike.
 
 use protocols::can::AnyFrame;
 
@@ -19,34 +17,9 @@ pub const MAVLINK_XML_MEDIA: &str = "application/xml";
 /// Media type of the DBC files attached to a recording.
 pub const DBC_MEDIA: &str = "text/plain; dbc";
 
-/// Raw MAVLink frames of input `link`.
-pub fn mavlink_raw_topic(link: &str) -> String {
-    format!("/mavlink_raw/{link}")
-}
-
-/// Decoded messages named `name` (mavlink2rest JSON).
-pub fn mavlink_topic(name: &str) -> String {
-    format!("/mavlink/{name}")
-}
-
-/// Schema name of the decoded messages named `name`.
+/// Schema name of the decoded MAVLink messages named `name`.
 pub fn mavlink_schema_name(name: &str) -> String {
     format!("mavlink.{name}")
-}
-
-/// Raw frames of CAN bus `bus`.
-pub fn can_raw_topic(bus: &str) -> String {
-    format!("/can_raw/{bus}")
-}
-
-/// The bus of a raw CAN topic.
-pub fn can_bus_of(topic: &str) -> Option<&str> {
-    topic.strip_prefix("/can_raw/")
-}
-
-/// Decoded signals of DBC message `name` (a key chunk) on `bus`.
-pub fn can_topic(bus: &str, name: &str) -> String {
-    format!("/can/{bus}/{name}")
 }
 
 /// Schema name of DBC message `name`.
@@ -59,9 +32,19 @@ pub fn dbc_attachment(bus: &str, file: &str) -> String {
     format!("can/{bus}/{file}")
 }
 
+/// The bus a DBC attachment named by [`dbc_attachment`] decoded.
+pub fn dbc_attachment_bus(name: &str) -> Option<&str> {
+    name.strip_prefix("can/").and_then(|r| r.split('/').next())
+}
+
 /// Name of a MAVLink XML attachment.
 pub fn mavlink_attachment(file: &str) -> String {
     format!("mavlink/{file}")
+}
+
+/// Whether an attachment is named as [`mavlink_attachment`] names them.
+pub fn is_mavlink_attachment(name: &str) -> bool {
+    name.starts_with("mavlink/")
 }
 
 /// The compact candump text of a frame (`123#AABB`), the payload of a raw CAN message.
@@ -121,4 +104,23 @@ pub fn dbc_schema(m: &protocols::dbc::MessageDef) -> String {
         "required": ["id", "extended", "name", "signals"],
     })
     .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn attachment_names_read_back() {
+        assert_eq!(
+            dbc_attachment_bus(&dbc_attachment("can0", "salvage.dbc")),
+            Some("can0")
+        );
+        assert_eq!(dbc_attachment_bus("salvage.dbc"), None);
+        assert!(is_mavlink_attachment(&mavlink_attachment("common.xml")));
+        assert!(!is_mavlink_attachment(&dbc_attachment(
+            "can0",
+            "salvage.dbc"
+        )));
+    }
 }

@@ -3,7 +3,8 @@
 //! live gateway's shape (`gateway convert`).
 //!
 //! * [`kind`]: MCAP, `.tlog`, candump `-l` and raw NMEA 0183 recognised from their first bytes.
-//! * [`layout`]: the topics, encodings and schemas of a gateway recording.
+//! * [`layout`]: the encodings, schema names, JSON and attachments of a gateway recording (its
+//!   topics are [`crate::topics`]).
 //! * [`info`]: a sans-IO [`info::Inspector`] fed message by message, and [`info::describe`],
 //!   the streaming driver over files of any kind.
 //! * [`convert`]: `.tlog` and candump to and from MCAP, MCAP to MCAP by time range and topics.
