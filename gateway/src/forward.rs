@@ -11,16 +11,18 @@ use crate::Cancel;
 use crate::config::MavlinkForward;
 use crate::health::Health;
 use crate::hub::{NewLink, ToHub};
-use crate::input::{Backoff, HubPort};
+use crate::input::HubPort;
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
 use crate::recorder::RecorderTx;
 use crate::signing::LinkSigning;
+use crate::supervisor::wait_after_failure;
 use crate::trust::{Board, Gate, Verdict};
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use transport::{Backoff, Retry};
 
 const KIND_UDP: &str = "mavlink_forward_udp";
 const KIND_TCP: &str = "mavlink_forward_tcp";
@@ -138,20 +140,20 @@ async fn udp(
         }
     });
     let mut link = MavlinkLink::new(false);
-    let mut backoff = Backoff::new();
+    let mut retry = Retry::new(Backoff::default());
     loop {
         let sock = match tokio::net::UdpSocket::bind(bind).await {
             Ok(s) => s,
             Err(e) => {
                 let msg = format!("binding {bind}: {e}");
                 health.link(&name, KIND_UDP, |l| l.last_error = Some(msg));
-                if !backoff.wait(&mut cancel).await {
+                if !wait_after_failure(&mut retry, &mut cancel).await {
                     return;
                 }
                 continue;
             }
         };
-        backoff.reset();
+        retry.succeeded();
         health.link(&name, KIND_UDP, |l| {
             l.open = true;
             l.opens += 1;
@@ -225,7 +227,7 @@ async fn serve_stream(
 async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut cancel: Cancel) {
     let health = shared.health.clone();
     let mut link = MavlinkLink::new(false);
-    let mut backoff = Backoff::new();
+    let mut retry = Retry::new(Backoff::default());
     loop {
         let conn = tokio::select! {
             c = tokio::net::TcpStream::connect(to) => c,
@@ -233,7 +235,7 @@ async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut
         };
         match conn {
             Ok(s) => {
-                backoff.reset();
+                retry.succeeded();
                 health.link(&name, KIND_TCP, |l| {
                     l.open = true;
                     l.opens += 1;
@@ -264,7 +266,7 @@ async fn tcp(name: String, to: SocketAddr, mut hub: HubPort, shared: Shared, mut
                 });
             }
         }
-        if !backoff.wait(&mut cancel).await {
+        if !wait_after_failure(&mut retry, &mut cancel).await {
             return;
         }
     }
@@ -287,7 +289,7 @@ pub async fn tcp_listen(
     let Some(at) = cfg.tcp_listen else { return };
     let name = cfg.name.clone();
     let mut clients = tokio::task::JoinSet::new();
-    let mut backoff = Backoff::new();
+    let mut retry = Retry::new(Backoff::default());
     let listener = loop {
         match tokio::net::TcpListener::bind(at).await {
             Ok(l) => break l,
@@ -297,7 +299,7 @@ pub async fn tcp_listen(
                     l.open = false;
                     l.last_error = Some(msg);
                 });
-                if !backoff.wait(&mut cancel).await {
+                if !wait_after_failure(&mut retry, &mut cancel).await {
                     return;
                 }
             }

@@ -1,5 +1,7 @@
-//! The input drivers: thin tokio tasks around the sans-IO decoders. A port that vanishes is
-//! reopened with backoff; the tasks end only when cancelled.
+//! The input drivers: thin tokio tasks around the sans-IO decoders. Each provides its open and
+//! its session (a `supervisor::Driver`); the [supervisor](crate::supervisor) reopens a port that
+//! vanishes, with the back-off, and reports the link in the health; the tasks end only when
+//! cancelled.
 
 use crate::Cancel;
 use crate::config::{CanInput, MavlinkSerial, MavlinkTcp, MavlinkUdp, NmeaSerial};
@@ -11,6 +13,7 @@ use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
 use crate::queue::QueueRx;
 use crate::route::LinkId;
+use crate::supervisor::{Driver, Ended, supervise};
 use crate::topics;
 use crate::trust::{Gate, Origin, Verdict};
 use protocols::mavlink::RawFrame;
@@ -49,32 +52,10 @@ async fn recv_opt(rx: Option<&mut QueueRx>) -> Option<RawFrame> {
         None => std::future::pending().await,
     }
 }
-use transport::{CanInterface, Retry};
+use transport::CanInterface;
 
-/// The wait between attempts to reopen a port or reconnect (transport's [`Backoff`] default:
-/// 50 ms doubling to 2 s), cut short by cancellation.
-pub(crate) struct Backoff(Retry);
-
-impl Backoff {
-    pub(crate) fn new() -> Backoff {
-        Backoff(Retry::new(transport::Backoff::default()))
-    }
-    /// The port opened: the next failure waits the shortest time again.
-    pub(crate) fn reset(&mut self) {
-        self.0.succeeded();
-    }
-    /// Waits after a failure; false when cancelled meanwhile.
-    pub(crate) async fn wait(&mut self, cancel: &mut Cancel) -> bool {
-        let d = self.0.failed();
-        tokio::select! {
-            _ = tokio::time::sleep(d) => true,
-            _ = cancel.cancelled() => false,
-        }
-    }
-}
-
-/// Feeds `link` from `io` until EOF, an error, cancellation, or (when `probe` is set) no valid
-/// frame within the probe time. Returns why it stopped.
+/// Feeds `link` from `io` until EOF, an error, or (when `probe` is set) no valid frame within
+/// the probe time. Returns why it stopped.
 #[allow(clippy::too_many_arguments)]
 async fn pump<R: AsyncRead + Unpin>(
     io: &mut R,
@@ -85,7 +66,6 @@ async fn pump<R: AsyncRead + Unpin>(
     name: &str,
     kind: &'static str,
     probe: Option<Duration>,
-    cancel: &mut Cancel,
 ) -> Stop {
     let mut buf = vec![0u8; 16 * 1024];
     let started = tokio::time::Instant::now();
@@ -107,17 +87,14 @@ async fn pump<R: AsyncRead + Unpin>(
             Some(f) = recv_opt(hub_rx.as_deref_mut()), if writer.is_some() => {
                 if let Some(w) = writer.as_mut() {
                     // A port that takes nothing (flow control stuck) holds this write, not the
-                    // hub (its queue drops for it); cancellation still ends the link.
-                    tokio::select! {
-                        r = w.write_all(f.as_bytes()) => if let Err(e) = r {
-                            return Stop::Closed(format!("writing: {e}"));
-                        },
-                        _ = cancel.cancelled() => return Stop::Cancelled,
+                    // hub (its queue drops for it); cancellation still ends the link (the
+                    // supervisor drops the session).
+                    if let Err(e) = w.write_all(f.as_bytes()).await {
+                        return Stop::Closed(format!("writing: {e}"));
                     }
                 }
                 continue;
             }
-            _ = cancel.cancelled() => return Stop::Cancelled,
             _ = tokio::time::sleep_until(started + probe.unwrap_or(Duration::ZERO)), if probe.is_some() && !any_frame => {
                 return Stop::NoFrames;
             }
@@ -188,44 +165,14 @@ async fn pump<R: AsyncRead + Unpin>(
 }
 
 enum Stop {
-    Cancelled,
     NoFrames,
     Closed(String),
 }
 
-/// Opens a serial input, reporting each failure in the link's health and retrying with backoff;
-/// `None` once the gateway is cancelled.
-async fn open_serial(
-    out: &Outputs,
-    name: &str,
-    kind: &'static str,
-    path: &std::path::Path,
-    baud: u32,
-    backoff: &mut Backoff,
-    cancel: &mut Cancel,
-) -> Option<tokio_serial::SerialStream> {
-    loop {
-        match tokio_serial::SerialStream::open(&tokio_serial::new(path.to_string_lossy(), baud)) {
-            Ok(port) => {
-                out.health.link(name, kind, |l| {
-                    l.open = true;
-                    l.opens += 1;
-                    l.baud = Some(baud);
-                });
-                return Some(port);
-            }
-            Err(e) => {
-                let msg = format!("opening {}: {e}", path.display());
-                out.health.link(name, kind, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-                if !backoff.wait(cancel).await {
-                    return None;
-                }
-            }
-        }
-    }
+/// Opens a serial port at `baud`; the error as the health shows it.
+fn open_serial(path: &std::path::Path, baud: u32) -> Result<tokio_serial::SerialStream, String> {
+    tokio_serial::SerialStream::open(&tokio_serial::new(path.to_string_lossy(), baud))
+        .map_err(|e| format!("opening {}: {e}", path.display()))
 }
 
 /// MAVLink on a serial port: opened at each configured baud rate in turn until valid frames
@@ -233,76 +180,92 @@ async fn open_serial(
 pub async fn mavlink_serial(
     cfg: MavlinkSerial,
     out: Outputs,
-    mut hub: Option<HubPort>,
-    mut cancel: Cancel,
+    hub: Option<HubPort>,
+    cancel: Cancel,
 ) {
-    const KIND: &str = "mavlink_serial";
-    let mut sink = Sink::new(
+    let sink = Sink::new(
         out.clone(),
         &cfg.name,
         topics::mavlink_raw(&cfg.name),
         layout::MAVLINK_ENCODING,
     );
-    let mut link = MavlinkLink::new(true);
     let bauds = cfg.baud.list();
-    let mut which = 0usize;
-    let mut locked = bauds.len() == 1;
-    let mut backoff = Backoff::new();
-    loop {
-        let baud = bauds[which % bauds.len()];
-        let Some(port) = open_serial(
-            &out,
-            &cfg.name,
-            KIND,
-            &cfg.path,
-            baud,
-            &mut backoff,
-            &mut cancel,
-        )
-        .await
-        else {
-            return;
-        };
-        link.reset_stream();
-        let probe = (!locked).then(|| Duration::from_millis(cfg.probe_ms));
-        let before = link.scan_counts().frames();
+    let driver = SerialDriver {
+        locked: bauds.len() == 1,
+        bauds,
+        which: 0,
+        link: MavlinkLink::new(true),
+        sink,
+        hub,
+        cfg,
+    };
+    supervise(driver, out.health.clone(), cancel).await;
+}
+
+struct SerialDriver {
+    cfg: MavlinkSerial,
+    sink: Sink,
+    hub: Option<HubPort>,
+    link: MavlinkLink,
+    bauds: Vec<u32>,
+    /// The baud rate tried: `bauds[which % bauds.len()]`.
+    which: usize,
+    /// A baud rate carried valid frames: no more probing.
+    locked: bool,
+}
+
+impl SerialDriver {
+    fn baud(&self) -> u32 {
+        self.bauds[self.which % self.bauds.len()]
+    }
+}
+
+impl Driver for SerialDriver {
+    type Link = tokio_serial::SerialStream;
+    const KIND: &'static str = "mavlink_serial";
+
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+
+    async fn open(&mut self) -> Result<Self::Link, String> {
+        open_serial(&self.cfg.path, self.baud())
+    }
+
+    fn opened(&self, l: &mut crate::health::LinkStatus) {
+        l.baud = Some(self.baud());
+    }
+
+    async fn session(&mut self, port: Self::Link) -> Ended {
+        self.link.reset_stream();
+        let probe = (!self.locked).then(|| Duration::from_millis(self.cfg.probe_ms));
+        let before = self.link.scan_counts().frames();
         let (mut rd, mut wr) = tokio::io::split(port);
         let stop = pump(
             &mut rd,
             Some(&mut wr),
-            hub.as_mut(),
-            &mut link,
-            &mut sink,
-            &cfg.name,
-            KIND,
+            self.hub.as_mut(),
+            &mut self.link,
+            &mut self.sink,
+            &self.cfg.name,
+            Self::KIND,
             probe,
-            &mut cancel,
         )
         .await;
-        if link.scan_counts().frames() > before {
-            locked = true;
-            backoff.reset();
+        let carried = self.link.scan_counts().frames() > before;
+        if carried {
+            self.locked = true;
         }
-        drop((rd, wr));
         match stop {
-            Stop::Cancelled => return,
             Stop::NoFrames => {
-                which += 1;
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(format!("no valid frames at {baud} baud"));
-                });
+                let baud = self.baud();
+                self.which += 1;
+                Ended::Again(format!("no valid frames at {baud} baud"))
             }
-            Stop::Closed(why) => {
-                let msg = format!("{}: {why}", cfg.path.display());
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-                if !backoff.wait(&mut cancel).await {
-                    return;
-                }
-            }
+            Stop::Closed(why) => Ended::Lost {
+                why: format!("{}: {why}", self.cfg.path.display()),
+                reset: carried,
+            },
         }
     }
 }
@@ -310,39 +273,55 @@ pub async fn mavlink_serial(
 /// MAVLink datagrams on a bound UDP socket; with a hub port, a link of the router whose frames
 /// go to the address the last datagram with an admitted frame came from (garbage, or a frame
 /// the link's gate refuses, teaches nothing: whoever sends it receives nothing).
-pub async fn mavlink_udp(
+pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, hub: Option<HubPort>, cancel: Cancel) {
+    let driver = UdpDriver {
+        sink: Sink::new(
+            out.clone(),
+            &cfg.name,
+            topics::mavlink_raw(&cfg.name),
+            layout::MAVLINK_ENCODING,
+        ),
+        link: MavlinkLink::new(true),
+        out: out.clone(),
+        hub,
+        cfg,
+    };
+    supervise(driver, out.health, cancel).await;
+}
+
+struct UdpDriver {
     cfg: MavlinkUdp,
     out: Outputs,
-    mut hub: Option<HubPort>,
-    mut cancel: Cancel,
-) {
-    const KIND: &str = "mavlink_udp";
-    let mut sink = Sink::new(
-        out.clone(),
-        &cfg.name,
-        topics::mavlink_raw(&cfg.name),
-        layout::MAVLINK_ENCODING,
-    );
-    let mut link = MavlinkLink::new(true);
-    let mut backoff = Backoff::new();
-    let catalogue = out.catalogue.clone();
-    loop {
-        let sock = match tokio::net::UdpSocket::bind(cfg.listen).await {
-            Ok(s) => s,
-            Err(e) => {
-                let msg = format!("binding {}: {e}", cfg.listen);
-                out.health
-                    .link(&cfg.name, KIND, |l| l.last_error = Some(msg));
-                if !backoff.wait(&mut cancel).await {
-                    return;
-                }
-                continue;
-            }
-        };
-        out.health.link(&cfg.name, KIND, |l| {
-            l.open = true;
-            l.opens += 1;
-        });
+    sink: Sink,
+    hub: Option<HubPort>,
+    link: MavlinkLink,
+}
+
+impl Driver for UdpDriver {
+    type Link = tokio::net::UdpSocket;
+    const KIND: &'static str = "mavlink_udp";
+
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+
+    async fn open(&mut self) -> Result<Self::Link, String> {
+        tokio::net::UdpSocket::bind(self.cfg.listen)
+            .await
+            .map_err(|e| format!("binding {}: {e}", self.cfg.listen))
+    }
+
+    /// Never ends: a bound datagram socket is not lost.
+    async fn session(&mut self, sock: Self::Link) -> Ended {
+        const KIND: &str = UdpDriver::KIND;
+        let UdpDriver {
+            cfg,
+            out,
+            sink,
+            hub,
+            link,
+        } = self;
+        let catalogue = out.catalogue.clone();
         let mut buf = vec![0u8; 65536];
         let mut peer: Option<std::net::SocketAddr> = None;
         let mut got: Vec<(RawFrame, Origin)> = Vec::new();
@@ -372,7 +351,6 @@ pub async fn mavlink_udp(
                     }
                     continue;
                 }
-                _ = cancel.cancelled() => return,
             };
             let (n, from) = match r {
                 Ok(x) => x,
@@ -440,68 +418,63 @@ pub async fn mavlink_udp(
 
 /// MAVLink from a TCP server, reconnected with backoff; with a hub port, a link of the router
 /// (read and written).
-pub async fn mavlink_tcp(
+pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, hub: Option<HubPort>, cancel: Cancel) {
+    let driver = TcpDriver {
+        sink: Sink::new(
+            out.clone(),
+            &cfg.name,
+            topics::mavlink_raw(&cfg.name),
+            layout::MAVLINK_ENCODING,
+        ),
+        link: MavlinkLink::new(true),
+        hub,
+        cfg,
+    };
+    supervise(driver, out.health, cancel).await;
+}
+
+struct TcpDriver {
     cfg: MavlinkTcp,
-    out: Outputs,
-    mut hub: Option<HubPort>,
-    mut cancel: Cancel,
-) {
-    const KIND: &str = "mavlink_tcp";
-    let mut sink = Sink::new(
-        out.clone(),
-        &cfg.name,
-        topics::mavlink_raw(&cfg.name),
-        layout::MAVLINK_ENCODING,
-    );
-    let mut link = MavlinkLink::new(true);
-    let mut backoff = Backoff::new();
-    loop {
-        let conn = tokio::select! {
-            c = tokio::net::TcpStream::connect(cfg.connect) => c,
-            _ = cancel.cancelled() => return,
+    sink: Sink,
+    hub: Option<HubPort>,
+    link: MavlinkLink,
+}
+
+impl Driver for TcpDriver {
+    type Link = tokio::net::TcpStream;
+    const KIND: &'static str = "mavlink_tcp";
+
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+
+    async fn open(&mut self) -> Result<Self::Link, String> {
+        tokio::net::TcpStream::connect(self.cfg.connect)
+            .await
+            .map_err(|e| format!("connecting {}: {e}", self.cfg.connect))
+    }
+
+    /// Until the connection ends; a connection that was made starts the back-off again.
+    async fn session(&mut self, mut s: Self::Link) -> Ended {
+        self.link.reset_stream();
+        let (mut rd, mut wr) = s.split();
+        let why = match pump(
+            &mut rd,
+            Some(&mut wr),
+            self.hub.as_mut(),
+            &mut self.link,
+            &mut self.sink,
+            &self.cfg.name,
+            Self::KIND,
+            None,
+        )
+        .await
+        {
+            Stop::Closed(why) => why,
+            // Not returned: there is no probe.
+            Stop::NoFrames => "no valid frames".into(),
         };
-        match conn {
-            Ok(mut s) => {
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = true;
-                    l.opens += 1;
-                });
-                link.reset_stream();
-                let (mut rd, mut wr) = s.split();
-                let stop = pump(
-                    &mut rd,
-                    Some(&mut wr),
-                    hub.as_mut(),
-                    &mut link,
-                    &mut sink,
-                    &cfg.name,
-                    KIND,
-                    None,
-                    &mut cancel,
-                )
-                .await;
-                if let Stop::Cancelled = stop {
-                    return;
-                }
-                if let Stop::Closed(why) = stop {
-                    out.health.link(&cfg.name, KIND, |l| {
-                        l.open = false;
-                        l.last_error = Some(why);
-                    });
-                }
-                backoff.reset();
-            }
-            Err(e) => {
-                let msg = format!("connecting {}: {e}", cfg.connect);
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-            }
-        }
-        if !backoff.wait(&mut cancel).await {
-            return;
-        }
+        Ended::Lost { why, reset: true }
     }
 }
 
@@ -525,67 +498,77 @@ fn candump_text(f: &transport::CanFrame) -> String {
 }
 
 /// A CAN bus on any transport address, decoded through a DBC file.
-pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut cancel: Cancel) {
-    const KIND: &str = "can";
-    let mut sink = Sink::new(
-        out.clone(),
-        &cfg.name,
-        topics::can_raw(&cfg.name),
-        layout::CAN_ENCODING,
-    );
-    let mut backoff = Backoff::new();
-    let keys = out.keys.clone();
-    let raw_key = keys.can_raw(&cfg.name);
-    loop {
-        let bus = tokio::select! {
-            b = transport::CanBus::open(&cfg.address) => b,
-            _ = cancel.cancelled() => return,
-        };
-        let bus = match bus {
-            Ok(b) => b,
-            Err(e) => {
-                let msg = format!("opening {}: {e}", cfg.address);
-                out.health.link(&cfg.name, KIND, |l| {
-                    l.open = false;
-                    l.last_error = Some(msg);
-                });
-                if !backoff.wait(&mut cancel).await {
-                    return;
-                }
-                continue;
-            }
-        };
-        out.health.link(&cfg.name, KIND, |l| {
-            l.open = true;
-            l.opens += 1;
-        });
-        backoff.reset();
+pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, cancel: Cancel) {
+    let driver = CanDriver {
+        sink: Sink::new(
+            out.clone(),
+            &cfg.name,
+            topics::can_raw(&cfg.name),
+            layout::CAN_ENCODING,
+        ),
+        raw_key: out.keys.can_raw(&cfg.name),
+        out: out.clone(),
+        dbc,
+        cfg,
+    };
+    supervise(driver, out.health, cancel).await;
+}
+
+struct CanDriver {
+    cfg: CanInput,
+    dbc: protocols::dbc::Database,
+    out: Outputs,
+    sink: Sink,
+    raw_key: String,
+}
+
+impl Driver for CanDriver {
+    type Link = transport::CanBus;
+    const KIND: &'static str = "can";
+
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+
+    async fn open(&mut self) -> Result<Self::Link, String> {
+        transport::CanBus::open(&self.cfg.address)
+            .await
+            .map_err(|e| format!("opening {}: {e}", self.cfg.address))
+    }
+
+    /// Until the link is lost; an open bus starts the back-off again. The bus is closed at
+    /// once when its link is lost, not after the back-off: a bus host that ends in order (see
+    /// transport::VirtualBus::close) waits for its members to have read to the end.
+    async fn session(&mut self, bus: Self::Link) -> Ended {
+        const KIND: &str = CanDriver::KIND;
+        let CanDriver {
+            cfg,
+            dbc,
+            out,
+            sink,
+            raw_key,
+        } = self;
+        let keys = &out.keys;
         loop {
-            let r = tokio::select! {
-                r = bus.recv() => r,
-                _ = cancel.cancelled() => return,
-            };
-            let frame = match r {
+            let frame = match bus.recv().await {
                 Ok(f) => f,
+                Err(e) if e.is_link_lost() => {
+                    return Ended::Lost {
+                        why: e.to_string(),
+                        reset: true,
+                    };
+                }
                 Err(e) => {
-                    let lost = e.is_link_lost();
                     let msg = e.to_string();
-                    out.health.link(&cfg.name, KIND, |l| {
-                        l.last_error = Some(msg);
-                        if lost {
-                            l.open = false;
-                        }
-                    });
-                    if lost {
-                        break;
-                    }
+                    out.health
+                        .link(&cfg.name, KIND, |l| l.last_error = Some(msg));
                     continue;
                 }
             };
             let rx = now_ns();
             let text = candump_text(&frame);
             sink.raw(
-                &raw_key,
+                raw_key,
                 keys::RAW_CAN_ENCODING,
                 text.as_bytes(),
                 rx,
@@ -617,12 +600,6 @@ pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, mut
                     l.undecoded += 1;
                 }
             });
-        }
-        // Closed at once, not after the back-off: a bus host that ends in order (see
-        // transport::VirtualBus::close) waits for its members to have read to the end.
-        drop(bus);
-        if !backoff.wait(&mut cancel).await {
-            return;
         }
     }
 }
@@ -677,40 +654,61 @@ impl NmeaClock {
 
 /// NMEA 0183 on a serial port, reopened with backoff. Each sentence is stamped with the UTC
 /// time it carries ([`NmeaClock`]), else its receive time.
-pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
-    const KIND: &str = "nmea_serial";
-    let mut sink = Sink::new(
-        out.clone(),
-        &cfg.name,
-        topics::nmea_raw(&cfg.name),
-        layout::NMEA_ENCODING,
-    );
-    let keys = out.keys.clone();
-    let raw_key = keys.nmea_raw(&cfg.name);
-    let mut backoff = Backoff::new();
-    let mut clock = NmeaClock::default();
-    loop {
-        let Some(mut port) = open_serial(
-            &out,
+pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, cancel: Cancel) {
+    let driver = NmeaDriver {
+        sink: Sink::new(
+            out.clone(),
             &cfg.name,
-            KIND,
-            &cfg.path,
-            cfg.baud,
-            &mut backoff,
-            &mut cancel,
-        )
-        .await
-        else {
-            return;
-        };
+            topics::nmea_raw(&cfg.name),
+            layout::NMEA_ENCODING,
+        ),
+        raw_key: out.keys.nmea_raw(&cfg.name),
+        clock: NmeaClock::default(),
+        out: out.clone(),
+        cfg,
+    };
+    supervise(driver, out.health, cancel).await;
+}
+
+struct NmeaDriver {
+    cfg: NmeaSerial,
+    out: Outputs,
+    sink: Sink,
+    raw_key: String,
+    clock: NmeaClock,
+}
+
+impl Driver for NmeaDriver {
+    type Link = tokio_serial::SerialStream;
+    const KIND: &'static str = "nmea_serial";
+
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+
+    async fn open(&mut self) -> Result<Self::Link, String> {
+        open_serial(&self.cfg.path, self.cfg.baud)
+    }
+
+    fn opened(&self, l: &mut crate::health::LinkStatus) {
+        l.baud = Some(self.cfg.baud);
+    }
+
+    /// Until the port fails. The back-off is not started again by a session that worked.
+    async fn session(&mut self, mut port: Self::Link) -> Ended {
+        const KIND: &str = NmeaDriver::KIND;
+        let NmeaDriver {
+            cfg,
+            out,
+            sink,
+            raw_key,
+            clock,
+        } = self;
+        let keys = &out.keys;
         let mut decoder = protocols::nmea::Decoder::new();
         let mut buf = vec![0u8; 4096];
         let why = loop {
-            let r = tokio::select! {
-                r = port.read(&mut buf) => r,
-                _ = cancel.cancelled() => return,
-            };
-            let n = match r {
+            let n = match port.read(&mut buf).await {
                 Ok(0) => break "end of file".to_string(),
                 Ok(n) => n,
                 Err(e) => break e.to_string(),
@@ -732,7 +730,7 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                 };
                 let stamp_ns = source.unwrap_or(rx);
                 sink.raw(
-                    &raw_key,
+                    raw_key,
                     keys::RAW_NMEA_ENCODING,
                     text.as_bytes(),
                     stamp_ns,
@@ -785,13 +783,9 @@ pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, mut cancel: Cancel) {
                 l.garbage_bytes = st.noise_bytes;
             });
         };
-        let msg = format!("{}: {why}", cfg.path.display());
-        out.health.link(&cfg.name, KIND, |l| {
-            l.open = false;
-            l.last_error = Some(msg);
-        });
-        if !backoff.wait(&mut cancel).await {
-            return;
+        Ended::Lost {
+            why: format!("{}: {why}", cfg.path.display()),
+            reset: false,
         }
     }
 }

@@ -8,7 +8,8 @@
 //! * [`link`]: one MAVLink link as a sans-IO state machine (framing, sequence losses per source,
 //!   source clock, decoding); [`mavjson`]: mavlink2rest JSON and the JSON Schemas generated from
 //!   the MAVLink XML definitions.
-//! * [`input`]: the tokio drivers (serial with baud probing and reopen, UDP, TCP, CAN, NMEA).
+//! * [`input`]: the tokio drivers (serial with baud probing, UDP, TCP, CAN, NMEA), each an open
+//!   and a session run by the [`supervisor`] (reopening with the back-off, the link's health).
 //! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
 //!   thread (flush, rotation, free-disk floor).
 //! * [`health`]: the status message and liveliness token.
@@ -44,6 +45,7 @@ pub mod replay;
 pub mod route;
 pub mod run;
 pub mod signing;
+pub mod supervisor;
 pub mod topics;
 pub mod trust;
 pub mod watch;

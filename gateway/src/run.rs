@@ -362,7 +362,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             recorder: outputs.recorder.clone(),
         });
         tasks.push(tokio::spawn(async move {
-            let mut backoff = crate::input::Backoff::new();
+            let mut retry = transport::Retry::new(transport::Backoff::default());
             let s = loop {
                 let opened = tokio::select! {
                     s = zenoh::open(zconfig.clone()) => s,
@@ -373,7 +373,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                     Err(e) => {
                         let msg = format!("opening the session: {e}");
                         health.publisher(|p| p.last_error = Some(msg));
-                        if !backoff.wait(&mut cancel).await {
+                        if !crate::supervisor::wait_after_failure(&mut retry, &mut cancel).await {
                             return;
                         }
                     }
