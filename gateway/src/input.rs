@@ -478,25 +478,6 @@ impl Driver for TcpDriver {
     }
 }
 
-/// A CAN frame as one candump line body, `ID#DATA` (`ID#R` for remote frames).
-fn candump_text(f: &transport::CanFrame) -> String {
-    use std::fmt::Write as _;
-    let id = f.id();
-    let mut s = if id.is_extended() {
-        format!("{:08X}#", id.raw())
-    } else {
-        format!("{:03X}#", id.raw())
-    };
-    if f.is_remote() {
-        s.push('R');
-    } else {
-        for b in f.data() {
-            let _ = write!(s, "{b:02X}");
-        }
-    }
-    s
-}
-
 /// A CAN bus on any transport address, decoded through a DBC file.
 pub async fn can(cfg: CanInput, dbc: protocols::dbc::Database, out: Outputs, cancel: Cancel) {
     let driver = CanDriver {
@@ -566,15 +547,9 @@ impl Driver for CanDriver {
                 }
             };
             let rx = now_ns();
-            let text = candump_text(&frame);
-            sink.raw(
-                raw_key,
-                keys::RAW_CAN_ENCODING,
-                text.as_bytes(),
-                rx,
-                false,
-                rx,
-            );
+            // The candump text `protocols` writes, as `gateway convert` does.
+            let text = layout::can_text(&frame.into());
+            sink.raw(raw_key, keys::RAW_CAN_ENCODING, &text, rx, false, rx);
             let decoded = dbc.decode(&frame);
             let ok = decoded.is_ok();
             if let Ok(d) = decoded {

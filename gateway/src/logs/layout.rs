@@ -111,6 +111,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn can_text_is_the_compact_candump_frame_live_and_converted() {
+        use protocols::can::{CanFrame, CanId};
+        let f = |id, data: &[u8]| AnyFrame::from(CanFrame::new_data(id, data).unwrap());
+        let std = CanId::standard(0x123).unwrap();
+        let ext = CanId::extended(0x1234_5678).unwrap();
+        assert_eq!(can_text(&f(std, &[0xAA, 0x0B])), b"123#AA0B");
+        assert_eq!(can_text(&f(ext, &[])), b"12345678#");
+        let remote = CanFrame::new_remote(ext, 0).unwrap();
+        assert_eq!(can_text(&remote.into()), b"12345678#R");
+    }
+
+    #[test]
     fn attachment_names_read_back() {
         assert_eq!(
             dbc_attachment_bus(&dbc_attachment("can0", "salvage.dbc")),
