@@ -71,10 +71,10 @@ pub struct Config {
     pub input: Inputs,
     /// Where it goes.
     #[serde(default)]
-    pub output: Outputs,
+    pub output: OutputsConfig,
     /// Health reporting.
     #[serde(default)]
-    pub health: Health,
+    pub health: HealthConfig,
     /// The gateway's MAVLink identity and command settings.
     #[serde(default)]
     pub command: Command,
@@ -225,10 +225,11 @@ fn default_nmea_baud() -> u32 {
     4800
 }
 
-/// The outputs.
+/// The outputs (`[output]`; the running outputs are [`crate::outputs::Outputs`]).
 #[derive(Debug, Clone, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Outputs {
+// The name serde's messages use ("expected struct Outputs") stays what it was.
+#[serde(deny_unknown_fields, rename = "Outputs")]
+pub struct OutputsConfig {
     /// Zenoh publication.
     #[serde(default)]
     pub zenoh: ZenohOut,
@@ -429,10 +430,11 @@ impl McapOut {
     }
 }
 
-/// Health reporting.
+/// Health reporting (`[health]`; the running health is [`crate::health::Health`]).
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Health {
+// The name serde's messages use ("expected struct Health") stays what it was.
+#[serde(deny_unknown_fields, rename = "Health")]
+pub struct HealthConfig {
     /// Period of the status message, ms.
     #[serde(default = "default_status_ms")]
     pub status_ms: u64,
@@ -471,9 +473,9 @@ impl Default for Limits {
     }
 }
 
-impl Default for Health {
+impl Default for HealthConfig {
     fn default() -> Self {
-        Health {
+        HealthConfig {
             status_ms: default_status_ms(),
             link_timeout_ms: default_link_timeout_ms(),
         }
