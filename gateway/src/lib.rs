@@ -19,8 +19,9 @@
 //!   [`queue`]: each link's write queue (commands first with deadlines, the rest bounded);
 //!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
-//! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
-//!   its plain-text table, sans-IO.
+//! * [`watch`]: `gateway watch`, sans-IO: the model of what is seen on Zenoh (boards, gateways,
+//!   CAN signals), its alarms, and its plain-text table (the model and the alarms know nothing
+//!   of the table).
 //! * [`logs`]: field logs after the trial: kinds told from content, `gateway info`,
 //!   `gateway convert`.
 //! * [`replay`]: the replay engine (sans-IO schedule, rate, pause, seek, step).
