@@ -12,12 +12,14 @@
 //!   and a session run by the [`supervisor`] (reopening with the back-off, the link's health).
 //! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
 //!   thread (flush, rotation, free-disk floor).
-//! * [`health`]: the status message and liveliness token.
+//! * [`health`]: the status message (links, recorder, publisher, what went past the `[limits]`,
+//!   alarms); [`run`] publishes it and declares the liveliness token.
 //! * [`trust`]: which received frames are believed (signing, the board's link), checked in
 //!   each link's driver before anything is published, logged or routed;
 //! * [`hub`]: the task owning the router, the links' outgoing signing and the commander;
 //!   [`queue`]: each link's write queue (commands first with deadlines, the rest bounded);
-//!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
+//!   [`forward`]: the `[[output.mavlink_forward]]` endpoints, links of the router (UDP, TCP
+//!   client, and TCP server with a link of its own for each client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
 //! * [`watch`]: `gateway watch`, sans-IO: the model of what is seen on Zenoh (boards, gateways,
 //!   CAN signals), its alarms, and its plain-text table (the model and the alarms know nothing
