@@ -3,22 +3,27 @@
 //! that fill.
 //!
 //! * [`config`]: the TOML file (`deny_unknown_fields`, validated before anything opens).
-//! * [`keys`]: every Zenoh key expression (only this crate knows them).
+//! * [`keys`]: every Zenoh key expression (only this crate knows them); [`topics`]: every MCAP
+//!   topic of a recording, live or converted.
 //! * [`link`]: one MAVLink link as a sans-IO state machine (framing, sequence losses per source,
 //!   source clock, decoding); [`mavjson`]: mavlink2rest JSON and the JSON Schemas generated from
 //!   the MAVLink XML definitions.
-//! * [`input`]: the tokio drivers (serial with baud probing and reopen, UDP, TCP, CAN, NMEA).
+//! * [`input`]: the tokio drivers (serial with baud probing, UDP, TCP, CAN, NMEA), each an open
+//!   and a session run by the [`supervisor`] (reopening with the back-off, the link's health).
 //! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
 //!   thread (flush, rotation, free-disk floor).
-//! * [`health`]: the status message and liveliness token.
+//! * [`health`]: the status message (links, recorder, publisher, what went past the `[limits]`,
+//!   alarms); [`run`] publishes it and declares the liveliness token.
 //! * [`trust`]: which received frames are believed (signing, the board's link), checked in
 //!   each link's driver before anything is published, logged or routed;
 //! * [`hub`]: the task owning the router, the links' outgoing signing and the commander;
 //!   [`queue`]: each link's write queue (commands first with deadlines, the rest bounded);
-//!   [`forward`]: the MAVLink forwarding endpoints (UDP, TCP client).
+//!   [`forward`]: the `[[output.mavlink_forward]]` endpoints, links of the router (UDP, TCP
+//!   client, and TCP server with a link of its own for each client).
 //! * [`run`]: wires it all together until cancelled (command queryables, `mavlink/in`).
-//! * [`watch`]: `gateway watch`'s model of what is seen on Zenoh (boards, gateways, alarms) and
-//!   its plain-text table, sans-IO.
+//! * [`watch`]: `gateway watch`, sans-IO: the model of what is seen on Zenoh (boards, gateways,
+//!   CAN signals), its alarms, and its plain-text table (the model and the alarms know nothing
+//!   of the table).
 //! * [`logs`]: field logs after the trial: kinds told from content, `gateway info`,
 //!   `gateway convert`.
 //! * [`replay`]: the replay engine (sans-IO schedule, rate, pause, seek, step).
@@ -43,6 +48,8 @@ pub mod replay;
 pub mod route;
 pub mod run;
 pub mod signing;
+pub mod supervisor;
+pub mod topics;
 pub mod trust;
 pub mod watch;
 
