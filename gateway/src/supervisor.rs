@@ -143,7 +143,9 @@ mod tests {
         }
     }
 
-    #[tokio::test]
+    // On tokio's paused clock: the waits are the back-off's to the nanosecond, whatever the
+    // machine's load.
+    #[tokio::test(start_paused = true)]
     async fn opens_reports_waits_the_back_off_and_stops_when_cancelled() {
         let health = Health::new("gw");
         let (_stop, rx) = tokio::sync::watch::channel(false);
@@ -184,9 +186,8 @@ mod tests {
         let t: Vec<_> = d.log.iter().map(|(_, t)| *t).collect();
         assert_eq!(t.len(), 6, "{:?}", d.log);
         let gap = |i: usize| t[i + 1] - t[i];
-        assert!(gap(0) >= ms(200) && gap(1) >= ms(400) && gap(2) >= ms(800));
-        assert!(gap(3) < ms(200), "{:?}", gap(3));
-        assert!(gap(4) >= ms(200) && gap(4) < ms(1600), "{:?}", gap(4));
+        let gaps: Vec<_> = (0..5).map(gap).collect();
+        assert_eq!(gaps, [ms(200), ms(400), ms(800), ms(0), ms(200)]);
         let mut d2 = Scripted {
             fail: u32::MAX,
             ends: Vec::new(),
