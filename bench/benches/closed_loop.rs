@@ -17,7 +17,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bench::controller::ControlOutput;
-use bench::sim::{Discard, RunOptions, Sink};
+use bench::sim::RunOptions;
+use bench::sink::{Discard, Sink};
 use criterion::{Criterion, Throughput};
 use plant_sim::{Plant, PlantInputs, ScenarioFile};
 use protocols::time::SimTime;

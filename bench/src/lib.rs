@@ -7,3 +7,4 @@ pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+pub mod sink;

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controller::{ControlOutput, ControllerEvent};
 use crate::judge::Summary;
-use crate::sim::Sink;
+use crate::sink::Sink;
 
 /// The log's topics.
 pub mod topics {

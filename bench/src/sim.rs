@@ -2,33 +2,14 @@
 //! observed by the judge and, optionally, recorded.
 
 use plant_sim::config::ControllerKind;
-use plant_sim::{Event, Plant, PlantInputs, ScenarioFile, Truth};
-use protocols::sensor::Reading;
+use plant_sim::{Plant, PlantInputs, ScenarioFile};
 use protocols::time::SimTime;
 
+use crate::controller::Controller;
 use crate::controller::open_loop::OpenLoop;
 use crate::controller::sliding_mode::{SlidingMode, SlidingModeConfig};
-use crate::controller::{ControlOutput, Controller, ControllerEvent};
 use crate::judge::{Judge, Summary};
-
-/// Where a run's records go. Every method has an empty default, so a sink takes only what it
-/// needs; the benchmark's sink takes nothing.
-pub trait Sink {
-    /// The true state, at the recording rate.
-    fn truth(&mut self, _truth: &Truth) {}
-    /// A sensor reading as the controller received it.
-    fn reading(&mut self, _delivered: SimTime, _reading: &Reading) {}
-    /// A control tick.
-    fn control(&mut self, _output: &ControlOutput) {}
-    /// A plant event.
-    fn plant_event(&mut self, _event: &Event) {}
-    /// A controller event.
-    fn controller_event(&mut self, _time: SimTime, _event: &ControllerEvent) {}
-}
-
-/// A sink that keeps nothing.
-pub struct Discard;
-impl Sink for Discard {}
+use crate::sink::Sink;
 
 /// How a run is recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]

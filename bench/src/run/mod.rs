@@ -19,7 +19,7 @@ use anyhow::{Context, bail};
 use bench::board::Timing;
 use bench::judge::{Judge, Summary};
 use bench::record::McapSink;
-use bench::sim::Sink;
+use bench::sink::Sink;
 use plant_sim::device::link::{self, Decoder, Record, Report};
 use plant_sim::device::{DeviceEvent, DeviceStats};
 use plant_sim::{ScenarioFile, Truth};

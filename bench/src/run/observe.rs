@@ -8,7 +8,7 @@ use std::time::Duration;
 use bench::controller::Phase;
 use bench::judge::{Judge, Summary};
 use bench::record::McapSink;
-use bench::sim::Sink;
+use bench::sink::Sink;
 use plant_sim::{ScenarioFile, Truth};
 use protocols::can::CanFrame;
 use protocols::catalog::{self, Decoded, messages};

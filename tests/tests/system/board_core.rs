@@ -174,7 +174,7 @@ fn lockstep_answers_every_sync_once_and_follows_bench_sim() {
     // The reference: the in-process loop of `bench sim`.
     let mut reference = Vec::new();
     struct Depths<'a>(&'a mut Vec<f64>);
-    impl bench::sim::Sink for Depths<'_> {
+    impl bench::sink::Sink for Depths<'_> {
         fn truth(&mut self, t: &plant_sim::Truth) {
             self.0.push(t.depth);
         }

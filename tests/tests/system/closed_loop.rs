@@ -3,7 +3,8 @@
 
 use bench::controller::{ControlOutput, ControllerEvent, Phase};
 use bench::judge::Summary;
-use bench::sim::{RunOptions, Sink, run};
+use bench::sim::{RunOptions, run};
+use bench::sink::Sink;
 use plant_sim::config::{BreakoutMode, ControllerKind, ScheduleStep};
 use plant_sim::{Event, EventKind, ScenarioFile, Truth};
 use protocols::sensor::Reading;

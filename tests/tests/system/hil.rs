@@ -9,7 +9,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use bench::sim::{RunOptions, Sink, run};
+use bench::sim::{RunOptions, run};
+use bench::sink::Sink;
 use logbook::LogFile;
 use plant_sim::{ScenarioFile, Truth};
 

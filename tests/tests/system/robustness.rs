@@ -5,7 +5,8 @@ use crate::common;
 
 use bench::controller::sliding_mode::{SlidingMode, SlidingModeConfig};
 use bench::controller::{Controller, Phase};
-use bench::sim::{self, RunOptions, Sink};
+use bench::sim::{self, RunOptions};
+use bench::sink::Sink;
 use common::*;
 use plant_sim::config::BreakoutMode;
 use plant_sim::model::ix;
