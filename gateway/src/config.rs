@@ -225,7 +225,7 @@ fn default_nmea_baud() -> u32 {
     4800
 }
 
-/// The outputs (`[output]`; the running outputs are [`crate::outputs::Outputs`]).
+/// The outputs (`[output]`), as written; the running outputs are built from it.
 #[derive(Debug, Clone, Default, Deserialize)]
 // The name serde's messages use ("expected struct Outputs") stays what it was.
 #[serde(deny_unknown_fields, rename = "Outputs")]

@@ -7,7 +7,7 @@
 //! mavlink-router does: clients see each other's frames, never their own. Their counts share
 //! the endpoint's health entry (`opens` counts accepted clients).
 
-use crate::Cancel;
+use crate::cancel::Cancel;
 use crate::config::MavlinkForward;
 use crate::health::Health;
 use crate::hub::{NewLink, ToHub};
@@ -61,7 +61,7 @@ async fn deliver_datagram(
     name: &str,
 ) {
     let mut got = Vec::new();
-    link.push_datagram(bytes, crate::now_ns(), &shared.catalogue, |f| {
+    link.push_datagram(bytes, crate::clock::now_ns(), &shared.catalogue, |f| {
         got.push(f.frame.to_owned())
     });
     to_hub(link, got, bytes.len(), hub, shared, name, KIND_UDP).await;
@@ -76,7 +76,7 @@ async fn deliver(
     kind: &'static str,
 ) {
     let mut got = Vec::new();
-    link.push(bytes, crate::now_ns(), &shared.catalogue, |f| {
+    link.push(bytes, crate::clock::now_ns(), &shared.catalogue, |f| {
         got.push(f.frame.to_owned())
     });
     to_hub(link, got, bytes.len(), hub, shared, name, kind).await;
@@ -94,7 +94,7 @@ async fn to_hub(
     kind: &'static str,
 ) {
     let n = got.len() as u64;
-    let rx_ns = crate::now_ns();
+    let rx_ns = crate::clock::now_ns();
     let mut admitted = 0u64;
     for f in got {
         match hub.gate.admit(f.as_frame(), rx_ns / 1000) {

@@ -16,7 +16,7 @@
 //! frames first, each with its attempt's deadline; forwarded traffic bounded, oldest dropped),
 //! so a slow or dead link cannot stop routing, Zenoh or the recording, nor delay a command.
 
-use crate::Cancel;
+use crate::cancel::Cancel;
 use crate::command::{Commander, Event, Outcome, SalvageCommand, Sequence, Ticket};
 use crate::health::Health;
 use crate::queue::{QueueRx, QueueTx, Taken};
@@ -238,7 +238,7 @@ impl HubBuilder {
                 let Some(l) = links.iter_mut().find(|l| l.id == d) else {
                     continue;
                 };
-                let Ok(signed) = l.signing.own(frame.clone(), crate::now_ns() / 1000) else {
+                let Ok(signed) = l.signing.own(frame.clone(), crate::clock::now_ns() / 1000) else {
                     continue;
                 };
                 let Some(w) = &l.writer else { continue };

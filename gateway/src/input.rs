@@ -3,13 +3,13 @@
 //! vanishes, with the back-off, and reports the link in the health; the tasks end only when
 //! cancelled.
 
-use crate::Cancel;
+use crate::cancel::Cancel;
+use crate::clock::now_ns;
 use crate::config::{CanInput, MavlinkSerial, MavlinkTcp, MavlinkUdp, NmeaSerial};
 use crate::hub::ToHub;
 use crate::keys::{self, chunk};
 use crate::link::MavlinkLink;
 use crate::logs::layout;
-use crate::now_ns;
 use crate::outputs::{Outputs, Sink};
 use crate::queue::QueueRx;
 use crate::route::LinkId;

@@ -2,6 +2,7 @@
 //! mavlink-server keys) and to MCAP, robust to ports that vanish, routers that go away and disks
 //! that fill.
 //!
+//! * [`cancel`]: the cancellation every task ends on; [`clock`]: the wall clock.
 //! * [`config`]: the TOML file (`deny_unknown_fields`, validated before anything opens).
 //! * [`keys`]: every Zenoh key expression (only this crate knows them); [`topics`]: every MCAP
 //!   topic of a recording, live or converted.
@@ -31,6 +32,8 @@
 //!   salvage command protocol (COMMAND_LONG, retries, COMMAND_ACK) and the per-link signing
 //!   policy.
 
+pub mod cancel;
+pub mod clock;
 pub mod command;
 pub mod config;
 pub mod forward;
@@ -53,25 +56,5 @@ pub mod topics;
 pub mod trust;
 pub mod watch;
 
-/// Nanoseconds since the Unix epoch, now.
-pub fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-        .unwrap_or(0)
-}
-
-/// A cancellation token: a `watch` receiver that turns true once.
-#[derive(Clone)]
-pub struct Cancel(pub tokio::sync::watch::Receiver<bool>);
-
-impl Cancel {
-    /// Resolves once cancelled (or when the sender is gone).
-    pub async fn cancelled(&mut self) {
-        while !*self.0.borrow() {
-            if self.0.changed().await.is_err() {
-                return;
-            }
-        }
-    }
-}
+pub use cancel::Cancel;
+pub use clock::now_ns;

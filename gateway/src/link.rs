@@ -1,9 +1,8 @@
 //! One MAVLink link as a sans-IO state machine: bytes in (with their receive time), frames out
 //! with what the gateway knows of them — sequence losses per source, the source's clock, the
-//! decoded message. The drivers in [`crate::input`] and [`crate::forward`] feed it live (each
-//! frame then passes the link's gate, [`crate::trust`], and goes to the outputs, from inputs
-//! only, and to the [hub](crate::hub), whose router, [`crate::route`], forwards it to the other
-//! links by sysid/compid); [`crate::logs`] reads field logs through it.
+//! decoded message. The input and forward drivers feed it live (each frame then passes the
+//! link's gate and goes to the outputs, from inputs only, and to the hub, whose router forwards
+//! it to the other links by sysid/compid); the field-log readers read through it too.
 
 use crate::mavjson::{self, Catalogue, Message};
 use protocols::mavlink::{FrameRef, ScanCounts, Scanner};

@@ -1,4 +1,4 @@
-//! One link's write queue: what the [hub](crate::hub) has for a link, waiting for the link's
+//! One link's write queue: what the hub has for a link, waiting for the link's
 //! driver to write it.
 //!
 //! Two lanes. The gateway's own frames (commands) go in the urgent lane, ahead of everything

@@ -139,7 +139,7 @@ struct Writer {
 }
 
 fn now_ns() -> u64 {
-    crate::now_ns()
+    crate::clock::now_ns()
 }
 
 /// Free bytes for unprivileged users on the file system holding `dir`.

@@ -2,7 +2,8 @@
 //! recording starts at once), starts every input, publishes the status, and on cancellation
 //! stops the inputs and finishes the current MCAP file.
 
-use crate::Cancel;
+use crate::cancel::Cancel;
+use crate::clock::now_ns;
 use crate::command::{CommandKind, Commander, SalvageCommand};
 use crate::config::Config;
 use crate::forward;
@@ -12,7 +13,6 @@ use crate::input;
 use crate::input::HubPort;
 use crate::keys::Keys;
 use crate::mavjson::Catalogue;
-use crate::now_ns;
 use crate::outputs::Outputs;
 use crate::recorder::{Attachment, ChannelKind, ChannelSpec, Record, Recorder};
 use crate::route::LinkId;

@@ -234,8 +234,8 @@ pub enum Admit {
     Refused(Refusal),
 }
 
-/// Counts of one link's signing: the incoming half kept by the link's
-/// [`crate::trust::Gate`], the outgoing half by the hub.
+/// Counts of one link's signing: the incoming half kept by the link's gate (`trust`), the
+/// outgoing half by the hub.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct SigningCounts {
     /// Frames admitted with a good signature.

@@ -3,7 +3,7 @@
 //! [`Backoff`], the one back-off of the workspace) after a failure, open again; until
 //! cancelled. A driver provides only its open and its session ([`Driver`]).
 
-use crate::Cancel;
+use crate::cancel::Cancel;
 use crate::health::{Health, LinkStatus};
 use transport::{Backoff, Retry};
 
