@@ -1,5 +1,5 @@
-//! CAN frame value types shared by the text codecs ([`slcan`](crate::slcan),
-//! [`candump`](crate::candump), [`socketcand`](crate::socketcand)).
+//! CAN frame value types, shared by the text codecs above this module (slcan, candump,
+//! socketcand).
 //!
 //! The types are plain values: no allocation, no I/O, and every constructor validates its input
 //! and returns a typed [`CanError`] instead of panicking. A value of these types is therefore

@@ -2,7 +2,7 @@
 //! [`Database`] that decodes frames of any catalogue given as a DBC file.
 //!
 //! The bench's own catalogue, `can/salvage.dbc` ([`SALVAGE_DBC`]), is also compiled into typed
-//! messages by `build.rs` (see [`crate::catalog`]); both paths cut bits with the same
+//! messages by `build.rs` (the `catalog` module above this one); both paths cut bits with the same
 //! [`bits`] code.
 //!
 //! Run-time support: Intel and Motorola layouts, signed and unsigned integers, IEEE float and
