@@ -7,6 +7,8 @@
 //!   missing log fails the test loudly, elsewhere the test says plainly that it skipped;
 //! * [`free_port`]: a loopback port that no other test holds, in this process or another (two
 //!   suites may run at once), and that the kernel never hands out for a port-0 bind;
+//! * [`gateway_zenoh_tail`]: the end of a test gateway's configuration: its status period and
+//!   a Zenoh peer that connects only to the test's session (no scouting);
 //! * [`bin_dir`]: the workspace's binaries, built in the calling test's profile with the very
 //!   features `cargo test --workspace` builds with (so nothing is built twice).
 
@@ -163,6 +165,16 @@ pub fn bin_dir() -> &'static Path {
         }
         dir
     })
+}
+
+/// The `[health]` and `[zenoh]` tables that end a test gateway's configuration: a status every
+/// `status_ms`, and a Zenoh peer that connects to the test's session on loopback `port` and
+/// finds nobody else (multicast scouting is off by the gateway's default, gossip off here).
+pub fn gateway_zenoh_tail(status_ms: u64, port: u16) -> String {
+    format!(
+        "[health]\nstatus_ms = {status_ms}\n[zenoh]\nmode = \"peer\"\n\
+         connect.endpoints = [\"tcp/127.0.0.1:{port}\"]\nscouting.gossip.enabled = false\n"
+    )
 }
 
 #[cfg(test)]

@@ -130,6 +130,7 @@ async fn watch_once_shows_the_boards_values_alarm_text_and_the_link_up() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
+    let tail = test_support::gateway_zenoh_tail(200, port);
     let toml = format!(
         r#"
 name = "watched"
@@ -137,13 +138,7 @@ name = "watched"
 name = "radio"
 path = "{}"
 baud = 115200
-[health]
-status_ms = 200
-[zenoh]
-mode = "peer"
-connect.endpoints = ["tcp/127.0.0.1:{port}"]
-scouting.gossip.enabled = false
-"#,
+{tail}"#,
         link.display()
     );
     let cfg = gateway::config::Config::parse(&toml, Path::new("watch.toml")).unwrap();

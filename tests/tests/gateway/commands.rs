@@ -13,6 +13,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a";
 
 fn config(name: &str, pty: &std::path::Path, port: u16, extra: &str) -> String {
+    let tail = test_support::gateway_zenoh_tail(200, port);
     format!(
         r#"
 name = "{name}"
@@ -24,13 +25,7 @@ baud = 115200
 retry_ms = 200
 retries = 1
 {extra}
-[health]
-status_ms = 200
-[zenoh]
-mode = "peer"
-connect.endpoints = ["tcp/127.0.0.1:{port}"]
-scouting.gossip.enabled = false
-"#,
+{tail}"#,
         pty.display(),
     )
 }

@@ -17,6 +17,7 @@ fn config(
     logs: &std::path::Path,
     extra: &str,
 ) -> String {
+    let tail = test_support::gateway_zenoh_tail(200, port);
     format!(
         r#"
 name = "{name}"
@@ -28,13 +29,7 @@ baud = 115200
 [output.mcap]
 dir = "{}"
 flush_ms = 200
-[health]
-status_ms = 200
-[zenoh]
-mode = "peer"
-connect.endpoints = ["tcp/127.0.0.1:{port}"]
-scouting.gossip.enabled = false
-"#,
+{tail}"#,
         pty.display(),
         logs.display()
     )

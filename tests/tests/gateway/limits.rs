@@ -12,17 +12,12 @@ use support::*;
 use tokio::io::AsyncReadExt;
 
 fn config(name: &str, port: u16, extra: &str) -> String {
+    let tail = test_support::gateway_zenoh_tail(100, port);
     format!(
         r#"
 name = "{name}"
 {extra}
-[health]
-status_ms = 100
-[zenoh]
-mode = "peer"
-connect.endpoints = ["tcp/127.0.0.1:{port}"]
-scouting.gossip.enabled = false
-"#
+{tail}"#
     )
 }
 

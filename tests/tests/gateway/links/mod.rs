@@ -36,6 +36,7 @@ const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5
 /// `port`, and `extra` TOML (more `[command]` keys first, then input tables, forward
 /// endpoints, `[output.mcap]`, ...).
 fn config(name: &str, pty: &Path, port: u16, radio_extra: &str, extra: &str) -> String {
+    let tail = test_support::gateway_zenoh_tail(100, port);
     format!(
         r#"
 name = "{name}"
@@ -48,13 +49,7 @@ baud = 115200
 retry_ms = 300
 retries = 2
 {extra}
-[health]
-status_ms = 100
-[zenoh]
-mode = "peer"
-connect.endpoints = ["tcp/127.0.0.1:{port}"]
-scouting.gossip.enabled = false
-"#,
+{tail}"#,
         pty.display(),
     )
 }
