@@ -183,12 +183,7 @@ pub async fn mavlink_serial(
     hub: Option<HubPort>,
     cancel: Cancel,
 ) {
-    let sink = Sink::new(
-        out.clone(),
-        &cfg.name,
-        topics::mavlink_raw(&cfg.name),
-        layout::MAVLINK_ENCODING,
-    );
+    let sink = mavlink_sink(&out, &cfg.name);
     let bauds = cfg.baud.list();
     let driver = SerialDriver {
         locked: bauds.len() == 1,
@@ -270,17 +265,22 @@ impl Driver for SerialDriver {
     }
 }
 
+/// The sink of a MAVLink input: its raw frames on its `mavlink_raw` topic and key.
+fn mavlink_sink(out: &Outputs, name: &str) -> Sink {
+    Sink::new(
+        out.clone(),
+        name,
+        topics::mavlink_raw(name),
+        layout::MAVLINK_ENCODING,
+    )
+}
+
 /// MAVLink datagrams on a bound UDP socket; with a hub port, a link of the router whose frames
 /// go to the address the last datagram with an admitted frame came from (garbage, or a frame
 /// the link's gate refuses, teaches nothing: whoever sends it receives nothing).
 pub async fn mavlink_udp(cfg: MavlinkUdp, out: Outputs, hub: Option<HubPort>, cancel: Cancel) {
     let driver = UdpDriver {
-        sink: Sink::new(
-            out.clone(),
-            &cfg.name,
-            topics::mavlink_raw(&cfg.name),
-            layout::MAVLINK_ENCODING,
-        ),
+        sink: mavlink_sink(&out, &cfg.name),
         link: MavlinkLink::new(true),
         out: out.clone(),
         hub,
@@ -420,12 +420,7 @@ impl Driver for UdpDriver {
 /// (read and written).
 pub async fn mavlink_tcp(cfg: MavlinkTcp, out: Outputs, hub: Option<HubPort>, cancel: Cancel) {
     let driver = TcpDriver {
-        sink: Sink::new(
-            out.clone(),
-            &cfg.name,
-            topics::mavlink_raw(&cfg.name),
-            layout::MAVLINK_ENCODING,
-        ),
+        sink: mavlink_sink(&out, &cfg.name),
         link: MavlinkLink::new(true),
         hub,
         cfg,
