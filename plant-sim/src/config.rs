@@ -15,7 +15,6 @@ use std::path::PathBuf;
 use protocols::sensor::SensorId;
 use serde::{Deserialize, Serialize};
 
-use crate::events::{DeviceEventKind, EventKind};
 use crate::ids::{ForceTarget, Link, SensorDevice, Valve};
 
 /// A whole scenario file.
@@ -94,12 +93,6 @@ pub struct Expect {
     /// of the line with a good checksum.
     pub nmea_all_intact_arrive: bool,
 }
-
-/// The names `[expect]` may give in `plant_events` and `no_plant_events`: [`EventKind::NAMES`].
-pub const PLANT_EVENT_NAMES: &[&str] = EventKind::NAMES;
-
-/// The names `[expect] device_events` may give: [`DeviceEventKind::NAMES`].
-pub const DEVICE_EVENT_NAMES: &[&str] = DeviceEventKind::NAMES;
 
 /// The `[reference]` section: what the paper (or another tool) reports for this scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

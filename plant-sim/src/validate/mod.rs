@@ -10,9 +10,8 @@ mod faults;
 
 use std::path::Path;
 
-use crate::config::{
-    ConfigError, ControllerKind, DEVICE_EVENT_NAMES, MAX_DURATION, PLANT_EVENT_NAMES, ScenarioFile,
-};
+use crate::config::{ConfigError, ControllerKind, MAX_DURATION, ScenarioFile};
+use crate::events::{DeviceEventKind, EventKind};
 use crate::faults::{FaultError, FaultSchedule};
 use crate::ids::Valve;
 use crate::model::Model;
@@ -235,13 +234,17 @@ impl ScenarioFile {
                 }
             }
             for (k, names, known) in [
-                ("expect.plant_events", &e.plant_events, PLANT_EVENT_NAMES),
+                ("expect.plant_events", &e.plant_events, EventKind::NAMES),
                 (
                     "expect.no_plant_events",
                     &e.no_plant_events,
-                    PLANT_EVENT_NAMES,
+                    EventKind::NAMES,
                 ),
-                ("expect.device_events", &e.device_events, DEVICE_EVENT_NAMES),
+                (
+                    "expect.device_events",
+                    &e.device_events,
+                    DeviceEventKind::NAMES,
+                ),
             ] {
                 for (i, n) in names.iter().enumerate() {
                     if !known.contains(&n.as_str()) {
