@@ -15,6 +15,9 @@ pub const RAW_CAN_ENCODING: &str = "text/plain;candump";
 /// Encoding of raw NMEA sentences.
 pub const RAW_NMEA_ENCODING: &str = "text/plain;nmea0183";
 
+/// The chunk a replay's keys start with (after the prefix).
+const REPLAY: &str = "replay/";
+
 impl Keys {
     /// Keys under `prefix`.
     pub fn new(prefix: &str) -> Keys {
@@ -98,6 +101,33 @@ impl Keys {
         format!("{}salvage/command/{name}", self.prefix)
     }
 
+    /// A recording's topic the gateway does not write itself (a bench recording's `/hil/phase`,
+    /// another tool's), replayed under the prefix as it is named: `/hil/phase` is `hil/phase`.
+    pub fn recorded(&self, topic: &str) -> String {
+        format!("{}{}", self.prefix, topic.trim_start_matches('/'))
+    }
+
+    /// The replay prefix: a replay's data keys are the live ones under it, so a replay is never
+    /// taken for a live vessel.
+    pub fn replayed(&self) -> Keys {
+        Keys::new(&format!("{}{REPLAY}", self.prefix))
+    }
+
+    /// The periodic status of replay `name` (position, rate, state).
+    pub fn replay_status(&self, name: &str) -> String {
+        format!("{}{REPLAY}{name}/status", self.prefix)
+    }
+
+    /// The liveliness token of replay `name`.
+    pub fn replay_alive(&self, name: &str) -> String {
+        format!("{}{REPLAY}{name}/alive", self.prefix)
+    }
+
+    /// The queryable of one control of replay `name` (`play`, `pause`, `seek`, `rate`, `step`).
+    pub fn replay_control(&self, name: &str, control: &str) -> String {
+        format!("{}{REPLAY}{name}/{control}", self.prefix)
+    }
+
     /// Everything the gateway publishes below the prefix.
     pub fn everything(&self) -> String {
         format!("{}**", self.prefix)
@@ -166,6 +196,20 @@ mod tests {
         let k = Keys::new("boat/");
         assert_eq!(k.can_message("can0", "Depth"), "boat/can/can0/Depth");
         assert_eq!(chunk("a/b*c"), "a_b_c");
+    }
+
+    #[test]
+    fn a_replay_is_under_its_own_prefix() {
+        let k = Keys::new("boat/");
+        let r = k.replayed();
+        assert_eq!(r.mavlink_out(), "boat/replay/mavlink/out");
+        assert_eq!(r.recorded("/hil/phase"), "boat/replay/hil/phase");
+        assert_eq!(k.replay_status("trial"), "boat/replay/trial/status");
+        assert_eq!(k.replay_alive("trial"), "boat/replay/trial/alive");
+        assert_eq!(k.replay_control("trial", "seek"), "boat/replay/trial/seek");
+        // A live watch of the same prefix parses none of the replay's keys as live ones.
+        assert_eq!(k.parse(&r.mavlink_out()), None);
+        assert_eq!(k.parse(&r.status("gw1")), None);
     }
 
     #[test]

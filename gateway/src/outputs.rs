@@ -43,7 +43,7 @@ pub struct Outputs {
 
 /// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
 /// "rx_ns": receive time}`.
-fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
+pub(crate) fn time_attachment(time_ns: u64, source: bool, rx_ns: u64) -> Vec<u8> {
     format!(
         "{{\"t_ns\":{time_ns},\"clock\":\"{}\",\"rx_ns\":{rx_ns}}}",
         if source { "source" } else { "receive" }
