@@ -263,6 +263,11 @@ impl Engine {
         if self.steps > 0 && next.is_some() {
             return Poll::Send;
         }
+        // The latest values before a seek point (or the start) lie before the position: they
+        // go at once, paused or not, so a monitor shows the state there before playing on.
+        if self.state != State::Ended && next.is_some_and(|t| t < self.position) {
+            return Poll::Send;
+        }
         match (self.state, next) {
             (State::Paused | State::Ended, _) => Poll::Idle,
             (State::Playing, None) => {
@@ -503,6 +508,26 @@ mod tests {
         assert_eq!(e.status().state, State::Ended);
         assert_eq!(e.command(Command::Play, 4 * S), Ok(Effect::Seek(5 * S)));
         assert_eq!(e.status().state, State::Playing);
+    }
+
+    #[test]
+    fn a_seek_while_paused_delivers_the_latest_values_at_once_and_nothing_after() {
+        let mut e = Engine::new(0, 100 * S, Rate::Times(1.0), true, false, 0);
+        assert_eq!(
+            e.command(Command::Seek(50 * S), S),
+            Ok(Effect::Seek(50 * S))
+        );
+        // The reader gives the latest value of each topic before 50 s first: they go now.
+        assert_eq!(e.poll(Some(20 * S), S), Poll::Send);
+        e.sent(20 * S, S);
+        assert_eq!(e.poll(Some(49 * S), S), Poll::Send);
+        e.sent(49 * S, S);
+        // Then the recording from 50 s: paused, it waits.
+        assert_eq!(e.poll(Some(50 * S), S), Poll::Idle);
+        assert_eq!(e.status().position_ns, 50 * S);
+        assert_eq!(e.status().sent, 2);
+        // Not measured against the schedule: they were not on it.
+        assert_eq!(e.lateness().count(), 0);
     }
 
     #[test]
