@@ -43,6 +43,10 @@ enum Command {
     /// Converts a .tlog or candump log to an MCAP recording of the live gateway's shape, an MCAP
     /// recording to .tlog or candump, or to MCAP by time range and topics.
     Convert(ConvertArgs),
+    /// Plays a recording back on its recorded schedule: to Zenoh (the live keys under
+    /// `replay/`), to a CAN bus, to a MAVLink peer, to an NMEA port. Keys in a terminal: space
+    /// pause/resume, arrows seek 10 s, + and - the rate, . one message, q quit.
+    Replay(ReplayArgs),
     /// Rebuilds a complete MCAP file from a truncated or damaged one.
     Recover {
         /// The damaged log.
@@ -93,6 +97,53 @@ struct ConvertArgs {
     dbc: Option<PathBuf>,
 }
 
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// The logs: MCAP files and folders of them (one recording, played in time order), or one
+    /// .tlog or candump log.
+    #[arg(required = true)]
+    logs: Vec<PathBuf>,
+    /// An output (repeat for several): zenoh, can:ADDR (a transport address such as
+    /// socketcand:127.0.0.1:29536/can0), mavlink:udp:HOST:PORT, mavlink:tcp:HOST:PORT,
+    /// mavlink:serial:PATH@BAUD, nmea:PATH@BAUD.
+    #[arg(long = "to", required = true, value_name = "OUTPUT")]
+    to: Vec<String>,
+    /// Times real time, 0.01 to 1000.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "max")]
+    rate: f64,
+    /// As fast as the outputs take it (nothing dropped).
+    #[arg(long)]
+    max: bool,
+    /// From this time: an offset from the start (90s, 1m30s) or a UTC time.
+    #[arg(long)]
+    start: Option<gateway::logs::TimeArg>,
+    /// Up to this time (excluded): an offset from the start or a UTC time.
+    #[arg(long)]
+    end: Option<gateway::logs::TimeArg>,
+    /// From the start again at the end, until stopped.
+    #[arg(long = "loop")]
+    looping: bool,
+    /// Start paused: wait for space, or a `play` query.
+    #[arg(long)]
+    paused: bool,
+    /// Only the topics matching this regular expression (MCAP topics, e.g. '^/can').
+    #[arg(long)]
+    topics: Option<String>,
+    /// Leave out the topics matching this regular expression.
+    #[arg(long)]
+    exclude: Option<String>,
+    /// The replay's name in its Zenoh keys (replay/NAME/status, ...); default the first log's
+    /// file name.
+    #[arg(long)]
+    name: Option<String>,
+    /// Publish on the live keys, without the replay/ prefix; refused while a live gateway's
+    /// liveliness token is on them.
+    #[arg(long)]
+    as_live: bool,
+    #[command(flatten)]
+    session: SessionArgs,
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum OutKind {
     Mcap,
@@ -100,8 +151,9 @@ enum OutKind {
     Candump,
 }
 
+/// How a command that only connects to Zenoh (`watch`, `replay`) finds the gateways.
 #[derive(clap::Args)]
-struct WatchArgs {
+struct SessionArgs {
     /// A Zenoh endpoint to connect to (repeat for several); default tcp/127.0.0.1:7447, or the
     /// `[zenoh]` section's `connect.endpoints` when `--config` gives some.
     #[arg(long = "connect", value_name = "ENDPOINT")]
@@ -114,10 +166,16 @@ struct WatchArgs {
     #[arg(long)]
     prefix: Option<String>,
     /// A gateway configuration file: only its `[zenoh]` section (mode, connect endpoints, TLS,
-    /// access control, ...) and `output.zenoh.prefix` are used. The watch listens nowhere and
-    /// multicast scouting stays off whatever the file says.
+    /// access control, ...) and `output.zenoh.prefix` are used. This command listens nowhere
+    /// and multicast scouting stays off whatever the file says.
     #[arg(long)]
     config: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct WatchArgs {
+    #[command(flatten)]
+    session: SessionArgs,
     /// Redraw period.
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..))]
     interval_ms: u64,
@@ -239,6 +297,13 @@ fn main() -> anyhow::Result<ExitCode> {
         }
         Command::Info(args) => Ok(bad_input_is_2(info(args))),
         Command::Convert(args) => Ok(bad_input_is_2(convert(args))),
+        Command::Replay(args) => {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("starting the runtime")?;
+            rt.block_on(replay(args))
+        }
         Command::Recover { input, output } => {
             let r = logbook::recover(&input, &output)?;
             println!(
@@ -284,10 +349,10 @@ fn main() -> anyhow::Result<ExitCode> {
 
 /// The session's configuration and the key prefix, from the arguments and the optional file;
 /// also the endpoints in words for messages.
-fn watch_setup(args: &WatchArgs) -> anyhow::Result<(zenoh::Config, String, String)> {
+fn session_setup(args: &SessionArgs) -> anyhow::Result<(zenoh::Config, String, String)> {
     let (mut table, file_prefix) = match &args.config {
         None => (serde_json::json!({}), None),
-        Some(path) => read_watch_file(path)?,
+        Some(path) => read_session_file(path)?,
     };
     let obj = table
         .as_object_mut()
@@ -327,7 +392,7 @@ fn watch_setup(args: &WatchArgs) -> anyhow::Result<(zenoh::Config, String, Strin
         .as_object_mut()
         .context("zenoh.connect is a table")?
         .insert("endpoints".into(), serde_json::json!(endpoints));
-    // The watch only connects: it listens nowhere (a peer would otherwise listen on every
+    // It only connects: it listens nowhere (a peer would otherwise listen on every
     // interface), whatever the file says (a gateway's file may listen on a port of its own).
     obj.insert("listen".into(), serde_json::json!({"endpoints": []}));
     // No multicast scouting, whatever the file says; no gossip unless the file asks for it.
@@ -359,7 +424,7 @@ fn watch_setup(args: &WatchArgs) -> anyhow::Result<(zenoh::Config, String, Strin
 
 /// The `[zenoh]` section (as JSON for zenoh's parser) and `output.zenoh.prefix` of a gateway
 /// configuration file.
-fn read_watch_file(path: &Path) -> anyhow::Result<(serde_json::Value, Option<String>)> {
+fn read_session_file(path: &Path) -> anyhow::Result<(serde_json::Value, Option<String>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut file: toml::Table =
@@ -393,7 +458,7 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicU64, Ordering};
-    let (config, prefix, endpoints) = watch_setup(&args)?;
+    let (config, prefix, endpoints) = session_setup(&args.session)?;
     let mut model = gateway::watch::Watch::new(&prefix);
     let keys = model.keys().clone();
     // Live, a session that does not open yet (no router there) is retried until Ctrl-C;
@@ -553,4 +618,224 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
     drop(subscribers);
     let _ = session.close().await;
     Ok(code)
+}
+
+/// `gateway replay`: everything is checked and opened before the first message goes (bad
+/// input: exit status 2, nothing played), then the recording plays to the end (or until
+/// Ctrl-C or `q`) and the summary says what went where and how late.
+async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
+    use gateway::replay::{self, engine::Rate, term};
+    let prepared = match prepare_replay(&args).await {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let PreparedReplay {
+        source,
+        mut outputs,
+        surface,
+        requests,
+    } = prepared;
+    let (start, end) = source.range();
+    let progress = term::Progress::new((end - start) as f64 * 1e-9);
+    let terminal = term::Keys::start();
+    let (held_keys, keys) = match terminal {
+        Some((k, rx)) => (Some(k), rx),
+        None => (None, tokio::sync::mpsc::channel(1).1),
+    };
+    let opts = replay::Options {
+        rate: if args.max {
+            Rate::Max
+        } else {
+            Rate::times(args.rate).expect("checked in prepare_replay")
+        },
+        paused: args.paused,
+        looping: args.looping,
+        stay: held_keys.is_some(),
+    };
+    let (cancel_tx, cancel_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        let _ = tokio::signal::ctrl_c().await;
+        let _ = cancel_tx.send(true);
+    });
+    let mut sink = |s: &replay::engine::Status| {
+        if let Some(z) = &surface {
+            z.status(s);
+        }
+        progress.show(s);
+    };
+    let done = replay::play(
+        source,
+        &mut outputs,
+        opts,
+        replay::Controls { requests, keys },
+        &mut sink,
+        gateway::Cancel(cancel_rx),
+    )
+    .await;
+    if let Some(z) = &surface {
+        z.finish().await;
+    }
+    outputs.close().await;
+    progress.finish();
+    drop(held_keys);
+    let done = match done {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Ok(ExitCode::FAILURE);
+        }
+    };
+    for d in &done.damage {
+        eprintln!("note: {d}");
+    }
+    let (p50, p99, max, n) = done.lateness;
+    let ms = |ns: u64| ns as f64 * 1e-6;
+    println!(
+        "{} messages sent{}; lateness against the schedule over {n}: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        done.status.sent,
+        if done.stopped {
+            " (stopped before the end)"
+        } else {
+            ""
+        },
+        ms(p50),
+        ms(p99),
+        ms(max),
+    );
+    for (to, sent, skipped) in &done.wires {
+        println!(
+            "{to}: {sent} written{}",
+            if *skipped > 0 {
+                format!(", {skipped} skipped (CAN FD on a classic bus, or not a frame)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    if let (n @ 1.., last) = &done.zenoh_errors {
+        eprintln!(
+            "warning: {n} Zenoh puts failed (last: {})",
+            last.as_deref().unwrap_or("?")
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+struct PreparedReplay {
+    source: gateway::replay::source::Source,
+    outputs: gateway::replay::Outputs,
+    surface: Option<gateway::replay::zenoh::Surface>,
+    requests: tokio::sync::mpsc::Receiver<gateway::replay::zenoh::Request>,
+}
+
+/// The replay's checks and openings, in the order a mistake is cheapest to say: arguments,
+/// the recording, the outputs.
+async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
+    use gateway::replay::{engine::Rate, source, wire, zenoh as rz};
+    if !args.max {
+        Rate::times(args.rate).map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
+    }
+    let mut zenoh = false;
+    let mut wires = Vec::new();
+    for t in &args.to {
+        if t == "zenoh" {
+            zenoh = true;
+        } else {
+            wires.push(t.parse::<wire::WireTarget>().map_err(anyhow::Error::msg)?);
+        }
+    }
+    if args.as_live && !zenoh {
+        anyhow::bail!("--as-live is for --to zenoh");
+    }
+    let filter = source::TopicFilter {
+        topics: regex_arg("--topics", &args.topics)?,
+        exclude: regex_arg("--exclude", &args.exclude)?,
+    };
+    let (start_arg, end_arg) = (args.start, args.end);
+    let source = source::Source::open(&args.logs, &filter, |first| {
+        (
+            start_arg.map(|t| t.resolve(first)),
+            end_arg.map(|t| t.resolve(first)),
+        )
+    })?;
+    for d in source.damage() {
+        eprintln!("note: {d}; the replay plays what was kept");
+    }
+    let (start, end) = source.range();
+    let length_s = (end - start) as f64 * 1e-9;
+    for w in &wires {
+        let Some(cap) = w.serial_bytes_per_s() else {
+            continue;
+        };
+        let bytes = source.bytes_of(|t| w.wants(t))? as f64;
+        if bytes == 0.0 {
+            anyhow::bail!("--to {w}: the recording has nothing for it in the range");
+        }
+        if args.max || length_s <= 0.0 {
+            continue;
+        }
+        let need = bytes * args.rate / length_s;
+        if need > cap {
+            eprintln!(
+                "warning: --to {w}: the recording needs {need:.0} B/s at {}x and the link carries \
+                 {cap:.0} B/s: the replay will fall behind its schedule (nothing is lost); up to \
+                 {:.2}x keeps up",
+                args.rate,
+                cap * length_s / bytes
+            );
+        }
+    }
+    let mut outputs = gateway::replay::Outputs::default();
+    for w in &wires {
+        outputs
+            .wires
+            .push(wire::Wire::open(w).await.map_err(anyhow::Error::msg)?);
+    }
+    let (tx, requests) = tokio::sync::mpsc::channel(16);
+    let mut surface = None;
+    if zenoh {
+        let (config, prefix, endpoints) = session_setup(&args.session)?;
+        let session = zenoh::open(config)
+            .await
+            .map_err(anyhow::Error::from_boxed)
+            .with_context(|| format!("--to zenoh: connecting to {endpoints}"))?;
+        let keys = gateway::keys::Keys::new(&prefix);
+        let data_keys = if args.as_live {
+            let live = rz::live_gateways(&session, &keys)
+                .await
+                .map_err(anyhow::Error::msg)?;
+            if !live.is_empty() {
+                anyhow::bail!(
+                    "--as-live: live gateway {} is on these keys; a replay must not be taken \
+                     for it (leave out --as-live, or use another --prefix)",
+                    live.join(", ")
+                );
+            }
+            keys.clone()
+        } else {
+            keys.replayed()
+        };
+        let name = gateway::keys::chunk(&match &args.name {
+            Some(n) => n.clone(),
+            None => args.logs[0]
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "replay".into()),
+        });
+        surface = Some(
+            rz::Surface::declare(&session, &keys, &name, start, tx)
+                .await
+                .map_err(anyhow::Error::msg)?,
+        );
+        outputs.zenoh = Some(rz::ZenohOut::new(session, data_keys));
+    }
+    Ok(PreparedReplay {
+        source,
+        outputs,
+        surface,
+        requests,
+    })
 }
