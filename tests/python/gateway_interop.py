@@ -15,6 +15,11 @@
         python-can (socketcand interface) sends one frame of every message cantools can
         decode in DBC (seeded random payloads); prints {"event": "sent", "frames": [{"name",
         "id", "data", "signals"}]}; signals as cantools decodes them (no choices)
+    gateway_interop.py collect ENDPOINT KEYEXPRS COUNT
+        an eclipse-zenoh client connected to ENDPOINT subscribes to each of the
+        comma-separated KEYEXPRS, then to probe/**; prints {"event": "ready"} once a probe
+        sample came (so the subscriptions reached the peer), then {"event": "done", "samples": [[key, hex, arrival_ns]...]} once COUNT
+        samples arrived (arrival on the monotonic clock)
 
 Any failure exits non-zero with the reason on stderr.
 """
@@ -153,6 +158,44 @@ def send_can(host, port, channel, dbc):
     emit(event="sent", frames=sent)
 
 
+def collect(endpoint, keyexpr, count):
+    import zenoh
+
+    conf = zenoh.Config.from_json5(
+        json.dumps(
+            {
+                "mode": "client",
+                "connect": {"endpoints": [endpoint]},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            }
+        )
+    )
+    got = []
+    lock = threading.Lock()
+    done = threading.Event()
+    probed = threading.Event()
+
+    def on_sample(sample):
+        t = time.monotonic_ns()
+        with lock:
+            got.append([str(sample.key_expr), sample.payload.to_bytes().hex(), t])
+            if len(got) >= count:
+                done.set()
+
+    with zenoh.open(conf) as session:
+        for k in keyexpr.split(","):
+            session.declare_subscriber(k, on_sample)
+        session.declare_subscriber("probe/**", lambda _s: probed.set())
+        if not probed.wait(60):
+            sys.exit("no probe came")
+        emit(event="ready")
+        if not done.wait(90):
+            sys.exit(f"timed out: {len(got)} samples of {count}")
+        time.sleep(0.3)  # anything beyond COUNT would show up as extra samples
+        with lock:
+            emit(event="done", samples=got)
+
+
 def main(argv):
     if len(argv) == 5 and argv[1] == "subscribe":
         subscribe(argv[2], argv[3], int(argv[4]))
@@ -160,6 +203,8 @@ def main(argv):
         send(argv[2], int(argv[3]))
     elif len(argv) == 3 and argv[1] == "mcap":
         read_mcap(argv[2])
+    elif len(argv) == 5 and argv[1] == "collect":
+        collect(argv[2], argv[3], int(argv[4]))
     elif len(argv) == 6 and argv[1] == "can":
         send_can(argv[2], int(argv[3]), argv[4], argv[5])
     else:

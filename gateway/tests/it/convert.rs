@@ -75,7 +75,7 @@ fn encode(seq: u8, sysid: u8, m: &dialect::common::MavMessage) -> RawFrame {
 
 /// A tlog of 3 s: ATTITUDE at 50 Hz from system 1 (sequence jumps once, 4 frames lost), a
 /// HEARTBEAT a second from system 2, a frame of an unknown id, a silence of 1.5 s.
-fn make_tlog(path: &Path) -> Vec<(u64, Vec<u8>)> {
+pub(crate) fn make_tlog(path: &Path) -> Vec<(u64, Vec<u8>)> {
     let mut records = Vec::new();
     let mut seq = 0u8;
     for i in 0..150u64 {
@@ -238,7 +238,7 @@ fn info_says_times_sources_losses_gaps_and_definitions() {
 }
 
 /// candump lines: frames of the salvage DBC and one it does not know, 6-digit timestamps.
-fn make_candump(path: &Path) -> String {
+pub(crate) fn make_candump(path: &Path) -> String {
     let mut text = String::new();
     for i in 0..200u64 {
         let us = 1_765_000_000_000_000 + i * 10_000;

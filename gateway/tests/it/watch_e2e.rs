@@ -19,17 +19,8 @@ use zenoh::Wait;
 
 const BIN: &str = env!("CARGO_BIN_EXE_gateway");
 
+use crate::listening_session;
 use test_support::free_port;
-
-async fn listening_session(port: u16) -> zenoh::Session {
-    let cfg = format!(
-        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
-            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
-    );
-    zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
-        .await
-        .unwrap()
-}
 
 fn frame(seq: u8, m: &salvage::MavMessage) -> RawFrame {
     dialect::encode(

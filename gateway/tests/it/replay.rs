@@ -1,0 +1,535 @@
+//! `gateway replay` as a process: a recording played at 10x reaches an eclipse-zenoh subscriber
+//! whole, in order, on the live keys under `replay/`, with the recorded gaps scaled; a seek
+//! while paused delivers the latest value of every topic before the seek point and nothing
+//! after it, and the queryables drive the replay; a `.tlog` replays to a MAVLink UDP peer and
+//! CAN frames to a virtual bus, every frame in order; bad input is refused with exit status 2
+//! before anything plays.
+
+use crate::listening_session;
+use logbook::JsonLog;
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use test_support::{free_port, python};
+use transport::CanInterface;
+use zenoh::Wait;
+
+const BIN: &str = env!("CARGO_BIN_EXE_gateway");
+const T0: u64 = 1_765_000_000_000_000_000;
+const MS: u64 = 1_000_000;
+
+/// One recorded message: topic, log time, payload.
+#[derive(Debug, Clone)]
+struct Rec {
+    topic: &'static str,
+    t: u64,
+    data: Vec<u8>,
+}
+
+/// A recording of the gateway's shape, 60 messages over about 42 s, gaps of 400 to 1000 ms:
+/// raw CAN frames, decoded CAN signals, decoded MAVLink (with its header), a bench topic.
+/// At 10x the gaps are 40 to 100 ms: long beside the few milliseconds a process waits for a
+/// core when the test binary's other test runs beside it on a 2-core machine, so the check
+/// measures the schedule, not the machine's load (the replay's own lateness is a benchmark).
+fn make_recording(path: &Path) -> Vec<Rec> {
+    let mut log = JsonLog::create(path).unwrap();
+    let can_raw = log
+        .raw_channel("/can_raw/can0", "candump", BTreeMap::new())
+        .unwrap();
+    let can = log
+        .channel_with_schema("/can/can0/Depth", "can.Depth", b"{}")
+        .unwrap();
+    let hb = log
+        .channel_with_schema("/mavlink/HEARTBEAT", "mavlink.HEARTBEAT", b"{}")
+        .unwrap();
+    let phase = log
+        .channel_with_schema("/hil/phase", "hil.Phase", b"{}")
+        .unwrap();
+    let mut t = T0;
+    let mut recs = Vec::new();
+    for i in 0..60u64 {
+        t += (400 + (i * 37) % 601) * MS;
+        let (topic, ch, data) = match i % 4 {
+            0 => ("/can_raw/can0", can_raw, format!("110#{:08X}", 1000 + i)),
+            1 => (
+                "/can/can0/Depth",
+                can,
+                format!(r#"{{"i":{i},"depth_m":{}}}"#, 30 - i / 4),
+            ),
+            2 => (
+                "/mavlink/HEARTBEAT",
+                hb,
+                format!(
+                    r#"{{"header":{{"system_id":1,"component_id":1,"sequence":{i}}},"message":{{"type":"HEARTBEAT","i":{i}}}}}"#
+                ),
+            ),
+            _ => ("/hil/phase", phase, format!(r#"{{"i":{i}}}"#)),
+        };
+        log.write_bytes(ch, t, t, data.as_bytes()).unwrap();
+        recs.push(Rec {
+            topic,
+            t,
+            data: data.into_bytes(),
+        });
+    }
+    log.finish().unwrap();
+    recs
+}
+
+/// The keys a recorded message goes out on under the replay prefix, in order.
+fn keys_of(r: &Rec) -> Vec<&'static str> {
+    match r.topic {
+        "/can_raw/can0" => vec!["replay/can_raw/can0"],
+        "/can/can0/Depth" => vec!["replay/can/can0/Depth"],
+        "/mavlink/HEARTBEAT" => vec!["replay/mavlink/out", "replay/mavlink/1/1/HEARTBEAT"],
+        _ => vec!["replay/hil/phase"],
+    }
+}
+
+const DATA_KEYS: &str = "replay/can_raw/**,replay/can/**,replay/mavlink/**,replay/hil/**";
+
+fn replay(args: &[&str]) -> Child {
+    Command::new(BIN)
+        .arg("replay")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn finished(child: Child) -> Output {
+    child.wait_with_output().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+async fn wait_alive(session: &zenoh::Session, key: &str) {
+    for _ in 0..300 {
+        let replies = session.liveliness().get(key).await.unwrap();
+        if let Ok(r) = replies.recv_async().await
+            && r.result().is_ok()
+        {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("{key} never appeared");
+}
+
+/// Queries a control; `Ok(status)` or the error reply's text.
+async fn control(session: &zenoh::Session, selector: &str) -> Result<serde_json::Value, String> {
+    let replies = session
+        .get(selector)
+        .timeout(Duration::from_secs(10))
+        .await
+        .unwrap();
+    let r = replies.recv_async().await.expect("a reply");
+    match r.result() {
+        Ok(s) => Ok(serde_json::from_slice(&s.payload().to_bytes()).unwrap()),
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    }
+}
+
+/// A sample: key, payload, timestamp (ns).
+type Sample = (String, Vec<u8>, u64);
+
+#[derive(Clone, Default)]
+struct Collected(Arc<Mutex<Vec<Sample>>>);
+
+fn collect(
+    session: &zenoh::Session,
+    keys: &str,
+) -> (Collected, Vec<zenoh::pubsub::Subscriber<()>>) {
+    let c = Collected::default();
+    let subs = keys
+        .split(',')
+        .map(|k| {
+            let c = c.clone();
+            session
+                .declare_subscriber(k.to_owned())
+                .callback(move |s| {
+                    let t = s
+                        .timestamp()
+                        .map(|t| t.get_time().to_duration().as_nanos() as u64)
+                        .unwrap_or(0);
+                    c.0.lock().unwrap().push((
+                        s.key_expr().as_str().to_owned(),
+                        s.payload().to_bytes().into_owned(),
+                        t,
+                    ))
+                })
+                .wait()
+                .unwrap()
+        })
+        .collect();
+    (c, subs)
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn at_10x_a_python_subscriber_gets_every_message_in_order_on_the_replay_keys_with_the_gaps_scaled()
+ {
+    let dir = tempfile::tempdir().unwrap();
+    let rec_path = dir.path().join("trial.mcap");
+    let recs = make_recording(&rec_path);
+    let expected: Vec<(&str, &[u8])> = recs
+        .iter()
+        .flat_map(|r| keys_of(r).into_iter().map(|k| (k, r.data.as_slice())))
+        .collect();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let peer = listening_session(port).await;
+
+    let mut sub = Command::new(python())
+        .arg(test_support::workspace().join("tests/python/gateway_interop.py"))
+        .args(["collect", &endpoint, DATA_KEYS, &expected.len().to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let stdout = sub.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stdout).lines() {
+            let _ = tx.send(l.unwrap());
+        }
+    });
+    // The subscriber says it is ready once a probe of ours came to it through the peer: its
+    // subscriptions are known there (declared before the probe's, on the same link).
+    let mut ready = None;
+    for _ in 0..1200 {
+        peer.put("probe/replay", "probe").await.unwrap();
+        if let Ok(l) = rx.recv_timeout(Duration::from_millis(50)) {
+            ready = Some(l);
+            break;
+        }
+    }
+    let ready: serde_json::Value = serde_json::from_str(&ready.expect("the subscriber")).unwrap();
+    assert_eq!(ready["event"], "ready");
+
+    let child = replay(&[
+        rec_path.to_str().unwrap(),
+        "--to",
+        "zenoh",
+        "--connect",
+        &endpoint,
+        "--rate",
+        "10",
+        "--paused",
+        "--name",
+        "trial",
+    ]);
+    wait_alive(&peer, "replay/trial/alive").await;
+    let status = control(&peer, "replay/trial/play").await.unwrap();
+    assert_eq!(status["state"], "playing", "{status}");
+
+    let done: serde_json::Value =
+        serde_json::from_str(&rx.recv_timeout(Duration::from_secs(90)).unwrap()).unwrap();
+    assert_eq!(done["event"], "done");
+    let out = finished(child);
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("60 messages sent"), "{}", text(&out));
+    assert!(
+        stdout.contains("lateness against the schedule over 60"),
+        "{}",
+        text(&out)
+    );
+
+    let samples = done["samples"].as_array().unwrap();
+    let got: Vec<(String, Vec<u8>)> = samples
+        .iter()
+        .map(|s| {
+            (
+                s[0].as_str().unwrap().to_owned(),
+                hex::decode(s[1].as_str().unwrap()).unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        got.len(),
+        expected.len(),
+        "every message once, nothing more"
+    );
+    for (i, ((k, d), (ek, ed))) in got.iter().zip(&expected).enumerate() {
+        assert_eq!(
+            (k.as_str(), d.as_slice()),
+            (*ek, *ed),
+            "sample {i} out of order or wrong"
+        );
+    }
+    // Inter-arrival against the recorded gaps / 10: the first sample of each message.
+    let mut arrivals = Vec::new();
+    let mut i = 0;
+    for r in &recs {
+        arrivals.push(samples[i][2].as_u64().unwrap());
+        i += keys_of(r).len();
+    }
+    let mut errors: Vec<f64> = recs
+        .windows(2)
+        .zip(arrivals.windows(2))
+        .map(|(r, a)| {
+            let want = (r[1].t - r[0].t) as f64 / 10.0;
+            let got = a[1] as f64 - a[0] as f64;
+            (got - want).abs() / want
+        })
+        .collect();
+    let p90 = quantile(&mut errors, 0.9);
+    assert!(
+        p90 <= 0.10,
+        "inter-arrival times off the scaled recording by {:.1} % at p90 (max {:.1} %)\n{}",
+        p90 * 100.0,
+        errors.last().unwrap() * 100.0,
+        text(&out)
+    );
+    let _ = sub.wait();
+    peer.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_seek_while_paused_delivers_the_latest_values_then_step_and_rate_drive_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec_path = dir.path().join("trial.mcap");
+    let recs = make_recording(&rec_path);
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let peer = listening_session(port).await;
+    let (got, _subs) = collect(&peer, DATA_KEYS);
+    let (statuses, _ssub) = collect(&peer, "replay/seeker/status");
+    let child = replay(&[
+        rec_path.to_str().unwrap(),
+        "--to",
+        "zenoh",
+        "--connect",
+        &endpoint,
+        "--paused",
+        "--name",
+        "seeker",
+    ]);
+    wait_alive(&peer, "replay/seeker/alive").await;
+
+    // Seek to 7 s after the first message: the latest of each topic before it, checked against
+    // a forward read of what was written.
+    let at = recs[0].t + 7_000 * MS;
+    let mut latest: BTreeMap<&str, &Rec> = BTreeMap::new();
+    for r in recs.iter().filter(|r| r.t < at) {
+        latest.insert(r.topic, r);
+    }
+    let mut want: Vec<&Rec> = latest.into_values().collect();
+    want.sort_by_key(|r| r.t);
+    let want_samples: Vec<(&str, &[u8], u64)> = want
+        .iter()
+        .flat_map(|r| keys_of(r).into_iter().map(|k| (k, r.data.as_slice(), r.t)))
+        .collect();
+    let status = control(&peer, "replay/seeker/seek?t=7").await.unwrap();
+    assert_eq!(status["state"], "paused");
+    assert_eq!(status["position_ns"].as_u64(), Some(at));
+    wait_for(|| (got.0.lock().unwrap().len() >= want_samples.len()).then_some(())).await;
+    // Paused: nothing from the seek point on comes by itself.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let seen = got.0.lock().unwrap().clone();
+    assert_eq!(
+        seen.len(),
+        want_samples.len(),
+        "the latest values and no more"
+    );
+    for ((k, d, t), (wk, wd, wt)) in seen.iter().zip(&want_samples) {
+        assert_eq!((k.as_str(), d.as_slice()), (*wk, *wd));
+        // The sample's timestamp is the recorded time (to NTP64's 2^-32 s).
+        assert!(
+            t.abs_diff(*wt) <= 1,
+            "timestamp {t} for a message recorded at {wt}"
+        );
+    }
+
+    // Two messages by step, the first at or after the seek point.
+    let next: Vec<&Rec> = recs.iter().filter(|r| r.t >= at).take(2).collect();
+    let n_next: usize = next.iter().map(|r| keys_of(r).len()).sum();
+    control(&peer, "replay/seeker/step?n=2").await.unwrap();
+    wait_for(|| (got.0.lock().unwrap().len() >= want_samples.len() + n_next).then_some(())).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let after = got.0.lock().unwrap()[want_samples.len()..].to_vec();
+    let after: Vec<&[u8]> = after.iter().map(|(_, d, _)| d.as_slice()).collect();
+    let want_after: Vec<&[u8]> = next
+        .iter()
+        .flat_map(|r| keys_of(r).into_iter().map(|_| r.data.as_slice()))
+        .collect();
+    assert_eq!(after, want_after);
+
+    // Refused controls say why; the replay goes on.
+    let e = control(&peer, "replay/seeker/rate?x=5000")
+        .await
+        .unwrap_err();
+    assert!(e.contains("0.01 to 1000"), "{e}");
+    let e = control(&peer, "replay/seeker/seek?t=1h").await.unwrap_err();
+    assert!(e.contains("outside the recording"), "{e}");
+    // To the end at the fastest rate: the process ends by itself with every message sent.
+    control(&peer, "replay/seeker/rate?x=max").await.unwrap();
+    control(&peer, "replay/seeker/play").await.unwrap();
+    let out = tokio::task::spawn_blocking(move || finished(child))
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let last: serde_json::Value =
+        serde_json::from_slice(&statuses.0.lock().unwrap().last().unwrap().1).unwrap();
+    assert_eq!(last["state"], "ended", "{last}");
+    peer.close().await.unwrap();
+}
+
+async fn wait_for<T>(mut f: impl FnMut() -> Option<T>) -> T {
+    for _ in 0..400 {
+        if let Some(v) = f() {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    panic!("timed out");
+}
+
+#[test]
+fn a_tlog_replays_to_a_mavlink_udp_peer_every_frame_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("flight.tlog");
+    let frames = crate::convert::make_tlog(&tlog);
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let to = format!("mavlink:udp:{}", sock.local_addr().unwrap());
+    let child = replay(&[tlog.to_str().unwrap(), "--to", &to, "--max"]);
+    let mut got = Vec::new();
+    let mut buf = [0u8; 400];
+    while got.len() < frames.len() {
+        let n = sock.recv(&mut buf).expect("a datagram");
+        got.push(buf[..n].to_vec());
+    }
+    let out = finished(child);
+    assert!(out.status.success(), "{}", text(&out));
+    let want: Vec<Vec<u8>> = frames.into_iter().map(|(_, f)| f).collect();
+    assert_eq!(got, want);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("{to}: {} written", want.len())),
+        "{}",
+        text(&out)
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recorded_can_frames_replay_onto_a_virtual_bus_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec_path = dir.path().join("trial.mcap");
+    let recs = make_recording(&rec_path);
+    let hub = transport::VirtualBus::start("127.0.0.1:0").await.unwrap();
+    let member = hub.join("can0", false).unwrap();
+    let to = format!("can:{}", hub.address("can0"));
+    let child = replay(&[rec_path.to_str().unwrap(), "--to", &to, "--rate", "1000"]);
+    let want: Vec<Vec<u8>> = recs
+        .iter()
+        .filter(|r| r.topic == "/can_raw/can0")
+        .map(|r| r.data.clone())
+        .collect();
+    let mut got = Vec::new();
+    while got.len() < want.len() {
+        let f = tokio::time::timeout(Duration::from_secs(20), member.recv())
+            .await
+            .expect("a frame")
+            .unwrap();
+        let mut text = Vec::new();
+        protocols::candump::emit_frame(&protocols::can::AnyFrame::Classic(f), &mut text);
+        got.push(text);
+    }
+    assert_eq!(got, want);
+    let out = tokio::task::spawn_blocking(move || finished(child))
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_refused_by_name_with_status_2_before_anything_plays() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec_path = dir.path().join("trial.mcap");
+    make_recording(&rec_path);
+    let rec = rec_path.to_str().unwrap();
+    let junk = dir.path().join("notes.txt");
+    std::fs::write(&junk, "not a log at all\n").unwrap();
+    let refused = |args: &[&str], says: &str| {
+        let out = finished(replay(args));
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "wanted {says:?} in:\n{}", text(&out));
+        assert!(out.stdout.is_empty(), "{}", text(&out));
+    };
+    refused(
+        &[junk.to_str().unwrap(), "--to", "zenoh"],
+        "notes.txt: not a log",
+    );
+    refused(
+        &[rec, "--to", "zenoh", "--topics", "^/nothing"],
+        "no topic of",
+    );
+    refused(&[rec, "--to", "radio"], "--to radio: one of zenoh");
+    refused(&[rec, "--to", "zenoh", "--rate", "0"], "--rate: rate 0");
+    refused(
+        &[rec, "--to", "zenoh", "--start", "1h"],
+        "holds none of the recording",
+    );
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let closed_port = closed.local_addr().unwrap().port();
+    drop(closed);
+    let to = format!("mavlink:tcp:127.0.0.1:{closed_port}");
+    refused(&[rec, "--to", &to], &format!("--to {to}: "));
+
+    // A live gateway's token on the keys: --as-live is refused, and nothing was published.
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let peer = listening_session(port).await;
+    let _token = peer
+        .liveliness()
+        .declare_token("gateway/boat/alive")
+        .await
+        .unwrap();
+    let (got, _subs) = collect(&peer, "mavlink/**,can/**,can_raw/**,hil/**");
+    let args: Vec<String> = [
+        rec,
+        "--to",
+        "zenoh",
+        "--connect",
+        &endpoint,
+        "--as-live",
+        "--max",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    let out = tokio::task::spawn_blocking(move || {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        finished(replay(&args))
+    })
+    .await
+    .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("live gateway boat is on these keys"),
+        "{}",
+        text(&out)
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(got.0.lock().unwrap().is_empty());
+    peer.close().await.unwrap();
+}
