@@ -67,12 +67,12 @@ impl Outputs {
         }
     }
 
-    async fn send(&mut self, m: &Message) -> Result<(), String> {
+    async fn send(&mut self, m: Message) -> Result<(), String> {
+        for w in &mut self.wires {
+            w.send(&m).await?;
+        }
         if let Some(z) = &mut self.zenoh {
             z.send(m);
-        }
-        for w in &mut self.wires {
-            w.send(m).await?;
         }
         Ok(())
     }
@@ -200,8 +200,9 @@ pub async fn play(
         let wake = match engine.poll(p.pending.as_ref().map(|m| m.log_time), t) {
             Poll::Send => {
                 let m = p.pending.take().expect("a message to send");
-                outs.send(&m).await?;
-                engine.sent(m.log_time, now());
+                let log_time = m.log_time;
+                outs.send(m).await?;
+                engine.sent(log_time, now());
                 continue;
             }
             Poll::Restart(at) => {

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 use zenoh::Wait;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::CongestionControl;
 use zenoh::time::{NTP64, Timestamp};
 
@@ -81,13 +81,23 @@ fn gateway_name(json: &[u8]) -> Option<String> {
         .map(|s| s.gateway)
 }
 
+/// A channel's address and the MAVLink source (system, component) of its message.
+type RouteKey = (usize, Option<(u8, u8)>);
+
 /// The recorded messages to Zenoh. Every put waits for room (`Block`): a replay delivers all
-/// of the recording, and `--max` runs at the pace the network takes.
+/// of the recording, and `--max` runs at the pace the network takes. Each channel's keys are
+/// worked out once (per source system for decoded MAVLink), each key's publisher declared once.
 pub struct ZenohOut {
     session: zenoh::Session,
     keys: Keys,
-    publishers: HashMap<String, zenoh::pubsub::Publisher<'static>>,
-    /// Puts that failed, and the last error.
+    publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+    by_key: HashMap<String, usize>,
+    /// Per channel (by its `Arc`'s address: the recording holds every channel for as long as
+    /// the replay runs) and MAVLink source: publisher and encoding per key.
+    routes: HashMap<RouteKey, Vec<(usize, Encoding)>>,
+    /// Channels whose keys depend on the message's MAVLink header.
+    by_source: HashMap<usize, bool>,
+    /// Puts that failed.
     pub errors: u64,
     /// The last error.
     pub last_error: Option<String>,
@@ -99,48 +109,83 @@ impl ZenohOut {
         ZenohOut {
             session,
             keys,
-            publishers: HashMap::new(),
+            publishers: Vec::new(),
+            by_key: HashMap::new(),
+            routes: HashMap::new(),
+            by_source: HashMap::new(),
             errors: 0,
             last_error: None,
         }
     }
 
     /// Sends one recorded message on its keys, stamped with its recorded times.
-    pub fn send(&mut self, m: &Message) {
+    pub fn send(&mut self, m: Message) {
+        let channel = Arc::as_ptr(&m.channel) as usize;
+        let by_source = *self
+            .by_source
+            .entry(channel)
+            .or_insert_with(|| matches!(topics::parse(&m.channel.topic), TopicKind::Mavlink(_)));
+        let source = if by_source {
+            mavlink_source(&m.data)
+        } else {
+            None
+        };
+        if !self.routes.contains_key(&(channel, source)) {
+            let mut route = Vec::new();
+            for (key, encoding) in routes(&self.keys, &m) {
+                if let Some(i) = self.publisher(key) {
+                    route.push((i, encoding));
+                }
+            }
+            self.routes.insert((channel, source), route);
+        }
         let ts = Timestamp::new(
             NTP64::from(Duration::from_nanos(m.publish_time)),
             self.session.zid().into(),
         );
-        let attachment = crate::outputs::time_attachment(
+        let attachment = ZBytes::from(crate::outputs::time_attachment(
             m.publish_time,
             m.publish_time != m.log_time,
             m.log_time,
-        );
-        for (key, encoding) in routes(&self.keys, m) {
-            if !self.publishers.contains_key(&key) {
-                match self
-                    .session
-                    .declare_publisher(key.clone())
-                    .congestion_control(CongestionControl::Block)
-                    .wait()
-                {
-                    Ok(p) => {
-                        self.publishers.insert(key.clone(), p);
-                    }
-                    Err(e) => {
-                        self.fail(format!("declaring {key}: {e}"));
-                        continue;
-                    }
-                }
-            }
-            let r = self.publishers[&key]
-                .put(m.data.clone())
-                .encoding(encoding)
+        ));
+        let payload = ZBytes::from(m.data);
+        let mut failed = None;
+        for (i, encoding) in &self.routes[&(channel, source)] {
+            let p = &self.publishers[*i];
+            if let Err(e) = p
+                .put(payload.clone())
+                .encoding(encoding.clone())
                 .timestamp(ts)
                 .attachment(attachment.clone())
-                .wait();
-            if let Err(e) = r {
-                self.fail(format!("{key}: {e}"));
+                .wait()
+            {
+                failed = Some(format!("{}: {e}", p.key_expr()));
+            }
+        }
+        if let Some(e) = failed {
+            self.fail(e);
+        }
+    }
+
+    /// The publisher of `key`, declared the first time.
+    fn publisher(&mut self, key: String) -> Option<usize> {
+        if let Some(i) = self.by_key.get(&key) {
+            return Some(*i);
+        }
+        match self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .wait()
+        {
+            Ok(p) => {
+                self.publishers.push(p);
+                self.by_key.insert(key, self.publishers.len() - 1);
+                Some(self.publishers.len() - 1)
+            }
+            Err(e) => {
+                self.fail(format!("declaring {key}: {e}"));
+                None
             }
         }
     }
