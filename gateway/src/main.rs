@@ -140,6 +140,10 @@ struct ReplayArgs {
     /// liveliness token is on them.
     #[arg(long)]
     as_live: bool,
+    /// Listen here for the monitors to connect to (peer mode; repeat for several), e.g.
+    /// tcp/127.0.0.1:7447 when no router or gateway is there to connect to.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
     #[command(flatten)]
     session: SessionArgs,
 }
@@ -348,8 +352,12 @@ fn main() -> anyhow::Result<ExitCode> {
 }
 
 /// The session's configuration and the key prefix, from the arguments and the optional file;
-/// also the endpoints in words for messages.
-fn session_setup(args: &SessionArgs) -> anyhow::Result<(zenoh::Config, String, String)> {
+/// also the endpoints in words for messages. With `listen` endpoints (a replay others connect
+/// to) the session is a peer listening there, connecting only where it is told.
+fn session_setup(
+    args: &SessionArgs,
+    listen: &[String],
+) -> anyhow::Result<(zenoh::Config, String, String)> {
     let (mut table, file_prefix) = match &args.config {
         None => (serde_json::json!({}), None),
         Some(path) => read_session_file(path)?,
@@ -362,6 +370,9 @@ fn session_setup(args: &SessionArgs) -> anyhow::Result<(zenoh::Config, String, S
             obj.insert("mode".into(), "client".into());
         }
         Some(Mode::Peer) => {
+            obj.insert("mode".into(), "peer".into());
+        }
+        None if !listen.is_empty() => {
             obj.insert("mode".into(), "peer".into());
         }
         None => {
@@ -382,6 +393,8 @@ fn session_setup(args: &SessionArgs) -> anyhow::Result<(zenoh::Config, String, S
         args.connect.clone()
     } else if !file_endpoints.is_empty() {
         file_endpoints
+    } else if !listen.is_empty() {
+        Vec::new()
     } else {
         vec!["tcp/127.0.0.1:7447".to_owned()]
     };
@@ -392,9 +405,10 @@ fn session_setup(args: &SessionArgs) -> anyhow::Result<(zenoh::Config, String, S
         .as_object_mut()
         .context("zenoh.connect is a table")?
         .insert("endpoints".into(), serde_json::json!(endpoints));
-    // It only connects: it listens nowhere (a peer would otherwise listen on every
-    // interface), whatever the file says (a gateway's file may listen on a port of its own).
-    obj.insert("listen".into(), serde_json::json!({"endpoints": []}));
+    // It listens only where `listen` says, nowhere by default (a peer would otherwise listen
+    // on every interface), whatever the file says (a gateway's file may listen on a port of
+    // its own).
+    obj.insert("listen".into(), serde_json::json!({ "endpoints": listen }));
     // No multicast scouting, whatever the file says; no gossip unless the file asks for it.
     let scouting = obj
         .entry("scouting")
@@ -458,7 +472,7 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicU64, Ordering};
-    let (config, prefix, endpoints) = session_setup(&args.session)?;
+    let (config, prefix, endpoints) = session_setup(&args.session, &[])?;
     let mut model = gateway::watch::Watch::new(&prefix);
     let keys = model.keys().clone();
     // Live, a session that does not open yet (no router there) is retried until Ctrl-C;
@@ -797,11 +811,16 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
     let (tx, requests) = tokio::sync::mpsc::channel(16);
     let mut surface = None;
     if zenoh {
-        let (config, prefix, endpoints) = session_setup(&args.session)?;
+        let (config, prefix, endpoints) = session_setup(&args.session, &args.listen)?;
         let session = zenoh::open(config)
             .await
             .map_err(anyhow::Error::from_boxed)
-            .with_context(|| format!("--to zenoh: connecting to {endpoints}"))?;
+            .with_context(|| {
+                format!(
+                    "--to zenoh: opening the session (connect: {endpoints}; listen: {})",
+                    args.listen.join(", ")
+                )
+            })?;
         let keys = gateway::keys::Keys::new(&prefix);
         let data_keys = if args.as_live {
             let live = rz::live_gateways(&session, &keys)
