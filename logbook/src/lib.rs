@@ -52,6 +52,16 @@ pub enum LogError {
         /// Why.
         source: serde_json::Error,
     },
+    /// A record of the file is damaged: a length inside it claims more than the record holds.
+    #[error("{path}: the record at byte {offset} is damaged: {reason}")]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// Where the record starts (for a record inside a chunk, where the chunk starts).
+        offset: u64,
+        /// What was wrong.
+        reason: String,
+    },
     /// The file does not start with the MCAP magic.
     #[error("{path}: not an MCAP file (no MCAP magic at its start)")]
     NotMcap {

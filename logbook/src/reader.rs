@@ -14,17 +14,24 @@
 //! chunk indexes (which chunks hold which channel), decompressing only the chunks that can hold
 //! an answer. [`Recording`] merges several files (a gateway's rotated files, or a folder) into
 //! one recording in log-time order.
+//!
+//! No record reaches `mcap`'s parser before its length prefixes (strings, maps, byte arrays) are
+//! checked against the record's own length (module `lengths`): the summary section before the
+//! summary reader reads it, every record of the forward scan, and every record inside a chunk,
+//! whose records this module walks itself (`chunk_records`). A record that fails is damage like
+//! any other (a summary that fails is not used: the file is scanned).
+
+mod lengths;
 
 use crate::{LogError, TopicSchema};
 use mcap::records::{self, Record, op};
 use mcap::sans_io::indexed_reader::ReadOrder;
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReadEvent, LinearReader,
-    LinearReaderOptions, MessageReadEvent, MessageReader, SummaryReadEvent, SummaryReader,
-    SummaryReaderOptions,
+    LinearReaderOptions, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
 };
 use std::cmp::Reverse;
-use std::collections::{BTreeMap, BTreeSet, BinaryHeap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap, HashMap, VecDeque};
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -332,13 +339,24 @@ impl McapFile {
                 Mode::Indexed { reader, file }
             }
             Layout::Linear => Mode::Linear {
-                reader: Box::new(MessageReader::new_with_options(
-                    LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+                reader: Box::new(LinearReader::new_with_options(
+                    LinearReaderOptions::default()
+                        .with_emit_chunks(true)
+                        .with_skip_end_magic(true)
+                        .with_record_length_limit(MAX_RECORD_BYTES),
                 )),
                 file: BufReader::with_capacity(READ_BUFFER, file),
                 opts: opts.clone(),
                 pos: 0,
-                end: self.linear_end,
+                record: MAGIC.len() as u64,
+                end: self.linear_end.unwrap_or(self.len),
+                skipped: self
+                    .damage
+                    .iter()
+                    .filter(|d| !d.stopped)
+                    .map(|d| d.offset)
+                    .collect(),
+                queue: VecDeque::new(),
             },
         };
         Ok(Messages {
@@ -407,15 +425,10 @@ impl McapFile {
             if !may_hold {
                 continue;
             }
-            let record = read_chunk(&mut file, chunk, &mut buf, &self.path)?;
-            let Record::Chunk { header, data } = record else {
-                return Err(LogError::Mcap {
-                    path: self.path.clone(),
-                    source: mcap::McapError::BadIndex,
-                });
-            };
-            for rec in mcap::read::ChunkReader::new(header, &data).map_err(mcap_err(&self.path))? {
-                if let Record::Message { header, data } = rec.map_err(mcap_err(&self.path))?
+            let body = read_chunk(&mut file, chunk, &mut buf, &self.path)?;
+            chunk_records(body, |opcode, data| {
+                if let Record::Message { header, data } =
+                    mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
                     && header.log_time < t
                     && pending.contains(&header.channel_id)
                     && best
@@ -434,7 +447,13 @@ impl McapFile {
                         },
                     );
                 }
-            }
+                Ok(())
+            })
+            .map_err(|reason| LogError::Damaged {
+                path: self.path.clone(),
+                offset: chunk.chunk_start_offset,
+                reason,
+            })?;
         }
         Ok(sorted(best))
     }
@@ -490,6 +509,9 @@ fn read_up_to(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
 }
 
 fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
+    if !summary_lengths_fit(file, len)? {
+        return Ok(None);
+    }
     let mut reader = SummaryReader::new_with_options(
         SummaryReaderOptions::default()
             .with_file_size(len)
@@ -508,6 +530,56 @@ fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, mcap
         }
     }
     Ok(reader.finish())
+}
+
+/// Whether every record of the summary section passes [`lengths::check`], so that `mcap`'s
+/// summary reader can parse them: the records are framed from the footer's summary start as that
+/// reader frames them, up to the footer. A file too short for a footer, without a summary, or
+/// with a record that cannot be framed (too long, past the end) passes: the summary reader
+/// refuses those itself without parsing them.
+fn summary_lengths_fit(file: &mut File, len: u64) -> std::io::Result<bool> {
+    // Footer record (opcode, length, summary start, summary offset start, CRC), end magic.
+    const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
+    if len < FOOTER_AND_MAGIC + MAGIC.len() as u64 {
+        return Ok(true);
+    }
+    let mut footer = [0u8; 17];
+    file.seek(SeekFrom::Start(len - FOOTER_AND_MAGIC))?;
+    file.read_exact(&mut footer)?;
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().expect("eight bytes"));
+    if footer[0] != op::FOOTER || summary_start == 0 || summary_start > len {
+        return Ok(true);
+    }
+    let mut pos = summary_start;
+    file.seek(SeekFrom::Start(pos))?;
+    let mut file = BufReader::with_capacity(READ_BUFFER, file);
+    let mut body = Vec::new();
+    loop {
+        let mut head = [0u8; 9];
+        if pos.checked_add(9).is_none_or(|end| end > len) {
+            return Ok(true);
+        }
+        file.read_exact(&mut head)?;
+        let opcode = head[0];
+        let body_len = u64::from_le_bytes(head[1..].try_into().expect("eight bytes"));
+        let fits = pos
+            .checked_add(9)
+            .and_then(|p| p.checked_add(body_len))
+            .is_some_and(|end| end <= len);
+        if opcode == op::FOOTER || !fits || body_len > MAX_RECORD_BYTES as u64 {
+            return Ok(true);
+        }
+        if opcode == op::CHUNK {
+            // The summary reader would parse the records inside; a summary holds no chunks.
+            return Ok(false);
+        }
+        body.resize(body_len as usize, 0);
+        file.read_exact(&mut body)?;
+        if lengths::check(opcode, &body).is_err() {
+            return Ok(false);
+        }
+        pos += 9 + body_len;
+    }
 }
 
 /// Reads the record (opcode, length, body) at `offset`, `length` bytes in all.
@@ -531,16 +603,22 @@ fn read_record(
     file.seek(SeekFrom::Start(offset)).map_err(io_err(path))?;
     file.read_exact(&mut buf).map_err(io_err(path))?;
     let opcode = buf[0];
+    lengths::check(opcode, &buf[9..]).map_err(|reason| LogError::Damaged {
+        path: path.to_owned(),
+        offset,
+        reason,
+    })?;
     let record = mcap::parse_record(opcode, &buf[9..]).map_err(mcap_err(path))?;
     Ok(into_owned(record))
 }
 
+/// Reads the chunk record `index` points at; returns its body.
 fn read_chunk<'b>(
     file: &mut File,
     index: &records::ChunkIndex,
     buf: &'b mut Vec<u8>,
     path: &Path,
-) -> Result<Record<'b>, LogError> {
+) -> Result<&'b [u8], LogError> {
     let Some(len) = usize::try_from(index.chunk_length)
         .ok()
         .filter(|l| *l >= 9 && *l <= MAX_RECORD_BYTES + 9)
@@ -554,7 +632,53 @@ fn read_chunk<'b>(
     file.seek(SeekFrom::Start(index.chunk_start_offset))
         .map_err(io_err(path))?;
     file.read_exact(buf).map_err(io_err(path))?;
-    mcap::parse_record(op::CHUNK, &buf[9..]).map_err(mcap_err(path))
+    Ok(&buf[9..])
+}
+
+/// Walks the records of a chunk (`body`, the chunk record's body as in the file): decompressed
+/// and checked against its CRC by `mcap`'s sans-IO reader, each record's length prefixes
+/// checked ([`lengths::check`]) before `f` gets it (opcode, body) to parse. The first error, of
+/// the chunk or of `f`, ends the walk. Returns the chunk's header.
+fn chunk_records(
+    body: &[u8],
+    mut f: impl FnMut(u8, &[u8]) -> Result<(), String>,
+) -> Result<records::ChunkHeader, String> {
+    lengths::check(op::CHUNK, body)?;
+    let (header, compressed) = match mcap::parse_record(op::CHUNK, body) {
+        Ok(Record::Chunk { header, data }) => (header, data.len()),
+        Ok(_) => return Err("not a chunk".into()),
+        Err(e) => return Err(e.to_string()),
+    };
+    // The header and the compressed records, without what pads the record after them: a
+    // record inside the chunk that claims more than the chunk holds meets the end of the input.
+    let used = 8 + 8 + 8 + 4 + 4 + header.compression.len() + 8 + compressed;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let input = reader.insert(9 + used);
+    input[0] = op::CHUNK;
+    input[1..9].copy_from_slice(&(used as u64).to_le_bytes());
+    input[9..].copy_from_slice(&body[..used]);
+    reader.notify_read(9 + used);
+    loop {
+        let mut at_end = false;
+        match reader.next_event() {
+            None => return Ok(header),
+            Some(Err(e)) => return Err(e.to_string()),
+            Some(Ok(LinearReadEvent::ReadRequest(_))) => at_end = true,
+            Some(Ok(LinearReadEvent::Record { opcode, data })) => {
+                lengths::check(opcode, data)?;
+                f(opcode, data)?;
+            }
+        }
+        if at_end {
+            reader.notify_read(0);
+        }
+    }
 }
 
 fn into_owned(r: Record<'_>) -> Record<'static> {
@@ -589,6 +713,8 @@ struct Scan {
     damage: Vec<Damage>,
     messages_outside_chunks: bool,
     time: Option<(u64, u64)>,
+    /// Where the data section ends (its data end record, or a footer without one).
+    end: Option<u64>,
 }
 
 impl Scan {
@@ -643,18 +769,11 @@ impl Scan {
     /// Checks a whole chunk (decompression, CRC, channels known) before taking anything from
     /// it, so a bad chunk is left out whole.
     fn chunk(&mut self, offset: u64, length: u64, body: &[u8]) -> Result<(), String> {
-        let (header, data) = match mcap::parse_record(op::CHUNK, body) {
-            Ok(Record::Chunk { header, data }) => (header, data),
-            Ok(_) => return Err("not a chunk".into()),
-            Err(e) => return Err(e.to_string()),
-        };
         let mut schemas = Vec::new();
         let mut channels = Vec::new();
         let mut messages: Vec<(u16, u64)> = Vec::new();
-        let reader =
-            mcap::read::ChunkReader::new(header.clone(), &data).map_err(|e| e.to_string())?;
-        for rec in reader {
-            match rec.map_err(|e| e.to_string())? {
+        let header = chunk_records(body, |opcode, data| {
+            match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
                 Record::Schema { header, data } => schemas.push((header, data.into_owned())),
                 Record::Channel(c) => channels.push(c),
                 Record::Message { header, .. } => {
@@ -662,7 +781,8 @@ impl Scan {
                 }
                 _ => {}
             }
-        }
+            Ok(())
+        })?;
         for (h, d) in schemas {
             self.add_schema(h, &d);
         }
@@ -718,7 +838,12 @@ impl Scan {
         } else {
             Layout::Scanned
         };
-        let linear_end = self.damage.iter().find(|d| d.stopped).map(|d| d.offset);
+        let linear_end = self
+            .damage
+            .iter()
+            .find(|d| d.stopped)
+            .map(|d| d.offset)
+            .or(self.end);
         McapFile {
             path: path.to_owned(),
             len,
@@ -793,14 +918,17 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                 if opcode == op::DATA_END {
                     // The data section is whole; the summary after it is not needed.
                     finished = true;
+                    scan.end = Some(at);
                     break;
                 }
-                let record = match mcap::parse_record(opcode, data) {
+                let record = match lengths::check(opcode, data)
+                    .and_then(|()| mcap::parse_record(opcode, data).map_err(|e| e.to_string()))
+                {
                     Ok(r) => r,
-                    Err(e) => {
+                    Err(reason) => {
                         scan.damage.push(Damage {
                             offset: at,
-                            reason: e.to_string(),
+                            reason,
                             stopped: true,
                         });
                         break;
@@ -856,6 +984,7 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                     }
                     Record::Footer(_) => {
                         finished = true;
+                        scan.end = Some(at);
                         break;
                     }
                     _ => {}
@@ -879,14 +1008,23 @@ enum Mode {
         reader: IndexedReader,
         file: File,
     },
+    /// Top-level records in file order: messages, and chunks walked by [`chunk_records`] (the
+    /// scan at open checked every record before `end`; nothing but messages is parsed again).
     Linear {
-        reader: Box<MessageReader>,
+        reader: Box<LinearReader>,
         file: BufReader<File>,
         opts: ReadOptions,
         /// Bytes given to the reader so far.
         pos: u64,
-        /// Where the scan found the damage: no bytes past it are read.
-        end: Option<u64>,
+        /// Offset of the next record.
+        record: u64,
+        /// Where the scan stopped (the damage, or the end of the data section): no bytes past it
+        /// are read.
+        end: u64,
+        /// Chunks the scan left out (damaged).
+        skipped: BTreeSet<u64>,
+        /// Messages of the chunk read last, not yet returned.
+        queue: VecDeque<Message>,
     },
     Done,
 }
@@ -969,51 +1107,86 @@ impl Messages {
                     file,
                     opts,
                     pos,
+                    record,
                     end,
-                } => match reader.next_event() {
-                    None => return Ok(None),
-                    Some(Err(e)) => {
-                        // The scan at open found and reported the damage this stops at.
-                        if end.is_none() {
-                            self.damage = Some(Damage {
-                                offset: *pos,
-                                reason: e.to_string(),
-                                stopped: true,
-                            });
+                    skipped,
+                    queue,
+                } => {
+                    if let Some(m) = queue.pop_front() {
+                        return Ok(Some(m));
+                    }
+                    let failed = match reader.next_event() {
+                        None => return Ok(None),
+                        Some(Err(e)) => Some((*record, e.to_string())),
+                        Some(Ok(LinearReadEvent::ReadRequest(n))) => {
+                            let n = n
+                                .min(READ_BUFFER)
+                                .min(usize::try_from(end.saturating_sub(*pos)).unwrap_or(n));
+                            let got = if n == 0 {
+                                0
+                            } else {
+                                file.read(reader.insert(n)).map_err(io_err(&self.path))?
+                            };
+                            reader.notify_read(got);
+                            *pos += got as u64;
+                            self.bytes_read += got as u64;
+                            None
                         }
+                        Some(Ok(LinearReadEvent::Record { opcode, data })) => {
+                            let at = *record;
+                            *record += 9 + data.len() as u64;
+                            let channels = &self.channels;
+                            let mut take = |header: records::MessageHeader, data: &[u8]| {
+                                if let Some(channel) = channels.get(&header.channel_id)
+                                    && opts.wants(&channel.topic, header.log_time)
+                                {
+                                    queue.push_back(Message {
+                                        channel: channel.clone(),
+                                        sequence: header.sequence,
+                                        log_time: header.log_time,
+                                        publish_time: header.publish_time,
+                                        data: data.to_vec(),
+                                    });
+                                }
+                            };
+                            match opcode {
+                                op::MESSAGE => match mcap::parse_record(opcode, data) {
+                                    Ok(Record::Message { header, data }) => {
+                                        take(header, &data);
+                                        None
+                                    }
+                                    Ok(_) => None,
+                                    Err(e) => Some((at, e.to_string())),
+                                },
+                                op::CHUNK if !skipped.contains(&at) => {
+                                    chunk_records(data, |opcode, data| {
+                                        if opcode == op::MESSAGE
+                                            && let Record::Message { header, data } =
+                                                mcap::parse_record(opcode, data)
+                                                    .map_err(|e| e.to_string())?
+                                        {
+                                            take(header, &data);
+                                        }
+                                        Ok(())
+                                    })
+                                    .err()
+                                    .map(|reason| (at, reason))
+                                }
+                                _ => None,
+                            }
+                        }
+                    };
+                    if let Some((offset, reason)) = failed {
+                        // Damage the scan at open did not see (the file changed since?).
+                        self.damage = Some(Damage {
+                            offset,
+                            reason,
+                            stopped: true,
+                        });
                         self.mode = Mode::Done;
                         return Ok(None);
                     }
-                    Some(Ok(MessageReadEvent::ReadRequest(n))) => {
-                        let mut n = n.min(READ_BUFFER);
-                        if let Some(end) = *end {
-                            n = n.min(usize::try_from(end.saturating_sub(*pos)).unwrap_or(n));
-                        }
-                        let got = if n == 0 {
-                            0
-                        } else {
-                            file.read(reader.insert(n)).map_err(io_err(&self.path))?
-                        };
-                        reader.notify_read(got);
-                        *pos += got as u64;
-                        self.bytes_read += got as u64;
-                    }
-                    Some(Ok(MessageReadEvent::Message(m))) => {
-                        if !opts.wants(&m.channel.topic, m.log_time) {
-                            continue;
-                        }
-                        let Some(channel) = self.channels.get(&m.channel.id) else {
-                            continue;
-                        };
-                        return Ok(Some(Message {
-                            channel: channel.clone(),
-                            sequence: m.sequence,
-                            log_time: m.log_time,
-                            publish_time: m.publish_time,
-                            data: m.data.into_owned(),
-                        }));
-                    }
-                },
+                }
             }
         }
     }

@@ -412,3 +412,198 @@ fn a_damaged_chunk_in_an_indexed_file_ends_the_read_there_and_says_where() {
     let d = s.damage().expect("damage said");
     assert!(d.stopped && d.offset > off && d.offset < off + len, "{d:?}");
 }
+
+/// A record as in a file: opcode, body length, body.
+fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+    [&[opcode][..], &(body.len() as u64).to_le_bytes(), body].concat()
+}
+
+/// An MCAP string: u32 length, bytes.
+fn string(s: &str) -> Vec<u8> {
+    [&(s.len() as u32).to_le_bytes()[..], s.as_bytes()].concat()
+}
+
+/// A Channel record (no schema, no metadata) whose topic length field says `topic_len`.
+fn channel(id: u16, topic_len: u32, topic: &str) -> Vec<u8> {
+    let body = [
+        &id.to_le_bytes()[..],
+        &0u16.to_le_bytes(),
+        &topic_len.to_le_bytes(),
+        topic.as_bytes(),
+        &string("bytes"),
+        &0u32.to_le_bytes(),
+    ]
+    .concat();
+    record(0x04, &body)
+}
+
+/// A Message record of channel `id` carrying `i`, logged at `i * 1000`.
+fn message(id: u16, i: u64) -> Vec<u8> {
+    let body = [
+        &id.to_le_bytes()[..],
+        &(i as u32).to_le_bytes(),
+        &(i * 1000).to_le_bytes(),
+        &(i * 1000 + 1).to_le_bytes(),
+        &i.to_le_bytes(),
+    ]
+    .concat();
+    record(0x05, &body)
+}
+
+/// An uncompressed Chunk record holding `records` (CRC 0: not checked).
+fn chunk(start: u64, end: u64, records: &[u8]) -> Vec<u8> {
+    let body = [
+        &start.to_le_bytes()[..],
+        &end.to_le_bytes(),
+        &(records.len() as u64).to_le_bytes(),
+        &0u32.to_le_bytes(),
+        &string(""),
+        &(records.len() as u64).to_le_bytes(),
+        records,
+    ]
+    .concat();
+    record(0x06, &body)
+}
+
+fn header() -> Vec<u8> {
+    [
+        &logbook::reader::MAGIC[..],
+        &record(0x01, &[string(""), string("hand-built")].concat()),
+    ]
+    .concat()
+}
+
+#[test]
+fn a_channel_claiming_a_4_gib_topic_is_damage_where_it_lies_and_what_came_before_is_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad-topic.mcap");
+    let mut bytes = header();
+    bytes.extend(channel(1, 2, "/a"));
+    for i in 0..5 {
+        bytes.extend(message(1, i));
+    }
+    let bad_at = bytes.len() as u64;
+    // The record holds 15 bytes after the topic length field; the topic claims 4 GiB.
+    bytes.extend(channel(2, u32::MAX, "/b"));
+    bytes.extend(message(1, 5));
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Linear);
+    assert_eq!(f.message_count(), 5);
+    assert_eq!(f.damage().len(), 1, "{:?}", f.damage());
+    let d = &f.damage()[0];
+    assert!(d.stopped);
+    assert_eq!(d.offset, bad_at);
+    assert_eq!(
+        d.reason,
+        "channel record: its topic claims 4294967295 bytes, 15 are left in the record"
+    );
+    let mut s = f.messages(&ReadOptions::default()).unwrap();
+    let values: Vec<u64> = s.by_ref().map(|m| value(&m.unwrap())).collect();
+    assert_eq!(values, (0..5).collect::<Vec<_>>());
+    assert_eq!(s.damage(), None, "the scan said it already");
+    assert_eq!(value(&f.latest_before(3500, None).unwrap()[0]), 3);
+}
+
+#[test]
+fn a_chunk_holding_a_channel_claiming_a_4_gib_topic_is_skipped_and_the_others_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad-chunk.mcap");
+    let mut bytes = header();
+    let first: Vec<u8> = [channel(1, 2, "/a"), message(1, 0), message(1, 1)].concat();
+    bytes.extend(chunk(0, 1000, &first));
+    let bad_at = bytes.len() as u64;
+    let bad: Vec<u8> = [channel(2, u32::MAX, "/b"), message(2, 2)].concat();
+    bytes.extend(chunk(2000, 2000, &bad));
+    bytes.extend(chunk(3000, 4000, &[message(1, 3), message(1, 4)].concat()));
+    bytes.extend(record(0x0f, &0u32.to_le_bytes()));
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Scanned);
+    assert_eq!(f.chunk_count(), 2);
+    assert_eq!(f.damage().len(), 1, "{:?}", f.damage());
+    let d = &f.damage()[0];
+    assert!(!d.stopped);
+    assert_eq!(d.offset, bad_at);
+    assert!(
+        d.reason.contains("its topic claims 4294967295 bytes"),
+        "{d}"
+    );
+    let values: Vec<u64> = all(&f, &ReadOptions::default()).iter().map(value).collect();
+    assert_eq!(values, vec![0, 1, 3, 4]);
+    assert_eq!(value(&f.latest_before(3500, None).unwrap()[0]), 3);
+}
+
+#[test]
+fn an_unchunked_file_reads_past_a_chunk_the_scan_left_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mixed.mcap");
+    let mut bytes = header();
+    bytes.extend(channel(1, 2, "/a"));
+    bytes.extend(message(1, 0));
+    let bad = [channel(2, u32::MAX, "/b"), message(2, 1)].concat();
+    bytes.extend(chunk(1000, 1000, &bad));
+    bytes.extend(chunk(2000, 2000, &message(1, 2)));
+    bytes.extend(message(1, 3));
+    bytes.extend(record(0x0f, &0u32.to_le_bytes()));
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Linear);
+    assert_eq!(f.message_count(), 3);
+    let mut s = f.messages(&ReadOptions::default()).unwrap();
+    let values: Vec<u64> = s.by_ref().map(|m| value(&m.unwrap())).collect();
+    assert_eq!(values, vec![0, 2, 3]);
+    assert_eq!(s.damage(), None);
+}
+
+/// Where `needle` starts in `hay`, searching from `from`.
+fn find(hay: &[u8], needle: &[u8], from: usize) -> usize {
+    from + hay[from..]
+        .windows(needle.len())
+        .position(|w| w == needle)
+        .expect("found")
+}
+
+#[test]
+fn a_summary_channel_claiming_a_4_gib_topic_is_not_used_and_the_file_is_scanned() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("full.mcap");
+    write_log(&path, 100, 10);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let footer = bytes.len() - 8 - 29;
+    let summary_start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap());
+    // The topic length of the summary's Channel record of /other.
+    let topic = find(&bytes, b"/other", summary_start as usize) - 4;
+    assert_eq!(bytes[topic..topic + 4], 6u32.to_le_bytes());
+    bytes[topic..topic + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Scanned);
+    assert!(f.damage().is_empty(), "{:?}", f.damage());
+    let values: Vec<u64> = all(&f, &ReadOptions::default()).iter().map(value).collect();
+    assert_eq!(values, (0..100).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_metadata_record_claiming_more_than_it_holds_is_an_error_with_its_offset() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("full.mcap");
+    write_log(&path, 20, 10);
+    let mut bytes = std::fs::read(&path).unwrap();
+    // The Metadata record in the data section: opcode, length, then its name "gateway".
+    let name = find(&bytes, b"gateway", 0) - 4;
+    let at = name - 9;
+    assert_eq!(bytes[at], 0x0c);
+    bytes[name..name + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let f = McapFile::open(&path).unwrap();
+    assert_eq!(f.layout(), Layout::Indexed);
+    match f.metadata() {
+        Err(logbook::LogError::Damaged { offset, reason, .. }) => {
+            assert_eq!(offset, at as u64);
+            assert!(reason.starts_with("metadata record: its name claims 4294967295 bytes"));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(all(&f, &ReadOptions::default()).len(), 20);
+}
