@@ -361,7 +361,7 @@ impl McapFile {
         };
         Ok(Messages {
             path: self.path.clone(),
-            channels: self.channels.clone(),
+            channels: ChannelTable::new(&self.channels),
             mode,
             buf: Vec::new(),
             bytes_read: 0,
@@ -1029,10 +1029,31 @@ enum Mode {
     Done,
 }
 
+/// A file's channels by id, for the lookup of every message read: a table indexed by the id.
+struct ChannelTable(Vec<Option<Arc<ChannelInfo>>>);
+
+impl ChannelTable {
+    fn new(channels: &BTreeMap<u16, Arc<ChannelInfo>>) -> ChannelTable {
+        let len = channels
+            .keys()
+            .next_back()
+            .map_or(0, |id| usize::from(*id) + 1);
+        let mut table = vec![None; len];
+        for (id, c) in channels {
+            table[usize::from(*id)] = Some(c.clone());
+        }
+        ChannelTable(table)
+    }
+
+    fn get(&self, id: u16) -> Option<&Arc<ChannelInfo>> {
+        self.0.get(usize::from(id))?.as_ref()
+    }
+}
+
 /// The messages of one file, streamed (see [`McapFile::messages`]).
 pub struct Messages {
     path: PathBuf,
-    channels: BTreeMap<u16, Arc<ChannelInfo>>,
+    channels: ChannelTable,
     mode: Mode,
     buf: Vec<u8>,
     bytes_read: u64,
@@ -1070,7 +1091,7 @@ impl Messages {
                             return Ok(None);
                         }
                         Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                            let Some(channel) = self.channels.get(&header.channel_id) else {
+                            let Some(channel) = self.channels.get(header.channel_id) else {
                                 continue;
                             };
                             return Ok(Some(Message {
@@ -1137,7 +1158,7 @@ impl Messages {
                             *record += 9 + data.len() as u64;
                             let channels = &self.channels;
                             let mut take = |header: records::MessageHeader, data: &[u8]| {
-                                if let Some(channel) = channels.get(&header.channel_id)
+                                if let Some(channel) = channels.get(header.channel_id)
                                     && opts.wants(&channel.topic, header.log_time)
                                 {
                                     queue.push_back(Message {
