@@ -9,6 +9,7 @@
 //! * the gateway's MCAP reads back with the bus's CAN frames and the board's MAVLink frames;
 //! * the board's `STATUSTEXT`s came to the bench through the gateway (every frame the board
 //!   sent was forwarded) and the scenario's `board_events` are met;
+//! * the gateway's recording replays (`gateway replay --max`) to Zenoh whole and in order;
 //! * a gateway killed during the run is reported and the run is still judged, alike.
 //!
 //! The binaries are taken from the target folder this test runs from
@@ -205,6 +206,48 @@ async fn a_run_through_the_gateway_is_seen_on_zenoh_and_judged_as_without_it() {
     let logged_telemetry = count("/mavlink/SALVAGE_TELEMETRY");
     assert!(logged_telemetry >= seen as u64 && seen > 0);
     assert!(count("/mavlink/STATUSTEXT") >= 2);
+
+    // The recording replays whole: at --max, its raw bus and radio channels reach a Zenoh
+    // subscriber under replay/, every frame once, in recorded order.
+    let rport = free_port();
+    let peer = support::listening_session(rport).await;
+    let (can, _can_sub) = collect(&peer, "replay/can_raw/can0");
+    let (radio, _radio_sub) = collect(&peer, "replay/mavlink_raw/out");
+    let replay = tokio::process::Command::new(bin_dir().join("gateway"))
+        .arg("replay")
+        .arg(&files[0])
+        .args([
+            "--to",
+            "zenoh",
+            "--max",
+            "--topics",
+            "^/(can_raw|mavlink_raw)/",
+        ])
+        .args(["--connect", &format!("tcp/127.0.0.1:{rport}")])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .await
+        .unwrap();
+    assert!(replay.status.success(), "{}", text(&replay));
+    let recorded = |topic: &str| -> Vec<Vec<u8>> {
+        msgs.iter()
+            .filter(|m| m.topic == topic)
+            .map(|m| m.data.clone())
+            .collect()
+    };
+    let (want_can, want_radio) = (recorded("/can_raw/can0"), recorded("/mavlink_raw/radio"));
+    support::wait_until(60, "every replayed frame on Zenoh", || {
+        can.len() >= want_can.len() && radio.len() >= want_radio.len()
+    })
+    .await;
+    assert!(
+        samples(&can) == want_can,
+        "the replayed CAN frames differ from the recording's ({} of {})",
+        can.len(),
+        want_can.len()
+    );
+    assert_eq!(samples(&radio), want_radio);
+    peer.close().await.unwrap();
 }
 
 fn samples(c: &Collected) -> Vec<Vec<u8>> {
