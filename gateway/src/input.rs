@@ -625,19 +625,8 @@ impl NmeaClock {
 /// NMEA 0183 on a serial port, reopened with backoff. Each sentence is stamped with the UTC
 /// time it carries ([`NmeaClock`]), else its receive time.
 pub async fn nmea_serial(cfg: NmeaSerial, out: Outputs, cancel: Cancel) {
-    let driver = NmeaDriver {
-        sink: Sink::new(
-            out.clone(),
-            &cfg.name,
-            topics::nmea_raw(&cfg.name),
-            layout::NMEA_ENCODING,
-        ),
-        raw_key: out.keys.nmea_raw(&cfg.name),
-        clock: NmeaClock::default(),
-        out: out.clone(),
-        cfg,
-    };
-    supervise(driver, out.health, cancel).await;
+    let health = out.health.clone();
+    supervise(NmeaDriver::new(cfg, out), health, cancel).await;
 }
 
 struct NmeaDriver {
@@ -664,8 +653,30 @@ impl Driver for NmeaDriver {
         l.baud = Some(self.cfg.baud);
     }
 
-    /// Until the port fails. The back-off is not started again by a session that worked.
+    /// Until the port fails; a session that decoded a sentence starts the back-off again.
     async fn session(&mut self, mut port: Self::Link) -> Ended {
+        self.read(&mut port).await
+    }
+}
+
+impl NmeaDriver {
+    fn new(cfg: NmeaSerial, out: Outputs) -> NmeaDriver {
+        NmeaDriver {
+            sink: Sink::new(
+                out.clone(),
+                &cfg.name,
+                topics::nmea_raw(&cfg.name),
+                layout::NMEA_ENCODING,
+            ),
+            raw_key: out.keys.nmea_raw(&cfg.name),
+            clock: NmeaClock::default(),
+            out,
+            cfg,
+        }
+    }
+
+    /// The session on any byte stream (a serial port in the gateway, bytes in the tests).
+    async fn read<R: AsyncRead + Unpin>(&mut self, port: &mut R) -> Ended {
         const KIND: &str = NmeaDriver::KIND;
         let NmeaDriver {
             cfg,
@@ -755,14 +766,15 @@ impl Driver for NmeaDriver {
         };
         Ended::Lost {
             why: format!("{}: {why}", cfg.path.display()),
-            reset: false,
+            reset: decoder.stats().decoded > 0,
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::NmeaClock;
+    use super::{NmeaClock, NmeaDriver};
+    use crate::supervisor::Ended;
 
     const S: u64 = 1_000_000_000;
 
@@ -807,5 +819,49 @@ mod tests {
         assert_eq!(stamp(&mut c, "$YXXDR,P,101325,P,HULL"), None);
         assert_eq!(stamp(&mut c, "$GPZDA,201530.00,31,02,2026,00,00"), None);
         assert_eq!(stamp(&mut c, "$GPRMC,235959,A,,,,,,,,,"), None);
+    }
+
+    fn nmea_driver() -> NmeaDriver {
+        let out = crate::outputs::Outputs {
+            session: Default::default(),
+            keys: crate::keys::Keys::new("t"),
+            recorder: None,
+            health: crate::health::Health::new("gw"),
+            catalogue: std::sync::Arc::new(crate::mavjson::Catalogue::load().unwrap()),
+            telemetry: zenoh::qos::CongestionControl::Drop,
+            limits: Default::default(),
+        };
+        let cfg = crate::config::NmeaSerial {
+            name: "n".into(),
+            path: "/dev/ttyN".into(),
+            baud: 4800,
+        };
+        NmeaDriver::new(cfg, out)
+    }
+
+    // The supervisor starts its back-off again after a session that ends with `reset`
+    // (supervisor's tests): an NMEA session that decoded a sentence says so, one that read
+    // only noise and bad sentences does not.
+    #[tokio::test]
+    async fn an_nmea_session_that_decoded_a_sentence_resets_the_back_off() {
+        let mut d = nmea_driver();
+        let good: &[u8] = b"noise\r\n$YXMTW,11.5,C*17\r\n";
+        assert_eq!(
+            d.read(&mut &good[..]).await,
+            Ended::Lost {
+                why: "/dev/ttyN: end of file".into(),
+                reset: true
+            }
+        );
+        let bad: &[u8] = b"noise\r\n$YXMTW,11.5,C*18\r\n$YXMTW,1";
+        assert_eq!(
+            d.read(&mut &bad[..]).await,
+            Ended::Lost {
+                why: "/dev/ttyN: end of file".into(),
+                reset: false
+            }
+        );
+        let l = d.out.health.peek().links["n"].clone();
+        assert_eq!((l.frames, l.bad_crc), (1, 1));
     }
 }
