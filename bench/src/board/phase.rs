@@ -7,14 +7,11 @@ use protocols::mavlink::dialect::salvage;
 
 use crate::controller::Phase;
 
-/// `ControllerStatus.Phase` of an aborted lift. The DBC's value table names the controller's
-/// four phases only; a board that aborted sends the next value.
-pub const CAN_ABORTED: u8 = 4;
-
-/// The phase on the CAN `ControllerStatus`.
+/// The phase on the CAN `ControllerStatus` (`Aborted` in the DBC's value table, after the
+/// controller's four phases, for an aborted lift).
 pub fn to_can(phase: Phase, aborted: bool) -> messages::Phase {
     if aborted {
-        return messages::Phase::Other(CAN_ABORTED);
+        return messages::Phase::Aborted;
     }
     match phase {
         Phase::Inflate => messages::Phase::Inflate,
@@ -32,7 +29,7 @@ pub fn from_can(phase: messages::Phase) -> Option<Phase> {
         messages::Phase::Ascend => Phase::Ascend,
         messages::Phase::Hold => Phase::Hold,
         messages::Phase::Schedule => Phase::Schedule,
-        messages::Phase::Other(_) => return None,
+        messages::Phase::Aborted | messages::Phase::Other(_) => return None,
     })
 }
 
@@ -58,6 +55,7 @@ mod tests {
     fn every_phase_survives_the_can_status_and_an_abort_reads_as_none() {
         for p in [Phase::Inflate, Phase::Ascend, Phase::Hold, Phase::Schedule] {
             assert_eq!(from_can(to_can(p, false)), Some(p));
+            assert_eq!(to_can(p, true), messages::Phase::Aborted);
             assert_eq!(from_can(to_can(p, true)), None);
             assert_eq!(
                 to_mavlink(p, true),

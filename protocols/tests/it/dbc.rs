@@ -182,6 +182,20 @@ fn enums_keep_unlabelled_values() {
 }
 
 #[test]
+fn an_aborted_board_s_phase_is_named() {
+    // A ControllerStatus with Phase 4 (bits 0-3), the value a board that aborted sends.
+    let f = frame(0x200, &[4, 0, 0, 0, 0, 0]);
+    let Ok(Message::ControllerStatus(s)) = Message::decode(&f) else {
+        panic!("{:?}", Message::decode(&f))
+    };
+    assert_eq!(s.phase, messages::Phase::Aborted);
+    assert_eq!(s.phase.label(), Some("Aborted"));
+    assert_eq!(messages::Phase::Aborted.raw(), 4);
+    let d = SALVAGE.decode(&f).unwrap();
+    assert_eq!(d.get("Phase").unwrap().label(), Some("Aborted"));
+}
+
+#[test]
 fn decode_errors() {
     let id = CanId::standard(0x110).unwrap();
     assert_eq!(
