@@ -1,6 +1,7 @@
 //! Scenario files as the bench reads them: plant-sim's parsing and validation, then what only
 //! the bench knows, the names of its controller's events in `[expect]` (`controller_events`,
-//! `board_events`), which must be [`ControllerEvent::NAMES`].
+//! `board_events`), which must be [`ControllerEvent::NAMES`] (refused in plant-sim's words,
+//! [`plant_sim::events::unknown_name`]).
 
 use std::path::Path;
 
@@ -24,18 +25,13 @@ fn checked(file: ScenarioFile, origin: &Path) -> Result<ScenarioFile, ConfigErro
             ("expect.controller_events", &e.controller_events),
             ("expect.board_events", &e.board_events),
         ] {
-            if let Some((i, n)) = names
-                .iter()
-                .enumerate()
-                .find(|(_, n)| !ControllerEvent::NAMES.contains(&n.as_str()))
+            if let Some((i, reason)) =
+                plant_sim::events::unknown_name(names, &ControllerEvent::NAMES)
             {
                 return Err(ConfigError::Invalid {
                     file: origin.to_owned(),
                     key: format!("{key}[{i}]"),
-                    reason: format!(
-                        "unknown event {n:?} (one of: {})",
-                        ControllerEvent::NAMES.join(", ")
-                    ),
+                    reason,
                 });
             }
         }

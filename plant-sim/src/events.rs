@@ -145,9 +145,39 @@ pub struct DeviceEvent {
     pub kind: DeviceEventKind,
 }
 
+/// The first of an `[expect]` list of event `names` that is not one of `known` (a kind's
+/// `NAMES`): its index in the list and the reason the scenario file is refused. The one
+/// wording of that refusal, for this crate's kinds and for the kinds of crates above it (the
+/// bench's controller events).
+pub fn unknown_name(names: &[String], known: &[&str]) -> Option<(usize, String)> {
+    let (i, n) = names
+        .iter()
+        .enumerate()
+        .find(|(_, n)| !known.contains(&n.as_str()))?;
+    Some((
+        i,
+        format!("unknown event {n:?} (one of: {})", known.join(", ")),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_first_unknown_name_is_refused_with_the_known_ones() {
+        let names = |n: &[&str]| n.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let known = DeviceEventKind::NAMES;
+        assert_eq!(unknown_name(&names(&["fail_safe_cleared"]), known), None);
+        assert_eq!(unknown_name(&[], known), None);
+        assert_eq!(
+            unknown_name(&names(&["fail_safe_cleared", "failsafe", "x"]), known),
+            Some((
+                1,
+                "unknown event \"failsafe\" (one of: fail_safe_engaged, fail_safe_cleared)".into()
+            ))
+        );
+    }
 
     /// One event of every kind, in declaration order; the match fails to compile when a kind
     /// is added without a line here.

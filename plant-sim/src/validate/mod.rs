@@ -11,7 +11,7 @@ mod faults;
 use std::path::Path;
 
 use crate::config::{ConfigError, ControllerKind, MAX_DURATION, ScenarioFile};
-use crate::events::{DeviceEventKind, EventKind};
+use crate::events::{self, DeviceEventKind, EventKind};
 use crate::faults::{FaultError, FaultSchedule};
 use crate::ids::Valve;
 use crate::model::Model;
@@ -246,13 +246,8 @@ impl ScenarioFile {
                     DeviceEventKind::NAMES,
                 ),
             ] {
-                for (i, n) in names.iter().enumerate() {
-                    if !known.contains(&n.as_str()) {
-                        c.fail(
-                            &format!("{k}[{i}]"),
-                            format!("unknown event {n:?} (one of: {})", known.join(", ")),
-                        );
-                    }
+                if let Some((i, reason)) = events::unknown_name(names, known) {
+                    c.fail(&format!("{k}[{i}]"), reason);
                 }
             }
             if !e.hil_only {
