@@ -4,149 +4,46 @@
 use crate::support;
 
 use protocols::mavlink::dialect::{self, salvage};
-use protocols::mavlink::{Header, RawFrame, Scanner, Version};
+use protocols::mavlink::{Header, Version};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use support::board::{Board, heartbeat};
 use support::*;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncWriteExt;
 
 const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a";
 
-fn config(name: &str, pty: &std::path::Path, port: u16, extra: &str) -> String {
-    let tail = test_support::gateway_zenoh_tail(200, port);
-    format!(
-        r#"
-name = "{name}"
-[[input.mavlink_serial]]
-name = "radio"
-path = "{}"
-baud = 115200
-[command]
-retry_ms = 200
-retries = 1
-{extra}
-{tail}"#,
-        pty.display(),
-    )
-}
-
-fn frame(seq: u8, m: &salvage::MavMessage) -> RawFrame {
-    dialect::encode(
-        Version::V2,
-        Header {
-            seq,
-            sysid: 1,
-            compid: 1,
-        },
-        m,
-    )
-    .unwrap()
-}
-
-fn heartbeat(seq: u8) -> RawFrame {
-    frame(
-        seq,
-        &salvage::MavMessage::HEARTBEAT(salvage::HEARTBEAT_DATA::default()),
-    )
-}
-
-fn ack(seq: u8, command: salvage::MavCmd) -> RawFrame {
-    frame(
-        seq,
-        &salvage::MavMessage::COMMAND_ACK(salvage::COMMAND_ACK_DATA {
-            command,
-            result: salvage::MavResult::MAV_RESULT_ACCEPTED,
-            target_system: 245,
-            target_component: 190,
-            ..Default::default()
-        }),
-    )
-}
-
-/// The board: heartbeats every 50 ms; a COMMAND_LONG `MAV_CMD_SALVAGE_START` is answered with
-/// an (unsigned) ACK; every frame received is kept.
-fn board(
-    pty: transport::Pty,
-    answer: bool,
-) -> (Arc<Mutex<Vec<RawFrame>>>, tokio::task::JoinHandle<()>) {
-    let got = Arc::new(Mutex::new(Vec::new()));
-    let g = got.clone();
-    let task = tokio::spawn(async move {
-        let (mut rd, mut wr) = tokio::io::split(pty);
-        let mut scanner = Scanner::new();
-        let mut buf = vec![0u8; 4096];
-        let mut seq = 0u8;
-        let mut tick = tokio::time::interval(Duration::from_millis(50));
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {
-                    seq = seq.wrapping_add(1);
-                    let _ = wr.write_all(heartbeat(seq).as_bytes()).await;
-                }
-                r = rd.read(&mut buf) => {
-                    let Ok(n) = r else { continue };
-                    if n == 0 { continue; }
-                    scanner.push(&buf[..n]);
-                    let mut replies = Vec::new();
-                    while let Some(f) = scanner.next_frame() {
-                        if let Ok(salvage::MavMessage::COMMAND_LONG(c)) = dialect::decode_salvage(f)
-                            && answer
-                            && c.command == salvage::MavCmd::MAV_CMD_SALVAGE_START
-                        {
-                            seq = seq.wrapping_add(1);
-                            replies.push(ack(seq, c.command));
-                        }
-                        g.lock().unwrap().push(f.to_owned());
-                    }
-                    for r in replies {
-                        let _ = wr.write_all(r.as_bytes()).await;
-                    }
-                }
-            }
-        }
-    });
-    (got, task)
-}
-
-fn commands(got: &Mutex<Vec<RawFrame>>) -> Vec<salvage::COMMAND_LONG_DATA> {
-    got.lock()
-        .unwrap()
-        .iter()
-        .filter_map(|f| match dialect::decode_salvage(f.as_frame()) {
-            Ok(salvage::MavMessage::COMMAND_LONG(c)) => Some(c),
-            _ => None,
-        })
-        .collect()
+/// The radio's gateway: commands retried once after 200 ms, `extra` TOML after the `[command]`
+/// table's keys (more of them, then other tables).
+fn config(rig: &Rig, extra: &str) -> String {
+    let rest = format!("[command]\nretry_ms = 200\nretries = 1\n{extra}");
+    radio_config(&rig.name, &rig.link, "", &rest, 200, rig.port)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_start_query_reaches_the_board_and_its_ack_is_the_reply_and_hold_times_out() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, board) = board(pty, true);
-    let gw = Gateway::start(&config("cmd", &link, port, ""));
-    wait_alive(&session, "cmd").await;
+    let rig = Rig::new("cmd").await;
+    let session = &rig.session;
+    let board = Board::start(rig.pty(), None, true);
+    let gw = rig.start(&config(&rig, "")).await;
     // The router must have seen the board before it routes commands to it.
-    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+    let _hb = rig.heard().await;
 
-    let reply = query(&session, "salvage/command/start?depth=12.5").await;
+    let reply = query(session, "salvage/command/start?depth=12.5").await;
     assert_eq!(reply["outcome"], "ack", "{reply}");
     assert_eq!(reply["result"], "MAV_RESULT_ACCEPTED", "{reply}");
-    let sent = commands(&got);
+    let sent = board.commands();
     assert!(!sent.is_empty());
     assert_eq!(sent[0].command, salvage::MavCmd::MAV_CMD_SALVAGE_START);
     assert_eq!(sent[0].param1, 12.5);
     assert_eq!((sent[0].target_system, sent[0].target_component), (1, 1));
 
     // Nobody answers hold: the reply is a timeout after the retransmission.
-    let reply = query(&session, "salvage/command/hold").await;
+    let reply = query(session, "salvage/command/hold").await;
     assert_eq!(reply["outcome"], "timeout", "{reply}");
     assert_eq!(reply["attempts"], 2, "{reply}");
-    let holds = commands(&got)
+    let holds = board
+        .commands()
         .iter()
         .filter(|c| c.command == salvage::MavCmd::MAV_CMD_SALVAGE_HOLD)
         .count();
@@ -155,22 +52,17 @@ async fn a_start_query_reaches_the_board_and_its_ack_is_the_reply_and_hold_times
         "the first send and one retransmission reached the board"
     );
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_udp_forward_endpoint_gets_the_boards_frames_and_its_own_reach_the_board_only() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
+    let rig = Rig::new("fwd").await;
     let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let gcs_addr = gcs.local_addr().unwrap();
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, board) = board(pty, false);
+    let board = Board::start(rig.pty(), None, false);
     let extra = format!("[[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n");
-    let gw = Gateway::start(&config("fwd", &link, port, &extra));
-    wait_alive(&session, "fwd").await;
+    let gw = rig.start(&config(&rig, &extra)).await;
 
     // The board's heartbeats arrive at the endpoint.
     let mut buf = vec![0u8; 2048];
@@ -194,8 +86,7 @@ async fn a_udp_forward_endpoint_gets_the_boards_frames_and_its_own_reach_the_boa
     .unwrap();
     gcs.send_to(hb.as_bytes(), from).await.unwrap();
     wait_until(20, "the ground station's frames at the board", || {
-        let g = got.lock().unwrap();
-        g.iter().any(|f| f.as_bytes() == hb.as_bytes())
+        board.received(hb.as_bytes()).is_some()
     })
     .await;
     // Nothing of its own comes back to the ground station: read what it gets next and
@@ -215,35 +106,28 @@ async fn a_udp_forward_endpoint_gets_the_boards_frames_and_its_own_reach_the_boa
     }
     assert_eq!(back, 10, "the board's frames keep coming");
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_signed_link_refuses_the_boards_unsigned_ack_and_counts_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (status, _st) = collect(&session, "gateway/sig/status");
-    let pty = transport::Pty::open_linked(&link).unwrap();
+    let rig = Rig::new("sig").await;
     // The board answers unsigned; the link requires signatures.
-    let (got, board) = board(pty, true);
+    let board = Board::start(rig.pty(), None, true);
     let extra = format!("[input.mavlink_serial.signing]\nkey_hex = \"{KEY_HEX}\"\nlink_id = 1\n");
-    let gw = Gateway::start(&config("sig", &link, port, &extra));
-    wait_alive(&session, "sig").await;
+    let gw = rig.start(&config(&rig, &extra)).await;
     wait_until(20, "refused heartbeats counted", || {
-        last_status(&status)
+        rig.last_status()
             .is_some_and(|s| s["links"]["radio"]["signing"]["refused_unsigned"].as_u64() > Some(0))
     })
     .await;
     // The board never becomes routable (its frames are refused): the command goes nowhere,
     // and the answer says so.
-    let reply = query(&session, "salvage/command/start?depth=3").await;
+    let reply = query(&rig.session, "salvage/command/start?depth=3").await;
     assert_eq!(reply["outcome"], "not_written", "{reply}");
     assert_eq!(reply["reason"], "no link has seen the board yet", "{reply}");
-    let _ = got;
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 /// A Zenoh peer with a fixed id connecting to `tcp/127.0.0.1:port`, no scouting.
@@ -269,8 +153,7 @@ async fn zenoh_access_control_lets_only_the_crew_send_commands() {
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("radio");
     let port = free_port();
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, board) = board(pty, true);
+    let board = Board::start(transport::Pty::open_linked(&link).unwrap(), None, true);
     let toml = format!(
         r#"
 name = "acl"
@@ -348,14 +231,14 @@ subjects = ["crew"]
     }
     assert_eq!(answered, 0, "the stranger's command was answered");
     assert!(
-        commands(&got).is_empty(),
+        board.commands().is_empty(),
         "the stranger's command reached the board"
     );
 
     // The crew's is sent and acknowledged.
     let reply = query(&crew, "salvage/command/start?depth=7").await;
     assert_eq!(reply["outcome"], "ack", "{reply}");
-    let sent = commands(&got);
+    let sent = board.commands();
     assert_eq!(
         sent.len(),
         1,
@@ -363,7 +246,7 @@ subjects = ["crew"]
     );
     assert_eq!(sent[0].param1, 7.0);
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 /// A salvage command as mavlink2rest JSON (the BlueOS way to send) for `mavlink/in`.
@@ -386,24 +269,19 @@ fn set_depth_json(depth: f64) -> Vec<u8> {
 /// gateway never reaches the board (a query sent after it does, and is answered).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_command_put_on_mavlink_in_reaches_nothing_unless_mavlink_in_is_enabled() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, board) = board(pty, false);
-    let gw = Gateway::start(&config("off", &link, port, ""));
-    wait_alive(&session, "off").await;
-    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+    let rig = Rig::new("off").await;
+    let session = &rig.session;
+    let board = Board::start(rig.pty(), None, false);
+    let gw = rig.start(&config(&rig, "")).await;
+    let _hb = rig.heard().await;
     session
         .put("mavlink/in", set_depth_json(6.5))
         .await
         .unwrap();
     // The board does not answer hold: the query ends after its retries.
-    let reply = query(&session, "salvage/command/hold").await;
+    let reply = query(session, "salvage/command/hold").await;
     assert_eq!(reply["outcome"], "timeout", "{reply}");
-    let kinds: Vec<_> = commands(&got).iter().map(|c| c.command).collect();
+    let kinds: Vec<_> = board.commands().iter().map(|c| c.command).collect();
     assert!(
         kinds
             .iter()
@@ -412,7 +290,7 @@ async fn a_command_put_on_mavlink_in_reaches_nothing_unless_mavlink_in_is_enable
     );
     assert!(!kinds.is_empty(), "the hold reached the board");
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 /// With `mavlink_in = true`, a salvage command put on `mavlink/in` is a command like a
@@ -422,17 +300,11 @@ async fn a_command_put_on_mavlink_in_reaches_nothing_unless_mavlink_in_is_enable
 /// counted and goes nowhere.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_salvage_command_on_mavlink_in_is_sent_as_the_gateways_own_command() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (status, _st) = collect(&session, "gateway/in/status");
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, board) = board(pty, false);
-    let gw = Gateway::start(&config("in", &link, port, "mavlink_in = true\n"));
-    wait_alive(&session, "in").await;
-    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+    let rig = Rig::new("in").await;
+    let session = &rig.session;
+    let board = Board::start(rig.pty(), None, false);
+    let gw = rig.start(&config(&rig, "mavlink_in = true\n")).await;
+    let _hb = rig.heard().await;
 
     let arm = serde_json::json!({
         "header": {"system_id": 255, "component_id": 190, "sequence": 8},
@@ -455,34 +327,35 @@ async fn a_salvage_command_on_mavlink_in_is_sent_as_the_gateways_own_command() {
         .unwrap();
     session.put("mavlink/in", "not a message").await.unwrap();
     wait_until(20, "the command at the board", || {
-        !commands(&got).is_empty()
+        !board.commands().is_empty()
     })
     .await;
-    let c = commands(&got)[0].clone();
+    let c = board.commands()[0].clone();
     assert_eq!(c.command, salvage::MavCmd::MAV_CMD_SALVAGE_SET_TARGET_DEPTH);
     assert_eq!(c.param1, 4.5);
-    let frames = got.lock().unwrap().clone();
-    let f = frames
+    let frames = board.got.lock().unwrap().clone();
+    let (f, _) = frames
         .iter()
-        .find(|f| f.as_frame().msgid() == 76)
+        .find(|(f, _)| f.as_frame().msgid() == 76)
         .expect("the frame");
     let h = f.as_frame().header();
     assert_eq!((h.sysid, h.compid), (245, 190), "the gateway's own header");
     wait_until(20, "the bad put and the denied command counted", || {
-        last_status(&status).is_some_and(|s| {
+        rig.last_status().is_some_and(|s| {
             let l = &s["links"]["zenoh_mavlink_in"];
             l["malformed"].as_u64() >= Some(1) && l["commands_denied"].as_u64() >= Some(1)
         })
     })
     .await;
     assert!(
-        commands(&got)
+        board
+            .commands()
             .iter()
             .all(|c| c.command != salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
         "the ARM command reached the board"
     );
     gw.stop().await;
-    board.abort();
+    drop(board);
 }
 
 /// The radio drops out while a command is on its way: the querier is told it was not written,
@@ -490,46 +363,37 @@ async fn a_salvage_command_on_mavlink_in_is_sent_as_the_gateways_own_command() {
 /// decided otherwise in the meantime; sending it again is a new command).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_command_held_up_by_a_radio_outage_is_never_written_when_the_radio_returns() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (status, _st) = collect(&session, "gateway/outage/status");
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (_, first) = board(pty, true);
-    let gw = Gateway::start(&config("outage", &link, port, ""));
-    wait_alive(&session, "outage").await;
-    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    wait_until(20, "heartbeats on zenoh", || hb.len() > 2).await;
+    let rig = Rig::new("outage").await;
+    let first = Board::start(rig.pty(), None, true);
+    let gw = rig.start(&config(&rig, "")).await;
+    let (hb, _s) = rig.heard().await;
 
     // The radio goes: its pty closes and its path leads nowhere.
-    first.abort();
-    let _ = first.await;
-    assert!(!link.exists(), "the closed pty took its path with it");
-    let reply = query(&session, "salvage/command/start?depth=4").await;
+    first.unplug().await;
+    assert!(!rig.link.exists(), "the closed pty took its path with it");
+    let reply = query(&rig.session, "salvage/command/start?depth=4").await;
     assert_eq!(reply["outcome"], "not_written", "{reply}");
     assert_eq!(reply["attempts"], 2, "{reply}");
 
     // The radio returns on the same path; the gateway reopens it and reads the board again.
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (got, second) = board(pty, true);
+    let second = Board::start(rig.pty(), None, true);
     let before = hb.len();
     wait_until(30, "the board heard again after the outage", || {
         hb.len() > before + 20
     })
     .await;
     wait_until(20, "the dropped attempts counted on the radio", || {
-        last_status(&status)
+        rig.last_status()
             .is_some_and(|s| s["links"]["radio"]["commands_unwritten"].as_u64() == Some(2))
     })
     .await;
     assert!(
-        commands(&got).is_empty(),
+        second.commands().is_empty(),
         "a command answered as not written reached the board after the outage: {:?}",
-        commands(&got)
+        second.commands()
     );
     gw.stop().await;
-    second.abort();
+    drop(second);
 }
 
 /// A board that sends but reads nothing (its port's flow control stuck): what the gateway has
@@ -539,19 +403,16 @@ async fn a_command_held_up_by_a_radio_outage_is_never_written_when_the_radio_ret
 async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link() {
     const FLOOD: usize = 20_000;
     const MARK: u32 = 42;
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (status, _st) = collect(&session, "gateway/deaf/status");
-    let pty = transport::Pty::open_linked(&link).unwrap();
+    let rig = Rig::new("deaf").await;
+    let session = &rig.session;
+    let pty = rig.pty();
     // The deaf board: heartbeats out, nothing read.
     let board = tokio::spawn(async move {
         let (_rd, mut wr) = tokio::io::split(pty);
         let mut tick = tokio::time::interval(Duration::from_millis(50));
         for seq in 0u8.. {
             tick.tick().await;
-            let _ = wr.write_all(heartbeat(seq).as_bytes()).await;
+            let _ = wr.write_all(heartbeat(seq, 1, 1, 0).as_bytes()).await;
         }
     });
     // A monitor on a UDP endpoint counts the ground station's marked heartbeats it is sent.
@@ -575,10 +436,8 @@ async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link(
         "[[output.mavlink_forward]]\nname = \"qgc\"\ntcp_listen = \"127.0.0.1:{gcs_port}\"\n\
          [[output.mavlink_forward]]\nname = \"monitor\"\nudp = \"{monitor_addr}\"\n"
     );
-    let gw = Gateway::start(&config("deaf", &link, port, &extra));
-    wait_alive(&session, "deaf").await;
-    let (hb, _s) = collect(&session, "mavlink/1/1/HEARTBEAT");
-    wait_until(20, "the board's heartbeats on zenoh", || hb.len() > 2).await;
+    let gw = rig.start(&config(&rig, &extra)).await;
+    let _hb = rig.heard().await;
 
     // The ground station's heartbeats are broadcast: the router has them for the board too.
     let mut gcs = tokio::net::TcpStream::connect(("127.0.0.1", gcs_port))
@@ -607,13 +466,13 @@ async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link(
         60,
         "the board's full queue dropping its oldest frames",
         || {
-            last_status(&status)
+            rig.last_status()
                 .is_some_and(|s| s["links"]["radio"]["forward_dropped"].as_u64() > Some(0))
         },
     )
     .await;
 
-    let reply = query(&session, "salvage/command/start?depth=4").await;
+    let reply = query(session, "salvage/command/start?depth=4").await;
     assert_eq!(reply["outcome"], "not_written", "{reply}");
     // After the command, the ground station's traffic still goes through the hub.
     for i in 0..200 {
@@ -637,38 +496,32 @@ async fn a_board_link_that_takes_nothing_stops_neither_the_hub_nor_another_link(
 /// `/mavlink/refused` with the link and the reason, never published or routed.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_boards_name_forged_on_mavlink_in_is_refused_and_recorded_as_such() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let logs = dir.path().join("logs");
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (status, _st) = collect(&session, "gateway/forged/status");
-    let pty = transport::Pty::open_linked(&link).unwrap();
-    let (_got, board) = board(pty, false);
+    let rig = Rig::new("forged").await;
+    let logs = rig.dir.path().join("logs");
+    let board = Board::start(rig.pty(), None, false);
     let extra = format!(
         "mavlink_in = true\n[output.mcap]\ndir = \"{}\"\nflush_ms = 100\n",
         logs.display()
     );
-    let gw = Gateway::start(&config("forged", &link, port, &extra));
-    wait_alive(&session, "forged").await;
+    let gw = rig.start(&config(&rig, &extra)).await;
     // The board's own heartbeat, as mavlink2rest JSON (the gateway's encoder, so the shape is
     // what a BlueOS client would put).
-    let hb = heartbeat(3);
+    let hb = heartbeat(3, 1, 1, 0);
     let mut forged = Vec::new();
     gateway::mavjson::write_json(
         hb.as_frame(),
         &gateway::mavjson::decode(hb.as_frame()).unwrap(),
         &mut forged,
     );
-    session.put("mavlink/in", forged).await.unwrap();
+    rig.session.put("mavlink/in", forged).await.unwrap();
     wait_until(20, "the forged frame refused", || {
-        last_status(&status).is_some_and(|s| {
+        rig.last_status().is_some_and(|s| {
             s["links"]["zenoh_mavlink_in"]["refused_not_board"].as_u64() == Some(1)
         })
     })
     .await;
     gw.stop().await;
-    board.abort();
+    drop(board);
     let refused: Vec<serde_json::Value> = logged(&logs, "/mavlink/refused")
         .iter()
         .map(|d| serde_json::from_slice(d).unwrap())

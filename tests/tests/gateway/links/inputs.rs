@@ -9,24 +9,22 @@ use super::*;
 /// all of them in the MCAP.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn mavlink_datagrams_on_a_udp_input_reach_zenoh_and_the_log() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let _radio = transport::Pty::open_linked(&link).unwrap();
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (raw, _r) = collect(&session, "mavlink_raw/out");
-    let (json, _j) = collect(&session, "mavlink/out");
-    let (status, _s) = collect(&session, "gateway/udpin/status");
+    let rig = Rig::new("udpin").await;
+    let _radio = rig.pty();
+    let (raw, _r) = collect(&rig.session, "mavlink_raw/out");
+    let (json, _j) = collect(&rig.session, "mavlink/out");
     let udp_port = free_port();
-    let logs = dir.path().join("logs");
+    let logs = rig.dir.path().join("logs");
     let extra = format!(
         "[[input.mavlink_udp]]\nname = \"sitl\"\nlisten = \"127.0.0.1:{udp_port}\"\n{}",
         mcap(&logs)
     );
-    let gw = Gateway::start(&config("udpin", &link, port, "", &extra));
-    wait_alive(&session, "udpin").await;
+    let gw = rig
+        .start(&config("udpin", &rig.link, rig.port, "", &extra))
+        .await;
     wait_until(30, "the UDP input bound", || {
-        last_status(&status).is_some_and(|s| s["links"]["sitl"]["open"] == true)
+        rig.last_status()
+            .is_some_and(|s| s["links"]["sitl"]["open"] == true)
     })
     .await;
 
@@ -82,23 +80,20 @@ async fn mavlink_datagrams_on_a_udp_input_reach_zenoh_and_the_log() {
 /// on Zenoh and in the MCAP, and the link counts two opens.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_tcp_input_reconnects_after_its_server_hangs_up_and_resumes() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let _radio = transport::Pty::open_linked(&link).unwrap();
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (raw, _r) = collect(&session, "mavlink_raw/out");
-    let (json, _j) = collect(&session, "mavlink/out");
-    let (status, _s) = collect(&session, "gateway/tcpin/status");
+    let rig = Rig::new("tcpin").await;
+    let _radio = rig.pty();
+    let (raw, _r) = collect(&rig.session, "mavlink_raw/out");
+    let (json, _j) = collect(&rig.session, "mavlink/out");
     let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let at = server.local_addr().unwrap();
-    let logs = dir.path().join("logs");
+    let logs = rig.dir.path().join("logs");
     let extra = format!(
         "[[input.mavlink_tcp]]\nname = \"sitl\"\nconnect = \"{at}\"\n{}",
         mcap(&logs)
     );
-    let gw = Gateway::start(&config("tcpin", &link, port, "", &extra));
-    wait_alive(&session, "tcpin").await;
+    let gw = rig
+        .start(&config("tcpin", &rig.link, rig.port, "", &extra))
+        .await;
 
     let mut sent = Vec::new();
     for round in 0..2u8 {
@@ -129,7 +124,7 @@ async fn a_tcp_input_reconnects_after_its_server_hangs_up_and_resumes() {
     .await;
     assert_eq!(json_of(&json, 8).len(), sent.len());
     wait_until(30, "two opens and the hang-up in the status", || {
-        last_status(&status).is_some_and(|s| {
+        rig.last_status().is_some_and(|s| {
             let l = &s["links"]["sitl"];
             l["kind"] == "mavlink_tcp" && l["opens"].as_u64() >= Some(2) && l["frames"] == 50
         })
@@ -144,12 +139,10 @@ async fn a_tcp_input_reconnects_after_its_server_hangs_up_and_resumes() {
 /// peer behind the UDP input gets the ground station's frames at the address it sends from.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_them() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("radio");
-    let _radio = transport::Pty::open_linked(&link).unwrap();
-    let port = free_port();
-    let session = listening_session(port).await;
-    let (hb, _h) = collect(&session, "mavlink/1/1/HEARTBEAT");
+    let rig = Rig::new("routed").await;
+    let session = &rig.session;
+    let _radio = rig.pty();
+    let (hb, _h) = collect(session, "mavlink/1/1/HEARTBEAT");
     let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let at = server.local_addr().unwrap();
     let udp_port = free_port();
@@ -160,8 +153,9 @@ async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_t
          [[input.mavlink_udp]]\nname = \"companion\"\nlisten = \"127.0.0.1:{udp_port}\"\n\
          [[output.mavlink_forward]]\nname = \"qgc\"\nudp = \"{gcs_addr}\"\n"
     );
-    let gw = Gateway::start(&config("routed", &link, port, "", &extra));
-    wait_alive(&session, "routed").await;
+    let gw = rig
+        .start(&config("routed", &rig.link, rig.port, "", &extra))
+        .await;
     let (conn, _) = tokio::time::timeout(Duration::from_secs(30), server.accept())
         .await
         .expect("the gateway connects")
@@ -169,7 +163,7 @@ async fn the_tcp_and_udp_inputs_are_router_links_commands_and_forwarding_reach_t
     let board = Board::start(conn, None, true);
     wait_until(30, "the TCP board's heartbeats on zenoh", || hb.len() > 2).await;
 
-    let reply = query(&session, "salvage/command/start?depth=4").await;
+    let reply = query(session, "salvage/command/start?depth=4").await;
     assert_eq!(reply["outcome"], "ack", "{reply}");
     assert!(board.got.lock().unwrap().iter().any(|(f, _)| {
         matches!(dialect::decode_salvage(f.as_frame()),

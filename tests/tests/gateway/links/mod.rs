@@ -36,22 +36,8 @@ const KEY_HEX: &str = "5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5a5
 /// `port`, and `extra` TOML (more `[command]` keys first, then input tables, forward
 /// endpoints, `[output.mcap]`, ...).
 fn config(name: &str, pty: &Path, port: u16, radio_extra: &str, extra: &str) -> String {
-    let tail = test_support::gateway_zenoh_tail(100, port);
-    format!(
-        r#"
-name = "{name}"
-[[input.mavlink_serial]]
-name = "radio"
-path = "{}"
-baud = 115200
-{radio_extra}
-[command]
-retry_ms = 300
-retries = 2
-{extra}
-{tail}"#,
-        pty.display(),
-    )
+    let rest = format!("[command]\nretry_ms = 300\nretries = 2\n{extra}");
+    radio_config(name, pty, radio_extra, &rest, 100, port)
 }
 
 fn custom_mode(f: FrameRef<'_>) -> Option<u32> {

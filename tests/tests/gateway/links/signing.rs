@@ -91,18 +91,7 @@ async fn a_peers_frame_to_a_signed_link_is_not_signed_by_the_gateway() {
         "the board's signature, untouched"
     );
 
-    let arm = encode(
-        9,
-        255,
-        190,
-        &salvage::MavMessage::COMMAND_LONG(salvage::COMMAND_LONG_DATA {
-            command: salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            param1: 1.0,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        }),
-    );
+    let arm = arm_command(9);
     gcs.send_to(arm.as_bytes(), from).await.unwrap();
     let peer_signed = Signer::new(SigningKey([3; 32]), 9)
         .sign(

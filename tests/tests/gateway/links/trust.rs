@@ -3,22 +3,6 @@
 
 use super::*;
 
-/// A COMMAND_ACK of the board's system id, addressed to the gateway.
-fn ack_from_board(seq: u8, command: salvage::MavCmd) -> RawFrame {
-    encode(
-        seq,
-        1,
-        1,
-        &salvage::MavMessage::COMMAND_ACK(salvage::COMMAND_ACK_DATA {
-            command,
-            result: salvage::MavResult::MAV_RESULT_ACCEPTED,
-            target_system: 245,
-            target_component: 190,
-            ..Default::default()
-        }),
-    )
-}
-
 /// A spoofer behind a ground station's UDP endpoint answers the gateway's hold command with
 /// ACKs claiming to be the board (system 1) while the real board, on the radio, stays silent:
 /// the query's answer is the timeout, the spoofed frames are refused and counted, and none of
@@ -48,7 +32,7 @@ async fn a_spoofed_ack_from_a_ground_station_link_does_not_answer_a_command() {
             let mut seq = 0u8;
             loop {
                 seq = seq.wrapping_add(1);
-                let f = ack_from_board(seq, salvage::MavCmd::MAV_CMD_SALVAGE_HOLD);
+                let f = ack(seq, salvage::MavCmd::MAV_CMD_SALVAGE_HOLD);
                 let _ = gcs.send_to(f.as_bytes(), endpoint).await;
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
@@ -213,18 +197,7 @@ async fn a_ground_stations_command_is_not_routed_to_the_board_unless_allowed() {
     let gw = Gateway::start(&config("deny", &link, port, "", &extra));
     wait_alive(&session, "deny").await;
     let (_, from) = recv_datagram(&gcs).await;
-    let arm = encode(
-        9,
-        255,
-        190,
-        &salvage::MavMessage::COMMAND_LONG(salvage::COMMAND_LONG_DATA {
-            command: salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            param1: 1.0,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        }),
-    );
+    let arm = arm_command(9);
     let after = heartbeat(10, 255, 190, 0xa1);
     gcs.send_to(arm.as_bytes(), from).await.unwrap();
     gcs.send_to(after.as_bytes(), from).await.unwrap();

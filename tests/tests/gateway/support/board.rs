@@ -33,6 +33,38 @@ pub fn heartbeat(seq: u8, sysid: u8, compid: u8, custom_mode: u32) -> RawFrame {
     )
 }
 
+/// The board's `COMMAND_ACK` accepting `command`, addressed to the gateway (245/190).
+pub fn ack(seq: u8, command: salvage::MavCmd) -> RawFrame {
+    encode(
+        seq,
+        1,
+        1,
+        &salvage::MavMessage::COMMAND_ACK(salvage::COMMAND_ACK_DATA {
+            command,
+            result: salvage::MavResult::MAV_RESULT_ACCEPTED,
+            target_system: 245,
+            target_component: 190,
+            ..Default::default()
+        }),
+    )
+}
+
+/// A ground station's (255/190) `COMMAND_LONG` arming the board.
+pub fn arm_command(seq: u8) -> RawFrame {
+    encode(
+        seq,
+        255,
+        190,
+        &salvage::MavMessage::COMMAND_LONG(salvage::COMMAND_LONG_DATA {
+            command: salvage::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 1.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    )
+}
+
 /// The board as the test plays it: heartbeats (sysid 1, compid 1) every 50 ms, signed with
 /// `key` when it has one; frames given to `send` written as they are; every frame received
 /// kept with the verdict of the board's own verifier (with a key). A `MAV_CMD_SALVAGE_START`
@@ -100,16 +132,7 @@ impl Board {
                                 && verdict.is_none_or(|v| v == Verdict::Accepted)
                             {
                                 seq = seq.wrapping_add(1);
-                                let ack = encode(seq, 1, 1, &salvage::MavMessage::COMMAND_ACK(
-                                    salvage::COMMAND_ACK_DATA {
-                                        command: c.command,
-                                        result: salvage::MavResult::MAV_RESULT_ACCEPTED,
-                                        target_system: 245,
-                                        target_component: 190,
-                                        ..Default::default()
-                                    },
-                                ));
-                                replies.push(sign(ack));
+                                replies.push(sign(ack(seq, c.command)));
                             }
                             g.lock().unwrap().push((f.to_owned(), verdict));
                         }
@@ -131,6 +154,25 @@ impl Board {
             .iter()
             .find(|(f, _)| f.as_bytes() == bytes)
             .map(|(_, v)| *v)
+    }
+
+    /// The `COMMAND_LONG`s the board received, in order.
+    pub fn commands(&self) -> Vec<salvage::COMMAND_LONG_DATA> {
+        self.got
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(|(f, _)| match dialect::decode_salvage(f.as_frame()) {
+                Ok(salvage::MavMessage::COMMAND_LONG(c)) => Some(c),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Unplugs the board: its task ends, and its pty closes (taking its path with it).
+    pub async fn unplug(mut self) {
+        self.task.abort();
+        let _ = (&mut self.task).await;
     }
 
     pub fn marker(&self, seq: u8) -> RawFrame {

@@ -81,6 +81,89 @@ pub async fn wait_alive(session: &zenoh::Session, name: &str) {
     }
 }
 
+/// A gateway `name` whose radio (`[[input.mavlink_serial]]` named `radio`) is `pty` at 115200
+/// baud with `radio_extra` (its sub-tables, such as `signing`) in its table, then `rest` (the
+/// `[command]` table and the tables after it), its status every `status_ms`, Zenoh connecting
+/// to the test's peer on `port`.
+pub fn radio_config(
+    name: &str,
+    pty: &Path,
+    radio_extra: &str,
+    rest: &str,
+    status_ms: u64,
+    port: u16,
+) -> String {
+    let tail = test_support::gateway_zenoh_tail(status_ms, port);
+    format!(
+        r#"
+name = "{name}"
+[[input.mavlink_serial]]
+name = "radio"
+path = "{}"
+baud = 115200
+{radio_extra}
+{rest}
+{tail}"#,
+        pty.display(),
+    )
+}
+
+/// What a gateway test with a radio starts from: a temporary directory with the radio's path in
+/// it (`link`, no pty there yet), the test's Zenoh peer listening on a free port, and gateway
+/// `name`'s status collected.
+pub struct Rig {
+    pub dir: tempfile::TempDir,
+    pub name: String,
+    pub link: PathBuf,
+    pub port: u16,
+    pub session: zenoh::Session,
+    pub status: Collected,
+    _status: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Rig {
+    pub async fn new(name: &str) -> Rig {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("radio");
+        let port = free_port();
+        let session = listening_session(port).await;
+        let (status, sub) = collect(&session, &format!("gateway/{name}/status"));
+        Rig {
+            dir,
+            name: name.to_owned(),
+            link,
+            port,
+            session,
+            status,
+            _status: sub,
+        }
+    }
+
+    /// A pty whose slave end is at the radio's path.
+    pub fn pty(&self) -> transport::Pty {
+        transport::Pty::open_linked(&self.link).unwrap()
+    }
+
+    /// The gateway of `toml` started, and alive on Zenoh.
+    pub async fn start(&self, toml: &str) -> Gateway {
+        let gw = Gateway::start(toml);
+        wait_alive(&self.session, &self.name).await;
+        gw
+    }
+
+    /// The board's heartbeats (system 1, component 1) collected, once more than two arrived.
+    pub async fn heard(&self) -> (Collected, zenoh::pubsub::Subscriber<()>) {
+        let (hb, sub) = collect(&self.session, "mavlink/1/1/HEARTBEAT");
+        wait_until(30, "the board's heartbeats on zenoh", || hb.len() > 2).await;
+        (hb, sub)
+    }
+
+    /// The latest status of the gateway, as JSON.
+    pub fn last_status(&self) -> Option<serde_json::Value> {
+        last_status(&self.status)
+    }
+}
+
 /// A gateway running in this process.
 pub struct Gateway {
     stop: tokio::sync::watch::Sender<bool>,
