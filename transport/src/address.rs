@@ -5,11 +5,11 @@
 //! | `socketcan:can0` | a kernel SocketCAN interface |
 //! | `slcan:/dev/ttyACM0` | an slcan adapter on a serial port, 115200 baud, 500 kbit/s |
 //! | `slcan:/dev/ttyACM0@921600?bitrate=250000` | the same with the serial baud and CAN bit rate |
-//! | `socketcand:127.0.0.1:29536/can0` | bus `can0` of a socketcand server (or [`VirtualBus`](crate::VirtualBus)) |
+//! | `socketcand:127.0.0.1:29536/can0` | bus `can0` of a socketcand server (or the crate's `VirtualBus`) |
 //!
 //! A serial port on its own is `PATH[@BAUD]` ([`SerialAddress`]), e.g. `/dev/ttyUSB0@57600`.
 
-use crate::TransportError;
+use crate::error::TransportError;
 use protocols::candump::IfName;
 use protocols::slcan::Bitrate;
 use std::fmt;
@@ -30,7 +30,7 @@ fn bad(address: &str, reason: impl Into<String>) -> TransportError {
 /// A serial device and its baud rate: `PATH[@BAUD]`.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct SerialAddress {
-    /// Device path (or a symlink to one, such as a [`Pty`](crate::Pty) link).
+    /// Device path (or a symlink to one, such as a `Pty` link).
     pub path: String,
     /// Baud rate.
     pub baud: u32,

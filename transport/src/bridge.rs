@@ -1,11 +1,12 @@
 //! Forwarding frames between two CAN interfaces.
 
-use crate::{CanInterface, TransportError};
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 
 /// Forwards every frame received on `a` to `b` and every frame received on `b` to `a`, until
 /// either side fails; returns that error. Use it to put an emulated adapter on a bus (an
-/// [`SlcanAdapter`](crate::SlcanAdapter) on a pty joined to a
-/// [`VirtualBus`](crate::VirtualBus)) or to join two buses.
+/// [`SlcanAdapter`](crate::slcan::SlcanAdapter) on a pty joined to a
+/// [`VirtualBus`](crate::hub::VirtualBus)) or to join two buses.
 pub async fn bridge(a: &impl CanInterface, b: &impl CanInterface) -> TransportError {
     let a_to_b = async {
         loop {

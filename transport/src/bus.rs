@@ -1,26 +1,12 @@
-//! The CAN interface trait and the backend enum chosen by address.
+//! The backend enum chosen by address.
 
-use crate::TransportError;
 use crate::address::CanAddress;
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use crate::slcan::SlcanBus;
 use crate::socketcan::SocketCanBus;
 use crate::socketcand::SocketcandBus;
 use protocols::can::CanFrame;
-use std::future::Future;
-
-/// A CAN bus endpoint: frames out with [`send`](CanInterface::send), frames in with
-/// [`recv`](CanInterface::recv).
-///
-/// Both take `&self`, so one task may receive while another sends (share the value in an
-/// `Arc`). Two concurrent `recv` calls each get different frames. `recv` is cancel-safe on
-/// every implementation of this crate (a frame is either returned or still queued); `send`
-/// is not (a cancelled send may have written part of a frame).
-pub trait CanInterface: Send + Sync {
-    /// Transmits one frame.
-    fn send(&self, frame: &CanFrame) -> impl Future<Output = Result<(), TransportError>> + Send;
-    /// Waits for the next received frame.
-    fn recv(&self) -> impl Future<Output = Result<CanFrame, TransportError>> + Send;
-}
 
 /// A CAN bus behind one of the backends, chosen by a [`CanAddress`].
 #[derive(Debug)]
@@ -29,7 +15,7 @@ pub enum CanBus {
     SocketCan(SocketCanBus),
     /// An slcan adapter on a serial port (host side).
     Slcan(SlcanBus),
-    /// A socketcand server (or [`VirtualBus`](crate::VirtualBus)) in raw mode (client side).
+    /// A socketcand server (or [`VirtualBus`](crate::hub::VirtualBus)) in raw mode (client side).
     Socketcand(SocketcandBus),
 }
 
@@ -95,15 +81,5 @@ impl CanInterface for CanBus {
             CanBus::Slcan(b) => b.recv().await,
             CanBus::Socketcand(b) => b.recv().await,
         }
-    }
-}
-
-impl<T: CanInterface> CanInterface for std::sync::Arc<T> {
-    fn send(&self, frame: &CanFrame) -> impl Future<Output = Result<(), TransportError>> + Send {
-        (**self).send(frame)
-    }
-
-    fn recv(&self) -> impl Future<Output = Result<CanFrame, TransportError>> + Send {
-        (**self).recv()
     }
 }

@@ -7,7 +7,7 @@ use thiserror::Error;
 ///
 /// [`TransportError::is_link_lost`] tells the errors after which the link is gone for good and
 /// must be reopened ([`PortLost`](TransportError::PortLost),
-/// [`Disconnected`](TransportError::Disconnected)); [`Reconnecting`](crate::Reconnecting) does
+/// [`Disconnected`](TransportError::Disconnected)); the crate's `Reconnecting` does
 /// that by itself.
 #[derive(Debug, Error)]
 #[non_exhaustive]

@@ -2,8 +2,8 @@
 //! mode.
 //!
 //! Every program that joins — plant, controller, gateway, python-can's `socketcand` interface,
-//! SavvyCAN's socketcand connection, our [`SocketcandBus`](crate::SocketcandBus) — connects to
-//! the hub and opens a bus by name. The hub gives each frame a receive timestamp and passes it
+//! SavvyCAN's socketcand connection, our [`SocketcandBus`](crate::socketcand::SocketcandBus) —
+//! connects to the hub and opens a bus by name. The hub gives each frame a receive timestamp and passes it
 //! to every other member of that bus (not back to the sender, unless loopback is on), like
 //! `vcan`:
 //!
@@ -27,7 +27,8 @@
 //! text exactly (python-can does) can still fail if another member sends in that instant: join
 //! every member before traffic starts.
 
-use crate::{CanInterface, TransportError};
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use protocols::can::CanFrame;
 use protocols::socketcand::{ClientDecoder, ClientMessage, ServerMessage, Timestamp};
 use std::collections::HashMap;
@@ -320,7 +321,7 @@ impl VirtualBus {
         self.addr
     }
 
-    /// The [`CanAddress`](crate::CanAddress) string of `bus` on this hub:
+    /// The [`CanAddress`](crate::address::CanAddress) string of `bus` on this hub:
     /// `socketcand:HOST:PORT/BUS`.
     pub fn address(&self, bus: &str) -> String {
         format!("socketcand:{}/{bus}", self.addr)

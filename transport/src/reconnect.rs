@@ -1,6 +1,9 @@
 //! A CAN bus that reopens its link when the link is lost.
 
-use crate::{CanAddress, CanBus, CanInterface, TransportError};
+use crate::address::CanAddress;
+use crate::bus::CanBus;
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use protocols::can::CanFrame;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -5,7 +5,8 @@
 //! another program opens by name like any serial port — through a symlink of our choice when
 //! the pty is made with [`Pty::open_linked`], so the name stays the same across runs.
 
-use crate::{SerialAddress, TransportError};
+use crate::address::SerialAddress;
+use crate::error::TransportError;
 use rustix::fs::{Mode, OFlags};
 use rustix::pty::OpenptFlags;
 use rustix::termios::{OptionalActions, tcgetattr, tcsetattr};

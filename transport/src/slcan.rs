@@ -1,9 +1,11 @@
 //! slcan (LAWICEL) over a byte stream: the host side ([`SlcanBus`], what talks to a CANable)
-//! and the adapter side ([`SlcanAdapter`], an emulated CANable, e.g. on a [`Pty`](crate::Pty)
-//! master).
+//! and the adapter side ([`SlcanAdapter`], an emulated CANable, e.g. on a
+//! [`Pty`](crate::serial::Pty) master).
 
+use crate::address::SerialAddress;
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use crate::serial::{SerialStream, open_serial};
-use crate::{CanInterface, SerialAddress, TransportError};
 use protocols::can::CanFrame;
 use protocols::slcan::{Bitrate, Command, CommandDecoder, Response, ResponseDecoder, Stats};
 use std::io;
@@ -145,7 +147,7 @@ pub struct AdapterStats {
 /// and returns the frames the host transmits; [`send`](CanInterface::send) passes a frame from
 /// the bus to the host, if its channel is open (otherwise it is dropped and counted, as on a
 /// real adapter). Commands are only answered while someone awaits `recv`, so keep a task on it
-/// (as [`bridge`](crate::bridge) does). Unlike the host side, `recv` here is not cancel-safe: a
+/// (as the crate's `bridge` does). Unlike the host side, `recv` here is not cancel-safe: a
 /// cancelled call may lose a reply.
 ///
 /// Behaviour where LAWICEL and CANable differ: a repeated `O` is accepted (CANable), `S` while

@@ -4,9 +4,10 @@
 //! virtual interfaces). Elsewhere [`SocketCanBus::open`] fails with
 //! [`TransportError::SocketCanOpen`], which names the interface and the errno (`ENODEV` for a
 //! missing interface, `EAFNOSUPPORT` on a kernel without CAN): use a
-//! [`VirtualBus`](crate::VirtualBus) there.
+//! `VirtualBus` (module `hub`) there.
 
-use crate::{CanInterface, TransportError};
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use protocols::can::{CAN_MAX_DLEN, CanFrame, CanId};
 use socketcan::{EmbeddedFrame, ExtendedId, Frame, Id, StandardId};
 

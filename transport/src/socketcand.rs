@@ -1,7 +1,8 @@
 //! socketcand raw mode, client side: joins a socketcand server's bus (or a
-//! [`VirtualBus`](crate::VirtualBus)) over TCP.
+//! `VirtualBus`, module `hub`) over TCP.
 
-use crate::{CanInterface, TransportError};
+use crate::error::TransportError;
+use crate::interface::CanInterface;
 use protocols::can::CanFrame;
 use protocols::candump::IfName;
 use protocols::socketcand::{ClientMessage, ServerDecoder, ServerMessage, Stats};
