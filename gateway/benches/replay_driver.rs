@@ -75,10 +75,7 @@ fn make(path: &std::path::Path, minutes: u64) -> (u64, u64) {
 }
 
 async fn peer(port: u16) -> zenoh::Session {
-    let cfg = format!(
-        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
-            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
-    );
+    let cfg = test_support::zenoh_listening_peer(port);
     zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
         .await
         .unwrap()

@@ -177,6 +177,15 @@ pub fn gateway_zenoh_tail(status_ms: u64, port: u16) -> String {
     )
 }
 
+/// The Zenoh configuration (JSON5) of a test's own peer listening on loopback `port`, that no
+/// one finds by scouting: what the processes under test connect to.
+pub fn zenoh_listening_peer(port: u16) -> String {
+    format!(
+        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
+            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -167,59 +167,35 @@ pub async fn play(
             shown = status;
             next_status = t + STATUS_PERIOD.as_nanos() as u64;
         }
-        if p.pending.is_none() && !p.at_end {
-            tokio::select! {
-                biased;
-                _ = cancel.cancelled() => {}
-                Some((cmd, reply)) = controls.requests.recv() => {
-                    let _ = reply.send(apply(&mut engine, cmd, now(), &mut feed, &mut p));
-                    status_sink(&engine.status());
+        // Without a next message the driver waits for the feed; with one, for its time.
+        let fill = p.pending.is_none() && !p.at_end;
+        let wake = if fill {
+            None
+        } else {
+            match engine.poll(p.pending.as_ref().map(|m| m.log_time), t) {
+                Poll::Send => {
+                    let m = p.pending.take().expect("a message to send");
+                    let log_time = m.log_time;
+                    outs.send(m).await?;
+                    engine.sent(log_time, now());
+                    continue;
                 }
-                Some(k) = controls.keys.recv() => {
-                    if !key(&mut engine, k, now(), &mut feed, &mut p) {
-                        stopped = true;
-                    }
+                Poll::Restart(at) => {
+                    feed.seek(at);
+                    p = Position::default();
                     status_sink(&engine.status());
+                    continue;
                 }
-                item = feed.next() => match item {
-                    Some(Fed::Message(m)) => p.pending = Some(m),
-                    Some(Fed::End(d)) => {
-                        p.at_end = true;
-                        for d in d {
-                            if !damage.contains(&d) {
-                                damage.push(d);
-                            }
-                        }
-                    }
-                    Some(Fed::Error(e)) => return Err(e),
-                    None => return Err("the recording's reader stopped".into()),
-                },
+                Poll::WaitUntil(due) if due.saturating_sub(t) <= FINE_NS => {
+                    // The runtime's timer ticks in whole milliseconds: the last stretch is
+                    // slept on the thread, to a tenth of that.
+                    std::thread::sleep(Duration::from_nanos(due.saturating_sub(t)));
+                    continue;
+                }
+                Poll::WaitUntil(due) => Some((due - FINE_NS).min(next_status)),
+                Poll::Idle if engine.status().state == State::Ended && !opts.stay => break,
+                Poll::Idle => (engine.status().state == State::Playing).then_some(next_status),
             }
-            continue;
-        }
-        let wake = match engine.poll(p.pending.as_ref().map(|m| m.log_time), t) {
-            Poll::Send => {
-                let m = p.pending.take().expect("a message to send");
-                let log_time = m.log_time;
-                outs.send(m).await?;
-                engine.sent(log_time, now());
-                continue;
-            }
-            Poll::Restart(at) => {
-                feed.seek(at);
-                p = Position::default();
-                status_sink(&engine.status());
-                continue;
-            }
-            Poll::WaitUntil(due) if due.saturating_sub(t) <= FINE_NS => {
-                // The runtime's timer ticks in whole milliseconds: the last stretch is slept
-                // on the thread, to a tenth of that.
-                std::thread::sleep(Duration::from_nanos(due.saturating_sub(t)));
-                continue;
-            }
-            Poll::WaitUntil(due) => Some((due - FINE_NS).min(next_status)),
-            Poll::Idle if engine.status().state == State::Ended && !opts.stay => break,
-            Poll::Idle => (engine.status().state == State::Playing).then_some(next_status),
         };
         let sleep = async {
             match wake {
@@ -240,7 +216,20 @@ pub async fn play(
                 }
                 status_sink(&engine.status());
             }
-            _ = sleep => {}
+            item = feed.next(), if fill => match item {
+                Some(Fed::Message(m)) => p.pending = Some(m),
+                Some(Fed::End(d)) => {
+                    p.at_end = true;
+                    for d in d {
+                        if !damage.contains(&d) {
+                            damage.push(d);
+                        }
+                    }
+                }
+                Some(Fed::Error(e)) => return Err(e),
+                None => return Err("the recording's reader stopped".into()),
+            },
+            _ = sleep, if !fill => {}
         }
     }
     let status = engine.status();

@@ -11,10 +11,7 @@ mod watch_e2e;
 /// A Zenoh peer of the test's own listening on `tcp/127.0.0.1:port`, no scouting: what the
 /// processes under test connect to.
 pub(crate) async fn listening_session(port: u16) -> zenoh::Session {
-    let cfg = format!(
-        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
-            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
-    );
+    let cfg = test_support::zenoh_listening_peer(port);
     zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
         .await
         .unwrap()

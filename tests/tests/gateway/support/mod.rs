@@ -16,10 +16,7 @@ pub use test_support::{bin_dir, field_log, free_port, python, workspace};
 
 /// A Zenoh peer listening on `tcp/127.0.0.1:port`, no scouting.
 pub async fn listening_session(port: u16) -> zenoh::Session {
-    let cfg = format!(
-        r#"{{mode: "peer", listen: {{endpoints: ["tcp/127.0.0.1:{port}"]}},
-            scouting: {{multicast: {{enabled: false}}, gossip: {{enabled: false}}}}}}"#
-    );
+    let cfg = test_support::zenoh_listening_peer(port);
     zenoh::open(zenoh::Config::from_json5(&cfg).unwrap())
         .await
         .unwrap()
