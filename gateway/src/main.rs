@@ -723,7 +723,9 @@ async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         println!(
             "{to}: {sent} written{}",
             if *skipped > 0 {
-                format!(", {skipped} skipped (CAN FD on a classic bus, or not a frame)")
+                format!(
+                    ", {skipped} skipped (CAN FD on a classic bus, not a frame, or no UDP listener)"
+                )
             } else {
                 String::new()
             }

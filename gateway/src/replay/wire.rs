@@ -114,7 +114,7 @@ pub struct Wire {
     /// Messages written.
     pub sent: u64,
     /// Messages that could not be written as they are (a CAN FD frame to a classic bus, a
-    /// raw CAN message that does not parse).
+    /// raw CAN message that does not parse, a datagram nobody was listening for).
     pub skipped: u64,
 }
 
@@ -188,7 +188,15 @@ impl Wire {
                     return Ok(());
                 }
             },
-            Link::Udp(s) => s.send(&m.data).await.map(|_| ()).map_err(|e| e.to_string()),
+            Link::Udp(s) => match s.send(&m.data).await {
+                // Nobody listens there (yet): UDP is sent and forgotten, as a radio would;
+                // QGroundControl started later gets the rest.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                    self.skipped += 1;
+                    return Ok(());
+                }
+                r => r.map(|_| ()).map_err(|e| e.to_string()),
+            },
             Link::Stream(w) => {
                 let r = w.write_all(&m.data).await;
                 // Raw NMEA messages are the sentence without its line end.
@@ -235,6 +243,35 @@ mod tests {
         let t: WireTarget = "nmea:/dev/ttyS1@4800".parse().unwrap();
         assert!(t.wants("/nmea/backup"));
         assert!(!t.wants("/nmea/YX/XDR"));
+    }
+
+    #[tokio::test]
+    async fn a_udp_peer_not_listening_yet_is_no_error() {
+        // A port nobody listens on: the kernel answers the datagrams with "refused".
+        let closed = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = closed.local_addr().unwrap();
+        drop(closed);
+        let target: WireTarget = format!("mavlink:udp:{addr}").parse().unwrap();
+        let mut w = Wire::open(&target).await.unwrap();
+        let m = Message {
+            channel: std::sync::Arc::new(logbook::ChannelInfo {
+                id: 1,
+                topic: "/mavlink_raw/radio".into(),
+                message_encoding: "mavlink".into(),
+                metadata: Default::default(),
+                schema: None,
+            }),
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+            data: vec![0xfd; 20],
+        };
+        for _ in 0..4 {
+            w.send(&m).await.unwrap();
+        }
+        // Each one written or counted as unanswered (how many the kernel refuses depends on
+        // its ICMP rate limit), none an error.
+        assert_eq!(w.sent + w.skipped, 4);
     }
 
     #[test]
