@@ -17,6 +17,8 @@
 //! prefix = ""                            # "" for BlueOS drop-in compatibility
 //! [output.mcap]
 //! dir = "logs"; rotate_size_mb = 512; rotate_minutes = 60; min_free_mb = 200
+//! [output.foxglove]                      # the MCAP's channels live to Foxglove (loopback only)
+//! listen = "127.0.0.1:8765"
 //! [zenoh]                                # passed to zenoh's configuration as it is
 //! mode = "peer"
 //! connect.endpoints = ["tcp/127.0.0.1:7447"]
@@ -238,6 +240,17 @@ pub struct OutputsConfig {
     /// MAVLink forwarding endpoints (QGroundControl, MAVProxy): links of the router.
     #[serde(default)]
     pub mavlink_forward: Vec<MavlinkForward>,
+    /// The recording's channels live over the Foxglove WebSocket protocol (none when absent).
+    pub foxglove: Option<FoxgloveOut>,
+}
+
+/// `[output.foxglove]`: a Foxglove WebSocket server with the MCAP's channels, live.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FoxgloveOut {
+    /// Where it listens: a loopback address (the protocol has no authentication), e.g.
+    /// `127.0.0.1:8765`.
+    pub listen: SocketAddr,
 }
 
 /// A MAVLink forwarding endpoint: exactly one of `udp` (datagrams sent to that address, and
@@ -679,6 +692,15 @@ impl Config {
                     )
                 })?;
             }
+        }
+        if let Some(f) = &self.output.foxglove
+            && !f.listen.ip().is_loopback()
+        {
+            return Err(bad(
+                "output.foxglove.listen".into(),
+                "must be a loopback address: the Foxglove WebSocket has no authentication (reach \
+                 it from another machine through an SSH tunnel)",
+            ));
         }
         if let Some(b) = &self.command.board_link {
             let inputs = self

@@ -14,7 +14,6 @@ use crate::hub::{NewLink, ToHub};
 use crate::input::HubPort;
 use crate::link::MavlinkLink;
 use crate::mavjson::Catalogue;
-use crate::recorder::RecorderTx;
 use crate::signing::LinkSigning;
 use crate::supervisor::wait_after_failure;
 use crate::trust::{Board, Gate, Verdict};
@@ -30,15 +29,15 @@ const KIND_TCP: &str = "mavlink_forward_tcp";
 pub const KIND_TCP_LISTEN: &str = "mavlink_forward_tcp_listen";
 
 /// What an endpoint's driver needs besides its port: the definitions, the health, and the
-/// recorder's queue for the frames its gate refuses (`/mavlink/refused`).
+/// recording's channels for the frames its gate refuses (`/mavlink/refused`).
 #[derive(Clone)]
 pub struct Shared {
     /// MAVLink definitions.
     pub catalogue: Arc<Catalogue>,
     /// Health.
     pub health: Health,
-    /// Recorder queue, if recording.
-    pub recorder: Option<RecorderTx>,
+    /// The recording's channels.
+    pub records: crate::outputs::Records,
     /// Clients at once per TCP server endpoint (`limits.tcp_clients`).
     pub tcp_clients: usize,
 }
@@ -103,9 +102,9 @@ async fn to_hub(
                 let _ = hub.tx.send(ToHub::Frame(hub.id, f, o)).await;
             }
             Verdict::Refused(r) => {
-                if let Some(rec) = &shared.recorder {
-                    rec.send(crate::outputs::refused_record(name, r, f.as_frame(), rx_ns));
-                }
+                shared
+                    .records
+                    .send(crate::outputs::refused_record(name, r, f.as_frame(), rx_ns));
             }
         }
     }

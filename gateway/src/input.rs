@@ -825,7 +825,7 @@ mod tests {
         let out = crate::outputs::Outputs {
             session: Default::default(),
             keys: crate::keys::Keys::new("t"),
-            recorder: None,
+            records: Default::default(),
             health: crate::health::Health::new("gw"),
             catalogue: std::sync::Arc::new(crate::mavjson::Catalogue::load().unwrap()),
             telemetry: zenoh::qos::CongestionControl::Drop,

@@ -11,8 +11,9 @@
 //!   the MAVLink XML definitions.
 //! * [`input`]: the tokio drivers (serial with baud probing, UDP, TCP, CAN, NMEA), each an open
 //!   and a session run by the [`supervisor`] (reopening with the back-off, the link's health).
-//! * [`outputs`]: Zenoh publication and the recorder queue; [`recorder`]: the MCAP writer
-//!   thread (flush, rotation, free-disk floor).
+//! * [`outputs`]: Zenoh publication and the recording's channels; [`recorder`]: the MCAP writer
+//!   thread (flush, rotation, free-disk floor); [`foxglove`]: the same channels live over the
+//!   Foxglove WebSocket protocol (`[output.foxglove]`, `replay --to foxglove:`).
 //! * [`health`]: the status message (links, recorder, publisher, what went past the `[limits]`,
 //!   alarms); [`run`] publishes it and declares the liveliness token.
 //! * [`trust`]: which received frames are believed (signing, the board's link), checked in
@@ -37,6 +38,7 @@ pub mod clock;
 pub mod command;
 pub mod config;
 pub mod forward;
+pub mod foxglove;
 pub mod health;
 pub mod hub;
 pub mod input;

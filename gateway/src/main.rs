@@ -44,7 +44,7 @@ enum Command {
     /// recording to .tlog or candump, or to MCAP by time range and topics.
     Convert(ConvertArgs),
     /// Plays a recording back on its recorded schedule: to Zenoh (the live keys under
-    /// `replay/`), to a CAN bus, to a MAVLink peer, to an NMEA port. Keys in a terminal: space
+    /// `replay/`), to the Foxglove app, to a CAN bus, to a MAVLink peer, to an NMEA port. Keys in a terminal: space
     /// pause/resume, arrows seek 10 s, + and - the rate, . one message, q quit.
     Replay(ReplayArgs),
     /// Rebuilds a complete MCAP file from a truncated or damaged one.
@@ -103,9 +103,10 @@ struct ReplayArgs {
     /// .tlog or candump log.
     #[arg(required = true)]
     logs: Vec<PathBuf>,
-    /// An output (repeat for several): zenoh, can:ADDR (a transport address such as
-    /// socketcand:127.0.0.1:29536/can0), mavlink:udp:HOST:PORT, mavlink:tcp:HOST:PORT,
-    /// mavlink:serial:PATH@BAUD, nmea:PATH@BAUD.
+    /// An output (repeat for several): zenoh, foxglove:HOST:PORT (the Foxglove app's
+    /// WebSocket, loopback only; the replay then waits at the end for the app's controls until
+    /// Ctrl-C), can:ADDR (a transport address such as socketcand:127.0.0.1:29536/can0),
+    /// mavlink:udp:HOST:PORT, mavlink:tcp:HOST:PORT, mavlink:serial:PATH@BAUD, nmea:PATH@BAUD.
     #[arg(long = "to", required = true, value_name = "OUTPUT")]
     to: Vec<String>,
     /// Times real time, 0.01 to 1000.
@@ -652,6 +653,9 @@ async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         surface,
         requests,
     } = prepared;
+    // The app's clock and playback state follow the status (a handle of its own: the driver
+    // holds the outputs).
+    let foxglove = outputs.foxglove.clone();
     let (start, end) = source.range();
     let progress = term::Progress::new((end - start) as f64 * 1e-9);
     let terminal = term::Keys::start();
@@ -667,7 +671,8 @@ async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         },
         paused: args.paused,
         looping: args.looping,
-        stay: held_keys.is_some(),
+        // The Foxglove app scrubs the recording after its end, as a terminal's keys do.
+        stay: held_keys.is_some() || foxglove.is_some(),
     };
     let (cancel_tx, cancel_rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
@@ -677,6 +682,9 @@ async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let mut sink = |s: &replay::engine::Status| {
         if let Some(z) = &surface {
             z.status(s);
+        }
+        if let Some(f) = &foxglove {
+            f.status(s);
         }
         progress.show(s);
     };
@@ -692,6 +700,7 @@ async fn replay(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     if let Some(z) = &surface {
         z.finish().await;
     }
+    drop(foxglove);
     outputs.close().await;
     progress.finish();
     drop(held_keys);
@@ -744,7 +753,7 @@ struct PreparedReplay {
     source: gateway::replay::source::Source,
     outputs: gateway::replay::Outputs,
     surface: Option<gateway::replay::zenoh::Surface>,
-    requests: tokio::sync::mpsc::Receiver<gateway::replay::zenoh::Request>,
+    requests: tokio::sync::mpsc::Receiver<gateway::replay::control::Request>,
 }
 
 /// The replay's checks and openings, in the order a mistake is cheapest to say: arguments,
@@ -755,10 +764,16 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
         Rate::times(args.rate).map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
     }
     let mut zenoh = false;
+    let mut foxglove = None;
     let mut wires = Vec::new();
     for t in &args.to {
         if t == "zenoh" {
             zenoh = true;
+        } else if let Some(a) = t.strip_prefix("foxglove:") {
+            let addr: std::net::SocketAddr = a.parse().map_err(|_| {
+                anyhow::anyhow!("--to {t}: give HOST:PORT with an IP address, e.g. 127.0.0.1:8765")
+            })?;
+            foxglove = Some(addr);
         } else {
             wires.push(t.parse::<wire::WireTarget>().map_err(anyhow::Error::msg)?);
         }
@@ -811,6 +826,29 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
             .push(wire::Wire::open(w).await.map_err(anyhow::Error::msg)?);
     }
     let (tx, requests) = tokio::sync::mpsc::channel(16);
+    let name = gateway::keys::chunk(&match &args.name {
+        Some(n) => n.clone(),
+        None => args.logs[0]
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "replay".into()),
+    });
+    if let Some(addr) = foxglove {
+        let f = gateway::replay::foxglove::FoxgloveOut::start(
+            addr,
+            &name,
+            (start, end),
+            &source.channels(),
+            tx.clone(),
+        )
+        .await?;
+        eprintln!(
+            "Foxglove: open a connection to ws://{}:{} in the app",
+            addr.ip(),
+            f.port()
+        );
+        outputs.foxglove = Some(f);
+    }
     let mut surface = None;
     if zenoh {
         let (config, prefix, endpoints) = session_setup(&args.session, &args.listen)?;
@@ -839,13 +877,6 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
         } else {
             keys.replayed()
         };
-        let name = gateway::keys::chunk(&match &args.name {
-            Some(n) => n.clone(),
-            None => args.logs[0]
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "replay".into()),
-        });
         surface = Some(
             rz::Surface::declare(&session, &keys, &name, start, tx)
                 .await

@@ -1,10 +1,12 @@
 //! Where every input's traffic goes: Zenoh (telemetry with the configured congestion control,
 //! `Drop` by default; commands and acknowledgements always `Block`; stamped with the source's
-//! clock or the receive time) and the MCAP recorder's queue.
+//! clock or the receive time), and the recording's channels: the MCAP recorder's queue and the
+//! Foxglove output ([`Records`]).
 //!
 //! Each input task owns a [`Sink`] (its own caches of declared publishers and MCAP channels);
 //! they share the session, the recorder queue and the health through [`Outputs`].
 
+use crate::foxglove::Foxglove;
 use crate::health::Health;
 use crate::health::Limit;
 use crate::keys::{self, Keys};
@@ -29,8 +31,8 @@ pub struct Outputs {
     pub session: Arc<OnceLock<zenoh::Session>>,
     /// Key builder.
     pub keys: Keys,
-    /// Recorder queue, if recording.
-    pub recorder: Option<RecorderTx>,
+    /// The recording's channels: to MCAP, to Foxglove.
+    pub records: Records,
     /// Health.
     pub health: Health,
     /// MAVLink definitions.
@@ -39,6 +41,33 @@ pub struct Outputs {
     pub telemetry: CongestionControl,
     /// Bounds on publishers, channels and sources (`[limits]`).
     pub limits: crate::config::Limits,
+}
+
+/// Where the recording's channels go: the MCAP recorder's queue and the Foxglove output, each
+/// if configured. Every record of the MCAP reaches Foxglove too, on the same topic and schema.
+#[derive(Clone, Default)]
+pub struct Records {
+    /// The recorder's queue (`[output.mcap]`).
+    pub mcap: Option<RecorderTx>,
+    /// The Foxglove WebSocket (`[output.foxglove]`).
+    pub foxglove: Option<Arc<Foxglove>>,
+}
+
+impl Records {
+    /// Whether anything takes records (else producers need not build them).
+    pub fn is_on(&self) -> bool {
+        self.mcap.is_some() || self.foxglove.is_some()
+    }
+
+    /// One record to each.
+    pub fn send(&self, r: Record) {
+        if let Some(f) = &self.foxglove {
+            f.log(r.channel.as_ref().into(), r.log_ns, &r.data);
+        }
+        if let Some(m) = &self.mcap {
+            m.send(r);
+        }
+    }
 }
 
 /// The time attachment carried by every sample: `{"t_ns": stamp, "clock": "source"|"receive",
@@ -257,14 +286,12 @@ impl Sink {
     }
 
     fn record(&self, channel: Arc<ChannelSpec>, log_ns: u64, publish_ns: u64, data: Vec<u8>) {
-        if let Some(r) = &self.out.recorder {
-            r.send(Record {
-                channel,
-                log_ns,
-                publish_ns,
-                data,
-            });
-        }
+        self.out.records.send(Record {
+            channel,
+            log_ns,
+            publish_ns,
+            data,
+        });
     }
 
     /// One MAVLink frame: raw and decoded, to Zenoh (BlueOS keys) and MCAP.
@@ -340,9 +367,9 @@ impl Sink {
 
     /// A frame the link's gate refused: only to the MCAP's `/mavlink/refused` channel.
     pub fn refused(&self, f: &LinkFrame<'_>, reason: crate::trust::Reason) {
-        if let Some(r) = &self.out.recorder {
-            r.send(refused_record(&self.link, reason, f.frame, f.rx_ns));
-        }
+        self.out
+            .records
+            .send(refused_record(&self.link, reason, f.frame, f.rx_ns));
     }
 
     /// A raw record of this input (CAN frame line, NMEA sentence) to MCAP and to `key`.
@@ -389,7 +416,7 @@ impl Sink {
             rx_ns,
             Class::Telemetry,
         );
-        if self.out.recorder.is_none() {
+        if !self.out.records.is_on() {
             return;
         }
         let ch = match self.other_channels.get(topic) {

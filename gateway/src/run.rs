@@ -46,6 +46,9 @@ pub enum RunError {
         /// Why.
         source: std::io::Error,
     },
+    /// The Foxglove output could not start.
+    #[error("output.foxglove: {0}")]
+    Foxglove(#[from] crate::foxglove::FoxgloveError),
     /// A MAVLink link could not be set up (filters, signing key).
     #[error("{0}")]
     Link(String),
@@ -145,13 +148,23 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         recorder_tx = Some(tx);
     }
 
+    let foxglove = match &cfg.output.foxglove {
+        Some(f) => Some(Arc::new(
+            crate::foxglove::Foxglove::start(f.listen, &cfg.name, None).await?,
+        )),
+        None => None,
+    };
+
     let zconfig = cfg
         .zenoh_config()
         .map_err(|e| RunError::Zenoh(e.to_string()))?;
     let outputs = Outputs {
         session: Arc::new(OnceLock::new()),
         keys: keys.clone(),
-        recorder: recorder_tx,
+        records: crate::outputs::Records {
+            mcap: recorder_tx,
+            foxglove: foxglove.clone(),
+        },
         health: health.clone(),
         catalogue,
         telemetry: cfg.output.zenoh.telemetry.zenoh(),
@@ -271,7 +284,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
     let shared = forward::Shared {
         catalogue: outputs.catalogue.clone(),
         health: health.clone(),
-        recorder: outputs.recorder.clone(),
+        records: outputs.records.clone(),
         tcp_clients: cfg.limits.tcp_clients,
     };
     for c in cfg.output.mavlink_forward.clone() {
@@ -359,7 +372,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
             link: zenoh_in,
             gate: zenoh_in_gate,
             target: (cfg.command.target_system, cfg.command.target_component),
-            recorder: outputs.recorder.clone(),
+            records: outputs.records.clone(),
         });
         tasks.push(tokio::spawn(async move {
             let mut retry = transport::Retry::new(transport::Backoff::default());
@@ -452,14 +465,12 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                         .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
                         .wait();
                 }
-                if let Some(r) = &out.recorder {
-                    r.send(Record {
-                        channel: channel.clone(),
-                        log_ns: now,
-                        publish_ns: now,
-                        data: json,
-                    });
-                }
+                out.records.send(Record {
+                    channel: channel.clone(),
+                    log_ns: now,
+                    publish_ns: now,
+                    data: json,
+                });
             }
         }));
     }
@@ -471,6 +482,10 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
     }
     if let Some(r) = recorder {
         tokio::task::spawn_blocking(move || r.join()).await.ok();
+    }
+    // Every task's handle on it is gone with the tasks: the clients are told the end.
+    if let Some(f) = foxglove.and_then(|f| Arc::try_unwrap(f).ok()) {
+        f.stop().await;
     }
     if let Some(s) = session.get() {
         let _ = s.close().await;
@@ -499,8 +514,8 @@ struct MavlinkIn {
     gate: Gate,
     /// The board (system, component): a salvage command to it runs as the gateway's own.
     target: (u8, u8),
-    /// Where a refused frame is recorded (`/mavlink/refused`), if recording.
-    recorder: Option<crate::recorder::RecorderTx>,
+    /// Where a refused frame is recorded (`/mavlink/refused`).
+    records: crate::outputs::Records,
 }
 
 /// Declares a queryable per salvage command and the `mavlink/in` subscriber on `s`. A query
@@ -564,7 +579,7 @@ async fn serve_commands(
         link: zenoh_in,
         mut gate,
         target,
-        recorder,
+        records,
     }) = mavlink_in
     else {
         // Off unless `[command] mavlink_in = true`: nothing put on Zenoh reaches the board.
@@ -620,14 +635,12 @@ async fn serve_commands(
                     }
                     Verdict::Refused(r) => {
                         // Like every link's refusals: recorded, never as genuine.
-                        if let Some(rec) = &recorder {
-                            rec.send(crate::outputs::refused_record(
-                                "zenoh_mavlink_in",
-                                r,
-                                f.as_frame(),
-                                now_ns(),
-                            ));
-                        }
+                        records.send(crate::outputs::refused_record(
+                            "zenoh_mavlink_in",
+                            r,
+                            f.as_frame(),
+                            now_ns(),
+                        ));
                         let (refused, not_board) = gate.refused();
                         let msg = format!("refused: {r}");
                         health.link("zenoh_mavlink_in", "zenoh", |l| {

@@ -2,8 +2,15 @@
 //! `rate?x=10`, `step?n=5`) and a terminal key, each turned into an engine [`Command`].
 //! Sans-IO: the Zenoh queryables and the terminal only carry the text and the answer.
 
-use super::engine::{Command, Rate};
+use super::engine::{Command, Rate, Status};
 use crate::logs::TimeArg;
+
+/// A control request from outside the terminal (a Zenoh query, the Foxglove app): the command
+/// and where its answer goes.
+pub type Request = (
+    Command,
+    tokio::sync::oneshot::Sender<Result<Status, String>>,
+);
 
 /// The controls, as named in their keys (`replay/<name>/<control>`).
 pub const CONTROLS: [&str; 5] = ["play", "pause", "seek", "rate", "step"];

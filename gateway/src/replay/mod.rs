@@ -9,11 +9,13 @@
 //!   liveliness token and queryables.
 //! * [`term`]: the terminal's keys (raw mode while the replay runs) and the progress bar.
 //! * [`wire`]: CAN, MAVLink (UDP, TCP, serial) and NMEA outputs.
+//! * [`foxglove`]: the Foxglove app's output, its timeline and playback controls.
 //! * [`play`] (here): the driver joining them: it waits for what is due, sends it to every
 //!   output, and applies the commands as they come.
 
 pub mod control;
 pub mod engine;
+pub mod foxglove;
 pub mod source;
 pub mod term;
 pub mod wire;
@@ -52,6 +54,8 @@ pub struct Options {
 pub struct Outputs {
     /// Zenoh, if `--to zenoh`.
     pub zenoh: Option<zenoh::ZenohOut>,
+    /// The Foxglove app, if `--to foxglove:HOST:PORT`.
+    pub foxglove: Option<foxglove::FoxgloveOut>,
     /// The wires.
     pub wires: Vec<Wire>,
 }
@@ -65,11 +69,17 @@ impl Outputs {
         if let Some(z) = &self.zenoh {
             z.close().await;
         }
+        if let Some(f) = self.foxglove.take() {
+            f.stop().await;
+        }
     }
 
     async fn send(&mut self, m: Message) -> Result<(), String> {
         for w in &mut self.wires {
             w.send(&m).await?;
+        }
+        if let Some(f) = &self.foxglove {
+            f.send(&m);
         }
         if let Some(z) = &mut self.zenoh {
             z.send(m);
@@ -81,7 +91,7 @@ impl Outputs {
 /// Where the commands come from.
 pub struct Controls {
     /// Queries of the Zenoh surface.
-    pub requests: tokio::sync::mpsc::Receiver<zenoh::Request>,
+    pub requests: tokio::sync::mpsc::Receiver<control::Request>,
     /// Terminal keys.
     pub keys: tokio::sync::mpsc::Receiver<Key>,
 }
@@ -194,7 +204,16 @@ pub async fn play(
                 }
                 Poll::WaitUntil(due) => Some((due - FINE_NS).min(next_status)),
                 Poll::Idle if engine.status().state == State::Ended && !opts.stay => break,
-                Poll::Idle => (engine.status().state == State::Playing).then_some(next_status),
+                Poll::Idle => {
+                    // Reaching the end is a change of state to tell before waiting for
+                    // commands (the terminal's bar, the status key, the Foxglove app).
+                    let st = engine.status();
+                    if st.state != shown.state {
+                        status_sink(&st);
+                        shown = st;
+                    }
+                    (st.state == State::Playing).then_some(next_status)
+                }
             }
         };
         let sleep = async {

@@ -82,6 +82,18 @@ impl Source {
         })
     }
 
+    /// The chosen topics' channels, one per topic (the first file's).
+    pub fn channels(&self) -> Vec<std::sync::Arc<logbook::ChannelInfo>> {
+        let mut seen = BTreeSet::new();
+        self.rec
+            .files()
+            .iter()
+            .flat_map(|f| f.channels().values())
+            .filter(|c| self.topics.contains(&c.topic) && seen.insert(c.topic.clone()))
+            .cloned()
+            .collect()
+    }
+
     /// The log times played, `start..end`.
     pub fn range(&self) -> (u64, u64) {
         (self.start, self.end)

@@ -64,8 +64,8 @@ impl FromStr for WireTarget {
                 .map_err(|e: transport::TransportError| bad(&e.to_string()));
         }
         Err(bad(
-            "one of zenoh, can:ADDR, mavlink:udp:HOST:PORT, mavlink:tcp:HOST:PORT, \
-             mavlink:serial:PATH@BAUD, nmea:PATH@BAUD",
+            "one of zenoh, foxglove:HOST:PORT, can:ADDR, mavlink:udp:HOST:PORT, \
+             mavlink:tcp:HOST:PORT, mavlink:serial:PATH@BAUD, nmea:PATH@BAUD",
         ))
     }
 }

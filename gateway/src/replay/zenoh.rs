@@ -3,7 +3,7 @@
 //! replay's own surface: its status, its liveliness token and the queryables that drive it.
 
 use super::control;
-use super::engine::{Command, Status};
+use super::engine::Status;
 use crate::keys::{self, Keys};
 use crate::topics::{self, TopicKind};
 use logbook::Message;
@@ -221,12 +221,6 @@ pub async fn live_gateways(session: &zenoh::Session, keys: &Keys) -> Result<Vec<
     Ok(names)
 }
 
-/// A control request from a queryable: the command and where its answer goes.
-pub type Request = (
-    Command,
-    tokio::sync::oneshot::Sender<Result<Status, String>>,
-);
-
 /// The replay's own keys on Zenoh while it runs: its liveliness token and a queryable per
 /// control. Dropped, they go.
 pub struct Surface {
@@ -246,7 +240,7 @@ impl Surface {
         keys: &Keys,
         name: &str,
         start: u64,
-        tx: tokio::sync::mpsc::Sender<Request>,
+        tx: tokio::sync::mpsc::Sender<control::Request>,
     ) -> Result<Surface, String> {
         let mut tasks = Vec::new();
         let in_flight = Arc::new(AtomicUsize::new(0));

@@ -1,9 +1,10 @@
 //! The gateway's integration tests, one binary (`tests/it`): its CLI, commands, log
-//! conversion, `replay` and `watch`.
+//! conversion, `replay`, the Foxglove output and `watch`.
 
 mod cli;
 mod command;
 mod convert;
+mod foxglove;
 mod replay;
 mod watch;
 mod watch_e2e;
