@@ -487,6 +487,81 @@ impl Judge {
     }
 }
 
+/// One pass criterion of MODEL.md section 7, as [`Judge::finish`] applies it, for tools that
+/// count failures by criterion (the sweep).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// Ascent speed below [`MAX_ASCENT_SPEED`].
+    AscentSpeed,
+    /// |pitch| below [`MAX_PITCH_DEG`].
+    Pitch,
+    /// Within [`HOLD_TOLERANCE`] of the commanded depth over the last [`HOLD_WINDOW`].
+    Hold,
+    /// Never breached.
+    Breach,
+    /// Broke out of the seabed.
+    Breakout,
+}
+
+impl Criterion {
+    /// Every criterion, in the order the judge states them.
+    pub const ALL: [Criterion; 5] = [
+        Criterion::AscentSpeed,
+        Criterion::Pitch,
+        Criterion::Hold,
+        Criterion::Breach,
+        Criterion::Breakout,
+    ];
+
+    /// Its name (snake_case, as serialised).
+    pub fn name(self) -> &'static str {
+        match self {
+            Criterion::AscentSpeed => "ascent_speed",
+            Criterion::Pitch => "pitch",
+            Criterion::Hold => "hold",
+            Criterion::Breach => "breach",
+            Criterion::Breakout => "breakout",
+        }
+    }
+
+    /// Whether a run failed it (the judge's own test, in [`Judge::finish`]).
+    pub fn failed(self, s: &Summary) -> bool {
+        match self {
+            Criterion::AscentSpeed => s.max_ascent_speed >= MAX_ASCENT_SPEED,
+            Criterion::Pitch => s.max_pitch_deg >= MAX_PITCH_DEG,
+            Criterion::Hold => s.hold_window_error > HOLD_TOLERANCE,
+            Criterion::Breach => s.breach_time.is_some(),
+            Criterion::Breakout => s.breakout_time.is_none(),
+        }
+    }
+
+    /// How far inside its limit a run stayed, in the limit's unit (negative: beyond it); `None`
+    /// for the criteria that are yes or no (breach, breakout).
+    pub fn margin(self, s: &Summary) -> Option<f64> {
+        match self {
+            Criterion::AscentSpeed => Some(MAX_ASCENT_SPEED - s.max_ascent_speed),
+            Criterion::Pitch => Some(MAX_PITCH_DEG - s.max_pitch_deg),
+            Criterion::Hold => Some(HOLD_TOLERANCE - s.hold_window_error),
+            Criterion::Breach | Criterion::Breakout => None,
+        }
+    }
+
+    /// The margin as a share of the limit (1: nothing used, 0: at the limit); -1 for a failed
+    /// yes-or-no criterion, 1 for a met one.
+    pub fn relative_margin(self, s: &Summary) -> f64 {
+        let limit = match self {
+            Criterion::AscentSpeed => MAX_ASCENT_SPEED,
+            Criterion::Pitch => MAX_PITCH_DEG,
+            Criterion::Hold => HOLD_TOLERANCE,
+            Criterion::Breach | Criterion::Breakout => {
+                return if self.failed(s) { -1.0 } else { 1.0 };
+            }
+        };
+        self.margin(s).map_or(f64::NAN, |m| m / limit)
+    }
+}
+
 /// `x <= max`, false when either is NaN (a NaN figure never meets a bound).
 fn at_most(x: f64, max: f64) -> bool {
     x <= max

@@ -84,6 +84,51 @@ enum Command {
     /// test and no virtual controller starts. With --gateway: the telemetry gateway as on the
     /// boat, on the board's radio and bus, to Zenoh and MCAP.
     Run(RunArgs),
+    // -- bench sweep (Monte Carlo) --
+    /// A Monte Carlo sweep: N in-process runs of a base scenario with dispersed parameters (a
+    /// sweep file), on all cores; the pass rate with its 95 % Wilson interval, failures by
+    /// criterion, histograms, what drives failure, the worst runs as scenario files. Resumes
+    /// into the same --out; `bench sweep merge DIR...` joins shards.
+    Sweep(SweepArgs),
+}
+
+// -- bench sweep (Monte Carlo) --
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SweepArgs {
+    #[command(subcommand)]
+    merge: Option<SweepCommand>,
+    /// The sweep file (TOML): a base scenario and the dispersions.
+    #[arg(required = true)]
+    sweep: Option<PathBuf>,
+    /// Number of runs [default: the file's `runs`].
+    #[arg(long)]
+    runs: Option<usize>,
+    /// Worker threads [default: every core].
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// The sweep's seed [default: the file's `seed`].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run one slice, I/N (I from 0 to N-1): the runs whose index modulo N is I.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+    /// Output folder [default: logs/sweep-<UTC time>]; a rerun into it resumes.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum SweepCommand {
+    /// Combines the output folders of a sweep's shards into one report.
+    Merge {
+        /// The shards' output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder [default: logs/sweep-merge-<UTC time>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 // -- bench run (hardware in the loop) --
@@ -153,6 +198,7 @@ fn main() -> ExitCode {
         Command::Report { logs, out } => report_cmd(&logs, out),
         Command::Controller(args) => bench::board::driver::main(args).map_err(BadInput),
         Command::Run(args) => run_cmd(args),
+        Command::Sweep(args) => sweep_cmd(args),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,
@@ -336,6 +382,73 @@ fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> 
     }
     let page = report::write_report(&dir, &traces)?;
     println!("report: {}", page.display());
+    Ok(true)
+}
+
+// -- bench sweep (Monte Carlo) --
+fn sweep_cmd(a: SweepArgs) -> Result<bool, BadInput> {
+    use bench::sweep;
+    if let Some(SweepCommand::Merge { dirs, out }) = a.merge {
+        let out = out.unwrap_or_else(|| default_out("sweep-merge"));
+        let done = sweep::merge(&dirs, &out)?;
+        print!("{}", done.report.text(&done.records));
+        println!("report: {}", done.page.display());
+        return Ok(true);
+    }
+    let path = a.sweep.expect("clap requires the sweep file");
+    let shard = match &a.shard {
+        Some(s) => sweep::Shard::parse(s)?,
+        None => sweep::Shard::ALL,
+    };
+    let jobs = match a.jobs {
+        Some(0) => return Err(anyhow::anyhow!("--jobs must be at least 1").into()),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let out = a.out.unwrap_or_else(|| default_out("sweep"));
+    let prepared = sweep::prepare(&path, a.runs, a.seed, shard, &out)?;
+    eprintln!(
+        "sweep {}: {} runs{}, {} done already, {} to run on {jobs} threads -> {}",
+        prepared.plan.name,
+        prepared.in_shard,
+        if shard == sweep::Shard::ALL {
+            String::new()
+        } else {
+            format!(
+                " in shard {}/{} (of {})",
+                shard.index, shard.count, prepared.plan.runs
+            )
+        },
+        prepared.done,
+        prepared.todo.len(),
+        out.display()
+    );
+    let bar = ProgressBar::new(prepared.todo.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs ({elapsed}, eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let (mut finished, mut passed) = (0usize, 0usize);
+    bar.set_message("passed 0 of 0");
+    let started = std::time::Instant::now();
+    prepared.run(jobs, |r| {
+        finished += 1;
+        passed += usize::from(r.summary.pass);
+        bar.set_message(format!("passed {passed} of {finished}"));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    if finished > 0 {
+        eprintln!(
+            "ran {finished} runs in {wall:.1} s ({:.1} runs/s on {jobs} threads)",
+            finished as f64 / wall
+        );
+    }
+    let done = prepared.report()?;
+    print!("{}", done.report.text(&done.records));
+    println!("report: {}", done.page.display());
     Ok(true)
 }
 
