@@ -197,7 +197,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Finished, SweepError> {
         return Err(SweepError::Usage("merge needs at least one folder".into()));
     };
     let m = store::read_manifest(first)?;
-    let mut records = BTreeMap::new();
+    let mut stored = BTreeMap::new();
     for d in dirs {
         let there = store::read_manifest(d)?;
         let diff = m.differences(&there);
@@ -209,18 +209,19 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Finished, SweepError> {
             });
         }
         let path = d.join(store::RESULTS);
-        for (_, r) in store::read_results(d, m.runs, false)? {
-            store::insert(&mut records, r, &path)?;
+        for (_, s) in store::read_lines(d, m.runs, false)? {
+            store::insert(&mut stored, s, &path)?;
         }
     }
     // The merged folder is a sweep folder too: resuming into it runs the missing runs.
-    let already = store::open(out, &m)?;
-    for (_, r) in already {
-        store::insert(&mut records, r, &out.join(store::RESULTS))?;
+    store::open(out, &m)?;
+    let dest = out.join(store::RESULTS);
+    for (_, s) in store::read_lines(out, m.runs, false)? {
+        store::insert(&mut stored, s, &dest)?;
     }
     let mut text = String::new();
-    for r in records.values() {
-        text.push_str(&serde_json::to_string(r).expect("a record serialises"));
+    for s in stored.values() {
+        text.push_str(&s.line);
         text.push('\n');
     }
     let tmp = out.join(format!("{}.partial", store::RESULTS));
@@ -228,8 +229,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Finished, SweepError> {
         path: tmp.clone(),
         source,
     })?;
-    let dest = out.join(store::RESULTS);
     std::fs::rename(&tmp, &dest).map_err(|source| SweepError::Io { path: dest, source })?;
+    let records = stored.into_iter().map(|(i, s)| (i, s.record)).collect();
     let mut sources = vec![out.to_owned()];
     sources.extend(dirs.iter().cloned());
     finish(out, &m, records, &sources)

@@ -158,6 +158,16 @@ pub fn open(dir: &Path, manifest: &Manifest) -> Result<BTreeMap<usize, Record>, 
     read_results(dir, manifest.runs, true)
 }
 
+/// A record as read, with its line (merging copies lines, never re-serialises a parsed
+/// record: parsing a float is not exact to the bit, its text is).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stored {
+    /// The record.
+    pub record: Record,
+    /// Its line, without the newline.
+    pub line: String,
+}
+
 /// Reads a folder's records. With `repair`, a last line cut short is removed from the file (an
 /// interrupted append); without, it is ignored.
 pub fn read_results(
@@ -165,6 +175,18 @@ pub fn read_results(
     runs: usize,
     repair: bool,
 ) -> Result<BTreeMap<usize, Record>, SweepError> {
+    Ok(read_lines(dir, runs, repair)?
+        .into_iter()
+        .map(|(i, s)| (i, s.record))
+        .collect())
+}
+
+/// Reads a folder's records with their lines (see [`read_results`]).
+pub fn read_lines(
+    dir: &Path,
+    runs: usize,
+    repair: bool,
+) -> Result<BTreeMap<usize, Stored>, SweepError> {
     let path = dir.join(RESULTS);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
@@ -184,41 +206,43 @@ pub fn read_results(
         if line.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
-        let r: Record = serde_json::from_slice(line).map_err(|e| SweepError::Corrupt {
+        let corrupt = |reason: String| SweepError::Corrupt {
             path: path.clone(),
-            reason: format!("line {}: {e}", n + 1),
-        })?;
-        if r.index >= runs {
-            return Err(SweepError::Corrupt {
-                path: path.clone(),
-                reason: format!(
-                    "line {}: run {} is beyond the sweep's {runs} runs",
-                    n + 1,
-                    r.index
-                ),
-            });
+            reason: format!("line {}: {reason}", n + 1),
+        };
+        let text = std::str::from_utf8(line)
+            .map_err(|e| corrupt(e.to_string()))?
+            .trim_end()
+            .to_owned();
+        let record: Record = serde_json::from_str(&text).map_err(|e| corrupt(e.to_string()))?;
+        if record.index >= runs {
+            return Err(corrupt(format!(
+                "run {} is beyond the sweep's {runs} runs",
+                record.index
+            )));
         }
-        insert(&mut out, r, &path)?;
+        insert(&mut out, Stored { record, line: text }, &path)?;
     }
     Ok(out)
 }
 
 /// Adds a record, refusing a second, different record of the same run.
 pub fn insert(
-    into: &mut BTreeMap<usize, Record>,
-    r: Record,
+    into: &mut BTreeMap<usize, Stored>,
+    s: Stored,
     from: &Path,
 ) -> Result<(), SweepError> {
-    if let Some(old) = into.get(&r.index) {
-        if *old != r {
+    let i = s.record.index;
+    if let Some(old) = into.get(&i) {
+        if old.line != s.line {
             return Err(SweepError::Corrupt {
                 path: from.to_owned(),
-                reason: format!("run {} has two different results", r.index),
+                reason: format!("run {i} has two different results"),
             });
         }
         return Ok(());
     }
-    into.insert(r.index, r);
+    into.insert(i, s);
     Ok(())
 }
 

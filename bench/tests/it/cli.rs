@@ -5,7 +5,7 @@ use std::process::Command;
 
 use logbook::LogFile;
 
-fn bench() -> Command {
+pub(crate) fn bench() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
     c.current_dir(workspace());
     c
@@ -13,7 +13,7 @@ fn bench() -> Command {
 
 use test_support::workspace;
 
-fn temp(name: &str) -> PathBuf {
+pub(crate) fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("bench-cli-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d

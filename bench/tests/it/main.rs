@@ -1,5 +1,6 @@
-//! The bench's integration tests, one binary (`tests/it`): the controller board over its pty
-//! and the CLI.
+//! The bench's integration tests, one binary (`tests/it`): the controller board over its pty,
+//! the CLI and its sweeps.
 
 mod board;
 mod cli;
+mod sweep;
