@@ -11,6 +11,7 @@
 //! [`LogFile`] reads a whole (small) file into memory, for tests and reports.
 
 pub mod reader;
+pub mod topics;
 
 pub use reader::{ChannelInfo, Damage, Layout, McapFile, Message, ReadOptions, Recording};
 
