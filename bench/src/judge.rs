@@ -458,33 +458,74 @@ impl Judge {
         if self.flow_n > 0 {
             s.post_breakout_flow = Some(self.flow_sum / self.flow_n as f64);
         }
-        if s.max_ascent_speed >= MAX_ASCENT_SPEED {
-            s.failures.push(format!(
-                "ascent speed reached {:.3} m/s at {:.1} s (limit {MAX_ASCENT_SPEED} m/s)",
-                s.max_ascent_speed, s.max_ascent_time
-            ));
-        }
-        if s.max_pitch_deg >= MAX_PITCH_DEG {
-            s.failures.push(format!(
-                "pitch reached {:.2} deg at {:.1} s (limit {MAX_PITCH_DEG} deg)",
-                s.max_pitch_deg, s.max_pitch_time
-            ));
-        }
-        if s.hold_window_error > HOLD_TOLERANCE {
-            s.failures.push(format!(
-                "depth strayed {:.2} m from the commanded {:.1} m in the last {HOLD_WINDOW} s (tolerance {HOLD_TOLERANCE} m)",
-                s.hold_window_error, self.target
-            ));
-        }
-        if let Some(t) = s.breach_time {
-            s.failures.push(format!("breached the surface at {t:.1} s"));
-        }
-        if s.breakout_time.is_none() {
-            s.failures.push("never broke out of the seabed".into());
-        }
+        s.failures.extend(section7_failures(&Section7 {
+            max_ascent_speed: s.max_ascent_speed,
+            max_ascent_time: s.max_ascent_time,
+            max_pitch_deg: s.max_pitch_deg,
+            max_pitch_time: s.max_pitch_time,
+            hold_window_error: s.hold_window_error,
+            target_depth: self.target,
+            breach_time: s.breach_time,
+            broke_out: s.breakout_time.is_some(),
+        }));
         s.pass = s.failures.is_empty();
         self.summary
     }
+}
+
+/// The figures MODEL.md section 7 judges, however they were obtained: from the plant's state at
+/// every step ([`Judge`]), or from a log's measured signals (the post-mortem). One definition of
+/// the criteria for both: [`section7_failures`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Section7 {
+    /// Largest ascent speed, m/s.
+    pub max_ascent_speed: f64,
+    /// When, s.
+    pub max_ascent_time: f64,
+    /// Largest |pitch|, deg.
+    pub max_pitch_deg: f64,
+    /// When, s.
+    pub max_pitch_time: f64,
+    /// Largest |depth - target| over the last [`HOLD_WINDOW`] s, m.
+    pub hold_window_error: f64,
+    /// The commanded depth, m.
+    pub target_depth: f64,
+    /// When the vessel breached, s.
+    pub breach_time: Option<f64>,
+    /// Whether it left the seabed.
+    pub broke_out: bool,
+}
+
+/// Why figures fail MODEL.md section 7 (empty when they pass): ascent speed below
+/// [`MAX_ASCENT_SPEED`], pitch below [`MAX_PITCH_DEG`], within [`HOLD_TOLERANCE`] of the
+/// commanded depth over the last [`HOLD_WINDOW`] s, no breach, and a breakout at all.
+pub fn section7_failures(f: &Section7) -> Vec<String> {
+    let mut out = Vec::new();
+    if f.max_ascent_speed >= MAX_ASCENT_SPEED {
+        out.push(format!(
+            "ascent speed reached {:.3} m/s at {:.1} s (limit {MAX_ASCENT_SPEED} m/s)",
+            f.max_ascent_speed, f.max_ascent_time
+        ));
+    }
+    if f.max_pitch_deg >= MAX_PITCH_DEG {
+        out.push(format!(
+            "pitch reached {:.2} deg at {:.1} s (limit {MAX_PITCH_DEG} deg)",
+            f.max_pitch_deg, f.max_pitch_time
+        ));
+    }
+    if f.hold_window_error > HOLD_TOLERANCE {
+        out.push(format!(
+            "depth strayed {:.2} m from the commanded {:.1} m in the last {HOLD_WINDOW} s (tolerance {HOLD_TOLERANCE} m)",
+            f.hold_window_error, f.target_depth
+        ));
+    }
+    if let Some(t) = f.breach_time {
+        out.push(format!("breached the surface at {t:.1} s"));
+    }
+    if !f.broke_out {
+        out.push("never broke out of the seabed".into());
+    }
+    out
 }
 
 /// `x <= max`, false when either is NaN (a NaN figure never meets a bound).

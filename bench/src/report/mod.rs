@@ -123,6 +123,7 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             invert_y: invert,
             series: s,
             limits,
+            markers: Vec::new(),
         };
     let mut target_limits = Vec::new();
     if let Some(s) = runs.iter().find_map(|r| r.summary.as_ref()) {

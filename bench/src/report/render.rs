@@ -93,6 +93,24 @@ pub struct Figure {
     pub invert_y: bool,
     pub series: Vec<Series>,
     pub limits: Vec<Limit>,
+    /// Vertical marks at given abscissae (events on a time axis), each labelled.
+    pub markers: Vec<Marker>,
+}
+
+/// A vertical dotted line across the plot at `x`, labelled at its top (an event).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Marker {
+    pub x: f64,
+    pub label: String,
+}
+
+impl Marker {
+    pub fn new(x: f64, label: impl Into<String>) -> Self {
+        Self {
+            x,
+            label: label.into(),
+        }
+    }
 }
 
 /// A table for the HTML page.
@@ -448,6 +466,30 @@ fn draw_figure<DB: DrawingBackend>(
             ))?
             .label(label)
             .legend(move |(x, y)| DashedPathElement::new([(x, y), (x + 22, y)], 7, 4, style));
+    }
+
+    // Event marks: a thin dotted line each, labels staggered down the top of the plot so that
+    // neighbours do not print over each other. Marks outside the axis are left out.
+    let mark_style = RGBColor(90, 90, 90).stroke_width(1);
+    let usable_markers = fig
+        .markers
+        .iter()
+        .filter(|m| usable(m.x) && m.x >= x0.min(x1) && m.x <= x0.max(x1));
+    let (y_top, y_bottom) = if fig.invert_y { (y0, y1) } else { (y1, y0) };
+    for (index, marker) in usable_markers.enumerate() {
+        chart.draw_series(DashedLineSeries::new(
+            [(marker.x, y_bottom), (marker.x, y_top)],
+            2,
+            3,
+            mark_style,
+        ))?;
+        let (px, py) = chart.backend_coord(&(marker.x, y_top));
+        let style = TextStyle::from((FONT, 11).into_font()).color(&RGBColor(60, 60, 60));
+        root.draw(&Text::new(
+            plain(&marker.label),
+            (px + 3, py + 2 + (index % 5) as i32 * 13),
+            style,
+        ))?;
     }
 
     if !ranges.has_data {
@@ -850,6 +892,7 @@ mod tests {
             x_label: "time (s)".into(),
             y_label: "speed (m/s)".into(),
             invert_y: false,
+            markers: Vec::new(),
             series: vec![
                 Series::new(
                     "run A",
@@ -928,6 +971,18 @@ mod tests {
         };
         let svg = render_svg(&fig).unwrap();
         assert!(svg.len() < 300_000, "SVG is {} bytes", svg.len());
+    }
+
+    #[test]
+    fn markers_are_drawn_with_their_labels_and_off_axis_ones_left_out() {
+        let mut fig = two_run_figure();
+        fig.markers = vec![
+            Marker::new(fig.series[0].t[3], "breakout <board>"),
+            Marker::new(1e9, "far away"),
+        ];
+        let svg = render_svg(&fig).unwrap();
+        assert!(svg.contains("breakout &lt;board&gt;"));
+        assert!(!svg.contains("far away"));
     }
 
     #[test]
@@ -1189,6 +1244,7 @@ mod tests {
             x_label: "time (s)".into(),
             y_label: "descent speed (m/s)".into(),
             invert_y: false,
+            markers: Vec::new(),
             series,
             limits: vec![
                 Limit::new(0.6, "0.6 m/s limit"),
@@ -1201,6 +1257,7 @@ mod tests {
             x_label: "time (s)".into(),
             y_label: "depth (m)".into(),
             invert_y: true,
+            markers: Vec::new(),
             series: vec![
                 Series::new(
                     "run 1",
