@@ -3,6 +3,7 @@
 pub mod board;
 pub mod controller;
 pub mod judge;
+pub mod postmortem;
 pub mod record;
 pub mod report;
 pub mod scenario;

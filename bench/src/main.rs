@@ -72,6 +72,22 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The post-mortem of a field log: a gateway MCAP recording (files or folders), a bench
+    /// recording, or a .tlog with an optional candump log. Prints the summary, the verdict from
+    /// the measured signals, the timeline and the anomalies, and writes one HTML page with the
+    /// figures; re-simulates the plant under the recorded valve commands.
+    Postmortem {
+        /// The log(s): MCAP files and folders (one recording), or a .tlog and/or a candump log.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// The parameters of the vessel (and its commanded depth) [default: a bench
+        /// recording's own scenario, else MODEL.md's defaults].
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Output folder [default: postmortem-<first log's name> beside it].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     // -- bench controller (the virtual controller board) --
     /// The virtual controller board: the scenario's controller in its own process, sensors in
     /// and valve commands out over CAN, backup sensors over NMEA, MAVLink to the surface.
@@ -151,6 +167,11 @@ fn main() -> ExitCode {
             truth_rate,
         } => sim_cmd(&scenarios, out, seed, truth_rate),
         Command::Report { logs, out } => report_cmd(&logs, out),
+        Command::Postmortem {
+            logs,
+            scenario,
+            out,
+        } => postmortem_cmd(&logs, scenario, out),
         Command::Controller(args) => bench::board::driver::main(args).map_err(BadInput),
         Command::Run(args) => run_cmd(args),
     };
@@ -336,6 +357,35 @@ fn report_cmd(logs: &[PathBuf], out: Option<PathBuf>) -> Result<bool, BadInput> 
     }
     let page = report::write_report(&dir, &traces)?;
     println!("report: {}", page.display());
+    Ok(true)
+}
+
+fn postmortem_cmd(
+    logs: &[PathBuf],
+    scenario: Option<PathBuf>,
+    out: Option<PathBuf>,
+) -> Result<bool, BadInput> {
+    let file = scenario.as_deref().map(bench::scenario::load).transpose()?;
+    let started = std::time::Instant::now();
+    let pm = bench::postmortem::analyse(logs, file.as_ref())?;
+    print!("{}", bench::postmortem::page::text(&pm));
+    let dir = out.unwrap_or_else(|| {
+        let first = &logs[0];
+        let stem = first
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "log".into());
+        first
+            .parent()
+            .unwrap_or_else(|| Path::new("."))
+            .join(format!("postmortem-{}", file_stem(&stem)))
+    });
+    let page = bench::postmortem::page::write(&pm, &dir)?;
+    println!(
+        "page: {} ({:.2} s)",
+        page.display(),
+        started.elapsed().as_secs_f64()
+    );
     Ok(true)
 }
 
