@@ -19,6 +19,8 @@ pub const DISAGREE: f64 = 0.5;
 pub const STALE: f64 = 1.0;
 /// A sensor repeating one value this long is stuck, s.
 pub const STUCK: f64 = 2.0;
+/// A valve command at its capacity this long is saturated, s.
+pub const SATURATED: f64 = 0.5;
 /// Supply below this fraction of its first reading is running low.
 pub const SUPPLY_LOW: f64 = 0.1;
 
@@ -266,6 +268,48 @@ fn stuck_runs(s: &Signal, min: f64) -> Vec<(f64, f64, f64)> {
     out
 }
 
+/// The depth the verdict and the summary use: the primary readings, and the second source's
+/// (the board's telemetry) over the primary's silences longer than [`STALE`], so a primary
+/// sensor that went off leaves no hole (its source says so).
+pub fn depth_used(obs: &Observations, end: f64) -> Signal {
+    let gaps = silences(&obs.depth, end, STALE);
+    if gaps.is_empty() || obs.depth_board.is_empty() {
+        return obs.depth.clone();
+    }
+    let mut pts: Vec<(f64, f64)> = obs
+        .depth
+        .t
+        .iter()
+        .copied()
+        .zip(obs.depth.y.iter().copied())
+        .collect();
+    for &(t0, t1) in &gaps {
+        pts.extend(
+            obs.depth_board
+                .t
+                .iter()
+                .zip(&obs.depth_board.y)
+                .filter(|(t, _)| **t > t0 && **t <= t1)
+                .map(|(t, y)| (*t, *y)),
+        );
+    }
+    pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let spans: Vec<String> = gaps
+        .iter()
+        .map(|(a, b)| format!("{a:.1}-{b:.1} s"))
+        .collect();
+    Signal {
+        source: format!(
+            "{}, with {} where it was silent ({})",
+            obs.depth.source,
+            obs.depth_board.source,
+            spans.join(", ")
+        ),
+        t: pts.iter().map(|p| p.0).collect(),
+        y: pts.iter().map(|p| p.1).collect(),
+    }
+}
+
 /// Analyses observations. `target` is the commanded depth when the log does not carry one (the
 /// scenario's), `fill_max`/`dump_max` the valve capacities (saturation).
 pub fn analyse(
@@ -277,15 +321,16 @@ pub fn analyse(
 ) -> Analysis {
     let mut a = Analysis::default();
     let (start, end) = obs.span.unwrap_or((0.0, 0.0));
+    let depth = depth_used(obs, end);
     a.ascent = slope(
-        &obs.depth,
+        &depth,
         ASCENT_HALF_WINDOW,
         &format!(
             "minus the slope of {} over ±{ASCENT_HALF_WINDOW} s",
-            if obs.depth.source.is_empty() {
+            if depth.source.is_empty() {
                 "depth"
             } else {
-                obs.depth.source.as_str()
+                depth.source.as_str()
             }
         ),
     );
@@ -316,29 +361,27 @@ pub fn analyse(
         .map(|e| (e.t, format!("{}: {}", e.source, e.text)));
 
     // The verdict from the measured signals.
-    let have_depth = !obs.depth.is_empty();
+    let have_depth = !depth.is_empty();
     let peak_ascent = a.ascent.peak(false);
     let peak_pitch = obs.pitch_deg.peak(true);
     let hold_error = match (&a.target, have_depth) {
         (Some((target, _)), true) => {
             let from = end - HOLD_WINDOW;
-            Some(
-                obs.depth
-                    .t
-                    .iter()
-                    .zip(&obs.depth.y)
-                    .filter(|(t, _)| **t >= from)
-                    .map(|(_, y)| (y - target).abs())
-                    .fold(0.0, f64::max),
-            )
+            // No reading in the window: the criterion cannot be judged (not a zero error).
+            depth
+                .t
+                .iter()
+                .zip(&depth.y)
+                .filter(|(t, _)| **t >= from)
+                .map(|(_, y)| (y - target).abs())
+                .reduce(f64::max)
         }
         _ => None,
     };
-    let breach = obs
-        .depth
+    let breach = depth
         .t
         .iter()
-        .zip(&obs.depth.y)
+        .zip(&depth.y)
         .find(|(_, y)| **y <= breach_depth)
         .map(|(t, _)| *t);
     let broke_out = a.breakout.by_depth.is_some() || a.breakout.reported.is_some();
@@ -375,7 +418,7 @@ pub fn analyse(
         },
         holds: hold_error.map(|e| e <= HOLD_TOLERANCE),
         signal: match (&a.target, have_depth) {
-            (Some((_, src)), true) => format!("{} against the target from {src}", obs.depth.source),
+            (Some((_, src)), true) => format!("{} against the target from {src}", depth.source),
             (None, _) => "none: the log gives no commanded depth (give --scenario)".into(),
             (_, false) => "none: no depth readings".into(),
         },
@@ -386,7 +429,7 @@ pub fn analyse(
             if have_depth {
                 format!(
                     "shallowest {:.2} m",
-                    obs.depth.y.iter().copied().fold(f64::INFINITY, f64::min)
+                    depth.y.iter().copied().fold(f64::INFINITY, f64::min)
                 )
             } else {
                 "-".into()
@@ -395,7 +438,7 @@ pub fn analyse(
         ),
         holds: have_depth.then_some(breach.is_none()),
         signal: if have_depth {
-            obs.depth.source.clone()
+            depth.source.clone()
         } else {
             "none: no depth readings".into()
         },
@@ -445,11 +488,11 @@ pub fn analyse(
         obs.clock.map_or("-".into(), |c| c.describe().into()),
     );
     if have_depth {
-        let deepest = obs.depth.peak(false).map_or(0.0, |p| p.0);
+        let deepest = depth.peak(false).map_or(0.0, |p| p.0);
         row("deepest depth (m)", format!("{deepest:.2}"));
         row(
             "final depth (m)",
-            format!("{:.2}", obs.depth.y[obs.depth.len() - 1]),
+            format!("{:.2}", depth.y[depth.len() - 1]),
         );
     }
     if let Some((v, t)) = peak_ascent {
@@ -463,11 +506,10 @@ pub fn analyse(
         .by_depth
         .or(a.breakout.reported.as_ref().map(|r| r.0));
     if let (Some(b), Some((target, _))) = (from, &a.target) {
-        let arrival = obs
-            .depth
+        let arrival = depth
             .t
             .iter()
-            .zip(&obs.depth.y)
+            .zip(&depth.y)
             .find(|(t, y)| **t >= b && (**y - target).abs() <= HOLD_TOLERANCE)
             .map(|(t, _)| *t);
         row(
@@ -578,6 +620,9 @@ pub fn analyse(
     }
     let mut sat: Option<(f64, &str)> = None;
     let close = |a: &mut Analysis, t0: f64, t1: f64, which: &str| {
+        if t1 - t0 < SATURATED {
+            return;
+        }
         a.anomalies.push(Anomaly {
             t0,
             t1,

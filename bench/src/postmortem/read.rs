@@ -768,7 +768,10 @@ struct CanTrack {
 #[derive(Default)]
 struct MavSource {
     seq: Option<u8>,
-    last_heartbeat: Option<f64>,
+    /// The last heartbeat: analysis time and the recorder's time (ns). Gaps are measured on
+    /// the recorder's clock: a board's telemetry keeps the wall clock's pace even when the plant
+    /// runs faster or slower than real time.
+    last_heartbeat: Option<(f64, u64)>,
     mode: Option<(u32, bool)>,
 }
 
@@ -785,6 +788,8 @@ struct Decoder {
     obs: Observations,
     last_t: Option<f64>,
     first_t: Option<f64>,
+    /// The recorder's time of the last message, ns.
+    last_log: u64,
     // Candidates, chosen between in `finish`.
     depth_can: Signal,
     depth_bench: Signal,
@@ -822,6 +827,7 @@ impl Decoder {
             obs,
             last_t: None,
             first_t: None,
+            last_log: 0,
             depth_can: Signal::default(),
             depth_bench: Signal::default(),
             depth_tel: Signal::default(),
@@ -858,6 +864,7 @@ impl Decoder {
 
     fn feed(&mut self, log_ns: u64, body: Body) {
         self.obs.messages += 1;
+        self.last_log = self.last_log.max(log_ns);
         if let (
             Clock::PlantSync,
             Body::Can {
@@ -874,7 +881,7 @@ impl Decoder {
         self.first_t.get_or_insert(t);
         self.last_t = Some(self.last_t.map_or(t, |l: f64| l.max(t)));
         match body {
-            Body::Mav { link, bytes } => self.mavlink(t, &link, &bytes),
+            Body::Mav { link, bytes } => self.mavlink(t, log_ns, &link, &bytes),
             Body::Can { bus, frame } => self.can(t, &bus, &frame),
             Body::CanUnparsed { bus } => {
                 self.obs.event(
@@ -898,7 +905,7 @@ impl Decoder {
         &mut link.bins[n]
     }
 
-    fn mavlink(&mut self, t: f64, link: &str, bytes: &[u8]) {
+    fn mavlink(&mut self, t: f64, log_ns: u64, link: &str, bytes: &[u8]) {
         let stats = self.obs.links.entry(link.to_string()).or_default();
         stats.frames += 1;
         Self::bin(stats, t).1 += 1;
@@ -933,18 +940,21 @@ impl Decoder {
                 autopilot,
                 armed,
             } => {
-                if let Some(last) = src.last_heartbeat
-                    && t - last > HEARTBEAT_GAP
-                {
-                    stats.heartbeat_gaps.push((last, t - last));
-                    self.obs.events.push(Event {
-                        t: last,
-                        source: who.clone(),
-                        kind: "link_loss".into(),
-                        text: format!("no heartbeat for {:.1} s (until {t:.1} s)", t - last),
-                    });
+                if let Some((last, last_ns)) = src.last_heartbeat {
+                    let gap = log_ns.saturating_sub(last_ns) as f64 * 1e-9;
+                    if gap > HEARTBEAT_GAP {
+                        stats.heartbeat_gaps.push((last, gap));
+                        self.obs.events.push(Event {
+                            t: last,
+                            source: who.clone(),
+                            kind: "link_loss".into(),
+                            text: format!(
+                                "no heartbeat for {gap:.1} s of the recorder's clock (until {t:.1} s)"
+                            ),
+                        });
+                    }
                 }
-                src.last_heartbeat = Some(t);
+                src.last_heartbeat = Some((t, log_ns));
                 // Ground stations (type 6) have no mode worth a line.
                 if mavtype != 6 && src.mode != Some((custom_mode, armed)) {
                     let mode = if autopilot == 3 && mavtype == 12 {
@@ -1358,17 +1368,18 @@ impl Decoder {
             }
         }
         for ((link, sysid, compid), s) in &self.sources {
-            if let Some(last) = s.last_heartbeat
-                && end - last > HEARTBEAT_GAP
-            {
-                let stats = self.obs.links.entry(link.clone()).or_default();
-                stats.heartbeat_gaps.push((last, end - last));
-                self.obs.events.push(Event {
-                    t: last,
-                    source: format!("MAVLink {link} {sysid}/{compid}"),
-                    kind: "link_loss".into(),
-                    text: format!("no heartbeat for the last {:.1} s of the log", end - last),
-                });
+            if let Some((last, last_ns)) = s.last_heartbeat {
+                let gap = self.last_log.saturating_sub(last_ns) as f64 * 1e-9;
+                if gap > HEARTBEAT_GAP {
+                    let stats = self.obs.links.entry(link.clone()).or_default();
+                    stats.heartbeat_gaps.push((last, gap));
+                    self.obs.events.push(Event {
+                        t: last,
+                        source: format!("MAVLink {link} {sysid}/{compid}"),
+                        kind: "link_loss".into(),
+                        text: format!("no heartbeat for the last {gap:.1} s of the log"),
+                    });
+                }
             }
         }
         self.obs.can = std::mem::take(&mut self.tracks)
