@@ -422,7 +422,9 @@ fn read_text_logs(
             (None, None) => break,
             (Some(_), None) => true,
             (None, Some(_)) => false,
-            (Some(a), Some(b)) => a.0 <= b.0,
+            // A tie goes to the bus: a .tlog keeps microseconds only, and a frame that shares
+            // its microsecond with a Sync followed it on the gateway's clock.
+            (Some(a), Some(b)) => a.0 < b.0,
         };
         if take_tlog {
             let Some((ns, body)) = t_head.take() else {

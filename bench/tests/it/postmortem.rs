@@ -144,6 +144,8 @@ fn a_gateway_recording_gives_plant_time_events_alarms_and_link_losses() {
         .unwrap();
     let wall0 = 1_700_000_000_000_000_000u64;
     let mut seq = 0u8;
+    // The same traffic as a .tlog and a candump log, as `gateway convert` would write them.
+    let (mut tlog, mut dump) = (Vec::new(), Vec::new());
     let mut mav = |log: &mut JsonLog, wall: u64, m: &salvage::MavMessage, skip: u8| {
         seq = seq.wrapping_add(skip);
         let f = telemetry::encode(
@@ -157,10 +159,23 @@ fn a_gateway_recording_gives_plant_time_events_alarms_and_link_losses() {
         .unwrap();
         seq = seq.wrapping_add(1);
         log.write_bytes(radio, wall, wall, f.as_bytes()).unwrap();
+        protocols::mavlink::tlog::append_record(&mut tlog, wall / 1000, f.as_frame());
     };
-    let can = |log: &mut JsonLog, wall: u64, e: protocols::dbc::Encoded| {
+    let mut can = |log: &mut JsonLog, wall: u64, e: protocols::dbc::Encoded| {
         let text = logbook_can_text(&e);
         log.write_bytes(bus, wall, wall, &text).unwrap();
+        use protocols::candump::{IfName, LogEntry, Precision, Timestamp};
+        LogEntry {
+            timestamp: Timestamp {
+                secs: wall / 1_000_000_000,
+                nanos: (wall % 1_000_000_000) as u32,
+                precision: Precision::Nanos,
+            },
+            interface: IfName::new(b"can0").unwrap(),
+            frame: protocols::can::AnyFrame::Classic(e.frame),
+            direction: None,
+        }
+        .emit(&mut dump);
     };
     // 30 s of plant time at 10 Hz of Syncs, the wall clock running at half the plant's pace.
     for k in 0..300u64 {
@@ -282,6 +297,25 @@ fn a_gateway_recording_gives_plant_time_events_alarms_and_link_losses() {
             .iter()
             .any(|c| c.contains("heave acceleration"))
     );
+
+    // The .tlog + candump form of the same log says the same.
+    let (t, c) = (dir.join("radio.tlog"), dir.join("bus.log"));
+    std::fs::write(&t, &tlog).unwrap();
+    std::fs::write(&c, &dump).unwrap();
+    let text = postmortem::analyse(&[t, c], None).unwrap();
+    assert_eq!(text.obs.clock, Some(Clock::PlantSync));
+    let times = |pm: &postmortem::PostMortem| {
+        pm.obs
+            .events
+            .iter()
+            .filter(|e| e.kind != "file" && !e.source.starts_with("gateway"))
+            .map(|e| (e.kind.clone(), (e.t * 1e6).round() as i64))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(times(&text), times(&pm));
+    assert_eq!(text.obs.links["tlog"].seq_lost, 3);
+    assert_eq!(text.obs.depth, pm.obs.depth);
+    assert_eq!(text.obs.commands, pm.obs.commands);
     std::fs::remove_dir_all(&dir).ok();
 }
 
