@@ -458,30 +458,16 @@ impl Judge {
         if self.flow_n > 0 {
             s.post_breakout_flow = Some(self.flow_sum / self.flow_n as f64);
         }
-        if s.max_ascent_speed >= MAX_ASCENT_SPEED {
-            s.failures.push(format!(
-                "ascent speed reached {:.3} m/s at {:.1} s (limit {MAX_ASCENT_SPEED} m/s)",
-                s.max_ascent_speed, s.max_ascent_time
-            ));
-        }
-        if s.max_pitch_deg >= MAX_PITCH_DEG {
-            s.failures.push(format!(
-                "pitch reached {:.2} deg at {:.1} s (limit {MAX_PITCH_DEG} deg)",
-                s.max_pitch_deg, s.max_pitch_time
-            ));
-        }
-        if s.hold_window_error > HOLD_TOLERANCE {
-            s.failures.push(format!(
-                "depth strayed {:.2} m from the commanded {:.1} m in the last {HOLD_WINDOW} s (tolerance {HOLD_TOLERANCE} m)",
-                s.hold_window_error, self.target
-            ));
-        }
-        if let Some(t) = s.breach_time {
-            s.failures.push(format!("breached the surface at {t:.1} s"));
-        }
-        if s.breakout_time.is_none() {
-            s.failures.push("never broke out of the seabed".into());
-        }
+        s.failures.extend(section7_failures(&Section7 {
+            max_ascent_speed: s.max_ascent_speed,
+            max_ascent_time: s.max_ascent_time,
+            max_pitch_deg: s.max_pitch_deg,
+            max_pitch_time: s.max_pitch_time,
+            hold_window_error: s.hold_window_error,
+            target_depth: self.target,
+            breach_time: s.breach_time,
+            broke_out: s.breakout_time.is_some(),
+        }));
         s.pass = s.failures.is_empty();
         self.summary
     }
@@ -525,41 +511,116 @@ impl Criterion {
         }
     }
 
-    /// Whether a run failed it (the judge's own test, in [`Judge::finish`]).
-    pub fn failed(self, s: &Summary) -> bool {
+    /// Whether figures fail it (the one test, for the judge, the post-mortem and the sweep).
+    pub fn failed(self, f: &Section7) -> bool {
         match self {
-            Criterion::AscentSpeed => s.max_ascent_speed >= MAX_ASCENT_SPEED,
-            Criterion::Pitch => s.max_pitch_deg >= MAX_PITCH_DEG,
-            Criterion::Hold => s.hold_window_error > HOLD_TOLERANCE,
-            Criterion::Breach => s.breach_time.is_some(),
-            Criterion::Breakout => s.breakout_time.is_none(),
+            Criterion::AscentSpeed => f.max_ascent_speed >= MAX_ASCENT_SPEED,
+            Criterion::Pitch => f.max_pitch_deg >= MAX_PITCH_DEG,
+            Criterion::Hold => f.hold_window_error > HOLD_TOLERANCE,
+            Criterion::Breach => f.breach_time.is_some(),
+            Criterion::Breakout => !f.broke_out,
         }
     }
 
     /// How far inside its limit a run stayed, in the limit's unit (negative: beyond it); `None`
     /// for the criteria that are yes or no (breach, breakout).
-    pub fn margin(self, s: &Summary) -> Option<f64> {
+    pub fn margin(self, f: &Section7) -> Option<f64> {
         match self {
-            Criterion::AscentSpeed => Some(MAX_ASCENT_SPEED - s.max_ascent_speed),
-            Criterion::Pitch => Some(MAX_PITCH_DEG - s.max_pitch_deg),
-            Criterion::Hold => Some(HOLD_TOLERANCE - s.hold_window_error),
+            Criterion::AscentSpeed => Some(MAX_ASCENT_SPEED - f.max_ascent_speed),
+            Criterion::Pitch => Some(MAX_PITCH_DEG - f.max_pitch_deg),
+            Criterion::Hold => Some(HOLD_TOLERANCE - f.hold_window_error),
             Criterion::Breach | Criterion::Breakout => None,
         }
     }
 
     /// The margin as a share of the limit (1: nothing used, 0: at the limit); -1 for a failed
     /// yes-or-no criterion, 1 for a met one.
-    pub fn relative_margin(self, s: &Summary) -> f64 {
+    pub fn relative_margin(self, f: &Section7) -> f64 {
         let limit = match self {
             Criterion::AscentSpeed => MAX_ASCENT_SPEED,
             Criterion::Pitch => MAX_PITCH_DEG,
             Criterion::Hold => HOLD_TOLERANCE,
             Criterion::Breach | Criterion::Breakout => {
-                return if self.failed(s) { -1.0 } else { 1.0 };
+                return if self.failed(f) { -1.0 } else { 1.0 };
             }
         };
-        self.margin(s).map_or(f64::NAN, |m| m / limit)
+        self.margin(f).map_or(f64::NAN, |m| m / limit)
     }
+
+    /// Why figures failed it, in words.
+    fn reason(self, f: &Section7) -> String {
+        match self {
+            Criterion::AscentSpeed => format!(
+                "ascent speed reached {:.3} m/s at {:.1} s (limit {MAX_ASCENT_SPEED} m/s)",
+                f.max_ascent_speed, f.max_ascent_time
+            ),
+            Criterion::Pitch => format!(
+                "pitch reached {:.2} deg at {:.1} s (limit {MAX_PITCH_DEG} deg)",
+                f.max_pitch_deg, f.max_pitch_time
+            ),
+            Criterion::Hold => format!(
+                "depth strayed {:.2} m from the commanded {:.1} m in the last {HOLD_WINDOW} s (tolerance {HOLD_TOLERANCE} m)",
+                f.hold_window_error, f.target_depth
+            ),
+            Criterion::Breach => {
+                format!(
+                    "breached the surface at {:.1} s",
+                    f.breach_time.unwrap_or(f64::NAN)
+                )
+            }
+            Criterion::Breakout => "never broke out of the seabed".into(),
+        }
+    }
+}
+
+impl Summary {
+    /// The figures section 7 judges, as this run's summary has them.
+    pub fn section7(&self) -> Section7 {
+        Section7 {
+            max_ascent_speed: self.max_ascent_speed,
+            max_ascent_time: self.max_ascent_time,
+            max_pitch_deg: self.max_pitch_deg,
+            max_pitch_time: self.max_pitch_time,
+            hold_window_error: self.hold_window_error,
+            target_depth: self.target_depth,
+            breach_time: self.breach_time,
+            broke_out: self.breakout_time.is_some(),
+        }
+    }
+}
+
+/// The figures MODEL.md section 7 judges, however they were obtained: from the plant's state at
+/// every step ([`Judge`]), or from a log's measured signals (the post-mortem). One definition of
+/// the criteria for both: [`section7_failures`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Section7 {
+    /// Largest ascent speed, m/s.
+    pub max_ascent_speed: f64,
+    /// When, s.
+    pub max_ascent_time: f64,
+    /// Largest |pitch|, deg.
+    pub max_pitch_deg: f64,
+    /// When, s.
+    pub max_pitch_time: f64,
+    /// Largest |depth - target| over the last [`HOLD_WINDOW`] s, m.
+    pub hold_window_error: f64,
+    /// The commanded depth, m.
+    pub target_depth: f64,
+    /// When the vessel breached, s.
+    pub breach_time: Option<f64>,
+    /// Whether it left the seabed.
+    pub broke_out: bool,
+}
+
+/// Why figures fail MODEL.md section 7 (empty when they pass): ascent speed below
+/// [`MAX_ASCENT_SPEED`], pitch below [`MAX_PITCH_DEG`], within [`HOLD_TOLERANCE`] of the
+/// commanded depth over the last [`HOLD_WINDOW`] s, no breach, and a breakout at all.
+pub fn section7_failures(f: &Section7) -> Vec<String> {
+    Criterion::ALL
+        .into_iter()
+        .filter(|c| c.failed(f))
+        .map(|c| c.reason(f))
+        .collect()
 }
 
 /// `x <= max`, false when either is NaN (a NaN figure never meets a bound).

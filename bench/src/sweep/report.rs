@@ -75,7 +75,7 @@ pub struct SweepReport {
 pub fn badness(s: &Summary) -> f64 {
     Criterion::ALL
         .iter()
-        .map(|c| c.relative_margin(s))
+        .map(|c| c.relative_margin(&s.section7()))
         .fold(f64::INFINITY, f64::min)
 }
 
@@ -90,7 +90,7 @@ impl SweepReport {
             Criterion::ALL.iter().map(|c| (*c, 0)).collect();
         for r in records.values() {
             for c in Criterion::ALL {
-                if c.failed(&r.summary) {
+                if c.failed(&r.summary.section7()) {
                     *failures.entry(c).or_default() += 1;
                 }
             }
@@ -122,7 +122,7 @@ impl SweepReport {
                     .map(|c| {
                         let y: Vec<f64> = records
                             .values()
-                            .map(|r| c.margin(&r.summary).unwrap_or(f64::NAN))
+                            .map(|r| c.margin(&r.summary.section7()).unwrap_or(f64::NAN))
                             .collect();
                         (*c, stats::spearman(&x, &y))
                     })
@@ -307,6 +307,7 @@ fn histogram(
         invert_y: false,
         series,
         limits: vec![],
+        markers: Vec::new(),
     }
 }
 

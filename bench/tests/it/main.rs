@@ -3,4 +3,5 @@
 
 mod board;
 mod cli;
+mod postmortem;
 mod sweep;

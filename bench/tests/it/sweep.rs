@@ -146,7 +146,9 @@ fn a_sweep_gives_the_same_results_on_any_threads_and_from_merged_shards() {
     let passed = rs.iter().filter(|r| r.summary.pass).count();
     assert!(passed > 0 && passed < RUNS, "{passed} of {RUNS} passed");
     for r in &rs {
-        let failed = Criterion::ALL.iter().any(|c| c.failed(&r.summary));
+        let failed = Criterion::ALL
+            .iter()
+            .any(|c| c.failed(&r.summary.section7()));
         assert_eq!(r.summary.pass, !failed, "run {}", r.index);
     }
     let seeds: std::collections::BTreeSet<u64> = rs.iter().map(|r| r.seed).collect();
