@@ -23,7 +23,8 @@
 
 mod lengths;
 
-use crate::{LogError, TopicSchema};
+use crate::error::LogError;
+use crate::logfile::TopicSchema;
 use mcap::records::{self, Record, op};
 use mcap::sans_io::indexed_reader::ReadOrder;
 use mcap::sans_io::{
@@ -1466,7 +1467,7 @@ pub fn copy(rec: &Recording, opts: &ReadOptions, out: &Path) -> Result<Copied, L
     let mut w = mcap::WriteOptions::new()
         .profile("")
         .library(concat!("salvage-hil/", env!("CARGO_PKG_VERSION")))
-        .chunk_size(Some(crate::CHUNK_SIZE))
+        .chunk_size(Some(crate::writer::CHUNK_SIZE))
         .create(std::io::BufWriter::new(file))
         .map_err(out_err)?;
     let mut got = Copied::default();
