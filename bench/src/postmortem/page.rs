@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 
 use super::obs::{Event, Signal};
 use super::{PmError, PostMortem};
-use crate::judge;
 use crate::report::render::{self, Figure, Limit, Marker, Series, Table};
 
 /// At most this many events are marked on a figure (the timeline table has them all).
@@ -96,12 +95,6 @@ pub fn figures(pm: &PostMortem) -> Vec<Figure> {
     if let Some(r) = re {
         depth.push(series("predicted (re-simulation)", &r.depth));
     }
-    let target = pm
-        .analysis
-        .target
-        .as_ref()
-        .map(|(d, _)| vec![Limit::new(*d, format!("commanded depth {d} m"))])
-        .unwrap_or_default();
     let mut ascent = vec![series(
         &named(&pm.analysis.ascent, "measured"),
         &pm.analysis.ascent,
@@ -177,62 +170,26 @@ pub fn figures(pm: &PostMortem) -> Vec<Figure> {
             l.bins.iter().map(|b| (b.2 + b.3) as f64).collect(),
         ));
     }
-    vec![
-        fig(
-            "fig4-depth",
-            "Figure 4: depth",
-            "depth (m)",
-            true,
-            depth,
-            target,
-        ),
-        fig(
-            "fig5-ascent-speed",
-            "Figure 5: ascent speed",
-            "ascent speed (m/s)",
-            false,
-            ascent,
-            vec![Limit::new(
-                judge::MAX_ASCENT_SPEED,
-                format!("limit {} m/s", judge::MAX_ASCENT_SPEED),
-            )],
-        ),
-        fig(
-            "fig6-pitch",
-            "Figure 6: pitch",
-            "pitch (deg)",
-            false,
-            pitch,
-            vec![Limit::new(
-                judge::MAX_PITCH_DEG,
-                format!("limit {} deg", judge::MAX_PITCH_DEG),
-            )],
-        ),
-        fig(
-            "fig7-pitch-rate",
-            "Figure 7: pitch rate",
-            "pitch rate (deg/s)",
-            false,
-            rate,
-            vec![],
-        ),
-        fig(
-            "fig8-gas-flow",
-            "Figure 8: gas flow (fill minus dump)",
-            "net gas flow (Nm3/s)",
-            false,
-            flow,
-            vec![],
-        ),
-        fig(
-            "link-quality",
-            "Link quality: MAVLink frames per second and frames lost or bad",
-            "frames",
-            false,
-            links,
-            vec![],
-        ),
-    ]
+    let mut figures = crate::report::paper_figures(crate::report::PaperSeries {
+        depth,
+        target_depth: pm.analysis.target.as_ref().map(|(d, _)| *d),
+        ascent,
+        pitch,
+        pitch_rate: rate,
+        net_flow: flow,
+    });
+    for f in &mut figures {
+        f.markers = marks.clone();
+    }
+    figures.push(fig(
+        "link-quality",
+        "Link quality: MAVLink frames per second and frames lost or bad",
+        "frames",
+        false,
+        links,
+        vec![],
+    ));
+    figures
 }
 
 fn opt(t: Option<f64>) -> String {

@@ -107,13 +107,25 @@ impl RunTrace {
     }
 }
 
-/// The paper's figures 4 to 8 for a set of runs.
-pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
-    let series = |f: fn(&RunTrace) -> &Vec<f64>| -> Vec<Series> {
-        runs.iter()
-            .map(|r| Series::new(r.name.clone(), r.t.clone(), f(r).clone()))
-            .collect()
-    };
+/// What figures 4 to 8 plot, however it was obtained: the runs' ground truth (`bench report`)
+/// or a log's measured and predicted signals (the post-mortem).
+pub struct PaperSeries {
+    /// Figure 4, m.
+    pub depth: Vec<Series>,
+    /// The commanded depth drawn on figure 4, m.
+    pub target_depth: Option<f64>,
+    /// Figure 5, m/s.
+    pub ascent: Vec<Series>,
+    /// Figure 6, deg.
+    pub pitch: Vec<Series>,
+    /// Figure 7, deg/s.
+    pub pitch_rate: Vec<Series>,
+    /// Figure 8, Nm3/s.
+    pub net_flow: Vec<Series>,
+}
+
+/// The paper's figures 4 to 8: ids, titles, axes and limits, defined once.
+pub fn paper_figures(s: PaperSeries) -> Vec<Figure> {
     let fig =
         |id: &str, title: &str, y: &str, invert: bool, s: Vec<Series>, limits: Vec<Limit>| Figure {
             id: id.into(),
@@ -125,20 +137,17 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             limits,
             markers: Vec::new(),
         };
-    let mut target_limits = Vec::new();
-    if let Some(s) = runs.iter().find_map(|r| r.summary.as_ref()) {
-        target_limits.push(Limit::new(
-            s.target_depth,
-            format!("commanded depth {} m", s.target_depth),
-        ));
-    }
+    let target_limits = s
+        .target_depth
+        .map(|d| vec![Limit::new(d, format!("commanded depth {d} m"))])
+        .unwrap_or_default();
     vec![
         fig(
             "fig4-depth",
             "Figure 4: depth",
             "depth (m)",
             true,
-            series(|r| &r.depth),
+            s.depth,
             target_limits,
         ),
         fig(
@@ -146,7 +155,7 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             "Figure 5: ascent speed",
             "ascent speed (m/s)",
             false,
-            series(|r| &r.ascent),
+            s.ascent,
             vec![Limit::new(
                 judge::MAX_ASCENT_SPEED,
                 format!("limit {} m/s", judge::MAX_ASCENT_SPEED),
@@ -157,7 +166,7 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             "Figure 6: pitch",
             "pitch (deg)",
             false,
-            series(|r| &r.pitch_deg),
+            s.pitch,
             vec![Limit::new(
                 judge::MAX_PITCH_DEG,
                 format!("limit {} deg", judge::MAX_PITCH_DEG),
@@ -168,7 +177,7 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             "Figure 7: pitch rate",
             "pitch rate (deg/s)",
             false,
-            series(|r| &r.pitch_rate_deg),
+            s.pitch_rate,
             vec![],
         ),
         fig(
@@ -176,10 +185,30 @@ pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
             "Figure 8: gas flow (fill minus dump)",
             "net gas flow (Nm3/s)",
             false,
-            series(|r| &r.net_flow),
+            s.net_flow,
             vec![],
         ),
     ]
+}
+
+/// The paper's figures 4 to 8 for a set of runs.
+pub fn figures(runs: &[RunTrace]) -> Vec<Figure> {
+    let series = |f: fn(&RunTrace) -> &Vec<f64>| -> Vec<Series> {
+        runs.iter()
+            .map(|r| Series::new(r.name.clone(), r.t.clone(), f(r).clone()))
+            .collect()
+    };
+    paper_figures(PaperSeries {
+        depth: series(|r| &r.depth),
+        target_depth: runs
+            .iter()
+            .find_map(|r| r.summary.as_ref())
+            .map(|s| s.target_depth),
+        ascent: series(|r| &r.ascent),
+        pitch: series(|r| &r.pitch_deg),
+        pitch_rate: series(|r| &r.pitch_rate_deg),
+        net_flow: series(|r| &r.net_flow),
+    })
 }
 
 fn num(x: f64, digits: usize) -> String {
