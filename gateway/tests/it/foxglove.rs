@@ -302,33 +302,31 @@ async fn a_replay_to_foxglove_plays_on_the_apps_controls_every_message_in_order(
     assert!(caps.contains(&"time"), "{info}");
     assert_eq!(info["dataStartTime"]["sec"], T0 / 1_000_000_000, "{info}");
 
-    // Paused: the app's subscribers get nothing until it says play. The channels are
-    // advertised as the replay meets them: play from the start at 10x and gather.
+    // Every channel of the recording is advertised at once, before anything plays: the app
+    // subscribes to them all, then says play (from the start, at 10x). The server handles a
+    // client's messages in order, so the subscriptions hold before the first message goes.
     let topics = ["/can/can0/Depth", "/can_raw/can0"];
+    let channels = advertised(&mut c, &topics).await;
+    assert_eq!(channels.len(), 2, "{channels:?}");
+    let depth = &channels[topics[0]];
+    assert_eq!(depth["schemaName"], "can.Depth", "{depth}");
+    assert_eq!(depth["schemaEncoding"], "jsonschema", "{depth}");
+    assert!(
+        depth["schema"].as_str().unwrap().contains("depth_m"),
+        "{depth}"
+    );
+    assert_eq!(channels[topics[1]]["encoding"], "candump");
+    let ids: Vec<u64> = channels
+        .values()
+        .map(|c| c["id"].as_u64().unwrap())
+        .collect();
+    c.subscribe(&ids).await;
     c.playback(0, 10.0, Some(T0), "play-1").await;
     let mut answered = None;
     let mut got: Vec<(u64, Vec<u8>)> = Vec::new();
-    let mut subscribed = BTreeMap::new();
     let mut times = 0;
     while got.len() < recorded.len() {
         match c.next().await {
-            Got::Json(v) if v["op"] == "advertise" => {
-                let mut new = Vec::new();
-                for ch in v["channels"].as_array().unwrap() {
-                    let topic = ch["topic"].as_str().unwrap().to_owned();
-                    assert!(topics.contains(&topic.as_str()), "{ch}");
-                    if topic == topics[0] {
-                        assert_eq!(ch["schemaName"], "can.Depth", "{ch}");
-                        assert_eq!(ch["schemaEncoding"], "jsonschema", "{ch}");
-                    } else {
-                        assert_eq!(ch["encoding"], "candump", "{ch}");
-                    }
-                    let id = ch["id"].as_u64().unwrap();
-                    subscribed.insert(id, topic);
-                    new.push(id);
-                }
-                c.subscribe(&new).await;
-            }
             Got::Data(_, t, payload) => got.push((t, payload)),
             Got::Time(t) => {
                 assert!((T0..=T0 + 4000 * MS).contains(&t), "clock {t}");
@@ -346,9 +344,7 @@ async fn a_replay_to_foxglove_plays_on_the_apps_controls_every_message_in_order(
         "the app's request answered, playing at 10x"
     );
     assert!(times > 0, "the app's clock follows the replay");
-    // A subscription made on the advertisement can miss the first message of its channel (it
-    // was sent before the client subscribed): the test asked for all and counted all, so
-    // every message arrived; in order, with its recorded time and bytes.
+    // Every message, in order, with its recorded time and bytes.
     assert_eq!(got, recorded);
 
     // The end: the app is told, and the replay waits for its controls; a seek back and a
