@@ -325,6 +325,9 @@ async fn a_replay_to_foxglove_plays_on_the_apps_controls_every_message_in_order(
     let mut answered = None;
     let mut got: Vec<(u64, Vec<u8>)> = Vec::new();
     let mut times = 0;
+    // The server's control messages (playback states) and message data travel apart: the
+    // state saying the end may come before the last message does.
+    let mut ended = false;
     while got.len() < recorded.len() {
         match c.next().await {
             Got::Data(_, t, payload) => got.push((t, payload)),
@@ -335,6 +338,7 @@ async fn a_replay_to_foxglove_plays_on_the_apps_controls_every_message_in_order(
             Got::Playback(status, _, speed, Some(id)) if id == "play-1" => {
                 answered = Some((status, speed));
             }
+            Got::Playback(3, ..) => ended = true,
             _ => {}
         }
     }
@@ -349,10 +353,8 @@ async fn a_replay_to_foxglove_plays_on_the_apps_controls_every_message_in_order(
 
     // The end: the app is told, and the replay waits for its controls; a seek back and a
     // pause are answered with the state there.
-    loop {
-        if let Got::Playback(3, ..) = c.next().await {
-            break;
-        }
+    while !ended {
+        ended = matches!(c.next().await, Got::Playback(3, ..));
     }
     let at = T0 + 1000 * MS;
     c.playback(1, 10.0, Some(at), "seek-1").await;
