@@ -28,4 +28,4 @@ pub use error::LogError;
 pub use logfile::{LogFile, LoggedMessage, TopicSchema};
 pub use reader::{ChannelInfo, Damage, Layout, McapFile, Message, ReadOptions, Recording};
 pub use recover::{Recovered, recover};
-pub use writer::{CHUNK_SIZE, Channel, JsonLog};
+pub use writer::{CHUNK_SIZE, Channel, JSON_ENCODING, JSON_SCHEMA_ENCODING, JsonLog};

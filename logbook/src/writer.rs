@@ -28,6 +28,12 @@ pub struct JsonLog<W: Write + Seek = BufWriter<File>> {
 /// Default chunk size: small enough that a crash loses little, large enough to compress well.
 pub const CHUNK_SIZE: u64 = 64 * 1024;
 
+/// The message encoding of a JSON channel.
+pub const JSON_ENCODING: &str = "json";
+
+/// The schema encoding of a JSON channel's schema (a JSON Schema).
+pub const JSON_SCHEMA_ENCODING: &str = "jsonschema";
+
 impl JsonLog<BufWriter<File>> {
     /// Creates (or truncates) an MCAP file at `path`.
     pub fn create(path: &Path) -> Result<Self, LogError> {
@@ -91,11 +97,11 @@ impl<W: Write + Seek> JsonLog<W> {
     ) -> Result<Channel, LogError> {
         let sid = self
             .writer
-            .add_schema(schema_name, "jsonschema", schema)
+            .add_schema(schema_name, JSON_SCHEMA_ENCODING, schema)
             .map_err(|e| self.mcap_err(e))?;
         let id = self
             .writer
-            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .add_channel(sid, topic, JSON_ENCODING, &BTreeMap::new())
             .map_err(|e| self.mcap_err(e))?;
         Ok(Channel { id })
     }

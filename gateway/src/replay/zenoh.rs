@@ -47,7 +47,7 @@ pub fn routes(keys: &Keys, m: &Message) -> Vec<(String, Encoding)> {
         }
         TopicKind::Other => vec![(
             keys.recorded(&m.channel.topic),
-            if m.channel.message_encoding == "json" {
+            if m.channel.message_encoding == logbook::JSON_ENCODING {
                 json()
             } else {
                 Encoding::APPLICATION_OCTET_STREAM
