@@ -253,6 +253,21 @@ pub struct FoxgloveOut {
     pub listen: SocketAddr,
 }
 
+impl FoxgloveOut {
+    /// Where a Foxglove server may listen (the live gateway's and a replay's): a loopback
+    /// address only, since the protocol has no authentication.
+    pub fn check_listen(addr: SocketAddr) -> Result<(), String> {
+        if addr.ip().is_loopback() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{addr} must be a loopback address: the Foxglove WebSocket has no authentication \
+                 (reach it from another machine through an SSH tunnel, ssh -L 8765:127.0.0.1:8765)"
+            ))
+        }
+    }
+}
+
 /// A MAVLink forwarding endpoint: exactly one of `udp` (datagrams sent to that address, and
 /// whatever it sends back taken in), `tcp_connect` (a client connection, reconnected) or
 /// `tcp_listen` (a server that ground stations connect to; as in mavlink-router, each accepted
@@ -693,14 +708,9 @@ impl Config {
                 })?;
             }
         }
-        if let Some(f) = &self.output.foxglove
-            && !f.listen.ip().is_loopback()
-        {
-            return Err(bad(
-                "output.foxglove.listen".into(),
-                "must be a loopback address: the Foxglove WebSocket has no authentication (reach \
-                 it from another machine through an SSH tunnel)",
-            ));
+        if let Some(f) = &self.output.foxglove {
+            FoxgloveOut::check_listen(f.listen)
+                .map_err(|e| bad("output.foxglove.listen".into(), &e))?;
         }
         if let Some(b) = &self.command.board_link {
             let inputs = self

@@ -18,12 +18,9 @@ use std::sync::{Arc, Mutex};
 /// Why the output could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum FoxgloveError {
-    /// Not a loopback address.
-    #[error(
-        "{0}: the Foxglove WebSocket has no authentication, so it listens on a loopback address \
-         only (reach it from another machine through an SSH tunnel, ssh -L 8765:127.0.0.1:8765)"
-    )]
-    NotLoopback(SocketAddr),
+    /// Not a loopback address ([`crate::config::FoxgloveOut::check_listen`] says why).
+    #[error("{0}")]
+    NotLoopback(String),
     /// The server did not start (the port is taken, ...).
     #[error("starting the Foxglove WebSocket server on {addr}: {reason}")]
     Start {
@@ -57,8 +54,8 @@ impl<'a> From<&'a crate::recorder::ChannelSpec> for ChannelRef<'a> {
             // As the recorder writes them (logbook's JSON channels).
             ChannelKind::Json(name, schema) => ChannelRef {
                 topic: &c.topic,
-                encoding: "json",
-                schema: Some((name, "jsonschema", schema.as_bytes())),
+                encoding: logbook::JSON_ENCODING,
+                schema: Some((name, logbook::JSON_SCHEMA_ENCODING, schema.as_bytes())),
             },
         }
     }
@@ -125,9 +122,7 @@ impl Foxglove {
         name: &str,
         playback: Option<Playback>,
     ) -> Result<Foxglove, FoxgloveError> {
-        if !listen.ip().is_loopback() {
-            return Err(FoxgloveError::NotLoopback(listen));
-        }
+        crate::config::FoxgloveOut::check_listen(listen).map_err(FoxgloveError::NotLoopback)?;
         let ctx = Context::new();
         let mut server = WebSocketServer::new()
             .context(&ctx)

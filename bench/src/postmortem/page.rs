@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::obs::{Event, Signal};
 use super::{PmError, PostMortem};
-use crate::report::render::{self, Figure, Limit, Marker, Series, Table};
+use crate::report::render::{self, Figure, Marker, Series, Table};
 
 /// At most this many events are marked on a figure (the timeline table has them all).
 pub const MAX_MARKERS: usize = 14;
@@ -76,17 +76,6 @@ fn named(s: &Signal, what: &str) -> String {
 pub fn figures(pm: &PostMortem) -> Vec<Figure> {
     let o = &pm.obs;
     let marks = markers(pm);
-    let fig =
-        |id: &str, title: &str, y: &str, invert: bool, s: Vec<Series>, limits: Vec<Limit>| Figure {
-            id: id.into(),
-            title: title.into(),
-            x_label: "time (s)".into(),
-            y_label: y.into(),
-            invert_y: invert,
-            series: s,
-            limits,
-            markers: marks.clone(),
-        };
     let re = pm.resim.as_ref();
     let mut depth = vec![series(&named(&o.depth, "measured"), &o.depth)];
     if !o.depth_board.is_empty() {
@@ -181,14 +170,16 @@ pub fn figures(pm: &PostMortem) -> Vec<Figure> {
     for f in &mut figures {
         f.markers = marks.clone();
     }
-    figures.push(fig(
-        "link-quality",
-        "Link quality: MAVLink frames per second and frames lost or bad",
-        "frames",
-        false,
-        links,
-        vec![],
-    ));
+    figures.push(Figure {
+        id: "link-quality".into(),
+        title: "Link quality: MAVLink frames per second and frames lost or bad".into(),
+        x_label: "time (s)".into(),
+        y_label: "frames".into(),
+        invert_y: false,
+        series: links,
+        limits: vec![],
+        markers: marks,
+    });
     figures
 }
 
