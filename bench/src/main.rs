@@ -87,6 +87,10 @@ enum Command {
         /// Output folder [default: postmortem-<first log's name> beside it].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also fit drag, displacement, pitch damping and the release to the log (seconds to
+        /// tens of seconds) and write the field case as `fitted.toml` for `bench sim`.
+        #[arg(long)]
+        identify: bool,
     },
     // -- bench controller (the virtual controller board) --
     /// The virtual controller board: the scenario's controller in its own process, sensors in
@@ -216,7 +220,8 @@ fn main() -> ExitCode {
             logs,
             scenario,
             out,
-        } => postmortem_cmd(&logs, scenario, out),
+            identify,
+        } => postmortem_cmd(&logs, scenario, out, identify),
         Command::Controller(args) => bench::board::driver::main(args).map_err(BadInput),
         Command::Run(args) => run_cmd(args),
         Command::Sweep(args) => sweep_cmd(args),
@@ -477,10 +482,14 @@ fn postmortem_cmd(
     logs: &[PathBuf],
     scenario: Option<PathBuf>,
     out: Option<PathBuf>,
+    identify: bool,
 ) -> Result<bool, BadInput> {
     let file = scenario.as_deref().map(bench::scenario::load).transpose()?;
     let started = std::time::Instant::now();
-    let pm = bench::postmortem::analyse(logs, file.as_ref())?;
+    let mut pm = bench::postmortem::analyse(logs, file.as_ref())?;
+    if identify {
+        pm.identify();
+    }
     print!("{}", bench::postmortem::page::text(&pm));
     let dir = out.unwrap_or_else(|| {
         let first = &logs[0];
@@ -494,6 +503,9 @@ fn postmortem_cmd(
             .join(format!("postmortem-{}", file_stem(&stem)))
     });
     let page = bench::postmortem::page::write(&pm, &dir)?;
+    if let Some(path) = bench::postmortem::page::write_fitted(&pm, &dir)? {
+        println!("fitted scenario: {} (bench sim runs it)", path.display());
+    }
     println!(
         "page: {} ({:.2} s)",
         page.display(),

@@ -7,6 +7,8 @@
 //!   from the measured signals (through [`crate::judge::section7_failures`], the judge's own
 //!   criteria), anomalies, and what the log cannot support.
 //! * [`resim`]: plant-sim's plant driven by the recorded valve commands, against the log.
+//! * [`identify`]: drag, displacement, pitch damping and the release fitted to the log by least
+//!   squares on the re-simulation, with their uncertainties; the suction factor derived.
 //! * [`page`]: the terminal summary and the HTML page (figures drawn by
 //!   [`crate::report::render`]).
 //!
@@ -14,6 +16,7 @@
 //! never read.
 
 pub mod analysis;
+pub mod identify;
 pub mod obs;
 pub mod page;
 pub mod read;
@@ -65,6 +68,24 @@ pub struct PostMortem {
     pub resim: Option<resim::Resim>,
     /// Which scenario's parameters were used, in words.
     pub scenario_note: Vec<String>,
+    /// The parameters used (the prior of an identification).
+    pub scenario: ScenarioFile,
+    /// The identification, when asked for and the log allows it.
+    pub identification: Option<identify::Identification>,
+}
+
+impl PostMortem {
+    /// Fits the plant's uncertain parameters to the log ([`identify::identify`]), from the
+    /// parameters the analysis used. Says in [`PostMortem::scenario_note`] why not when the log
+    /// cannot be re-simulated.
+    pub fn identify(&mut self) {
+        self.identification = identify::identify(&self.obs, &self.analysis, &self.scenario);
+        if self.identification.is_none() {
+            self.scenario_note.push(
+                "Identification: not possible (the log has no valve commands or too few depth readings to re-simulate it).".into(),
+            );
+        }
+    }
 }
 
 /// Where the parameters come from: `--scenario`, else a bench recording's own scenario, else
@@ -123,5 +144,7 @@ pub fn analyse(paths: &[PathBuf], scenario: Option<&ScenarioFile>) -> Result<Pos
         analysis,
         resim,
         scenario_note: vec![format!("Re-simulated with {note}.")],
+        scenario: file,
+        identification: None,
     })
 }

@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use super::identify::{Fitted, Identification};
 use super::obs::{Event, Signal};
 use super::{PmError, PostMortem};
 use crate::report::render::{self, Figure, Marker, Series, Table};
@@ -411,6 +412,9 @@ pub fn tables(pm: &PostMortem) -> Vec<Table> {
             notes: r.setup.iter().chain(&pm.scenario_note).cloned().collect(),
         });
     }
+    if let Some(id) = &pm.identification {
+        out.push(identification_table(id));
+    }
     out.push(Table {
         caption: "What this log cannot support".into(),
         headers: vec!["analysis left out".into()],
@@ -422,6 +426,88 @@ pub fn tables(pm: &PostMortem) -> Vec<Table> {
         },
     });
     out
+}
+
+/// One identified parameter's value in words: the value and its standard uncertainty, or
+/// that the log does not determine it.
+pub fn fitted_value(f: &Fitted) -> String {
+    if f.observable {
+        format!("{:.6} ± {:.2e}", f.value, f.sigma)
+    } else if f.sigma.is_finite() {
+        format!(
+            "not observable from this log (± {:.2e}; prior kept)",
+            f.sigma
+        )
+    } else {
+        "not observable from this log (unconstrained; prior kept)".into()
+    }
+}
+
+fn identification_table(id: &Identification) -> Table {
+    let mut rows: Vec<Vec<String>> = id
+        .params
+        .iter()
+        .map(|f| {
+            vec![
+                format!("{} ({})", f.param.describe(), f.param.key()),
+                format!("{:.6}", f.prior),
+                fitted_value(f),
+            ]
+        })
+        .collect();
+    for s in &id.signals {
+        rows.push(vec![
+            format!("RMS residual, {}", s.name),
+            format!("{:.5}", s.rms_before),
+            format!(
+                "{:.5} ({} samples, {} left out in anomalies; noise {:.5})",
+                s.rms_after, s.samples, s.excluded, s.noise
+            ),
+        ]);
+    }
+    let mut notes = vec![format!(
+        "Least squares on the re-simulation in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the residuals grouped in {} blocks of a segment.",
+        id.segments,
+        super::identify::SEGMENT,
+        super::identify::FIRST_SEGMENT,
+        id.iterations,
+        id.evaluations,
+        id.blocks
+    )];
+    for (a, b, c) in &id.correlated {
+        notes.push(format!(
+            "{} and {} are correlated ({c:+.3}): the log tells their combination better than each.",
+            a.describe(),
+            b.describe()
+        ));
+    }
+    Table {
+        caption: "Identification: the plant's parameters fitted to the log".into(),
+        headers: vec!["parameter".into(), "prior".into(), "fitted".into()],
+        rows,
+        notes,
+    }
+}
+
+/// Writes the identification's field case as `fitted.toml` into `dir` (for `bench sim`), when
+/// there is one; returns its path.
+pub fn write_fitted(pm: &PostMortem, dir: &Path) -> Result<Option<PathBuf>, PmError> {
+    let Some(id) = &pm.identification else {
+        return Ok(None);
+    };
+    let body = toml::to_string(&id.scenario).map_err(|e| PmError::Output(e.to_string()))?;
+    let mut text = format!(
+        "# The field case of {}, with the parameters the post-mortem fitted to it:\n",
+        pm.obs.inputs.join(", ")
+    );
+    for f in &id.params {
+        let _ = writeln!(text, "#   {} = {}", f.param.key(), fitted_value(f));
+    }
+    text.push_str("# Run it with `bench sim fitted.toml`.\n\n");
+    text.push_str(&body);
+    let path = dir.join("fitted.toml");
+    std::fs::write(&path, text).map_err(|e| PmError::io(&path, e))?;
+    Ok(Some(path))
 }
 
 /// The terminal summary.
@@ -465,6 +551,17 @@ pub fn text(pm: &PostMortem) -> String {
                 s,
                 "re-simulation {}: RMS {:.4}, max {:.4} at {:.1} s ({} samples)",
                 e.name, e.rms, e.max.0, e.max.1, e.samples
+            );
+        }
+    }
+    if let Some(id) = &pm.identification {
+        for f in &id.params {
+            let _ = writeln!(
+                s,
+                "identified {}: {} (prior {})",
+                f.param.key(),
+                fitted_value(f),
+                f.prior
             );
         }
     }

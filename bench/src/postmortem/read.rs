@@ -30,6 +30,9 @@ use crate::controller::{ControlOutput, ControllerEvent};
 use crate::record::{FaultTransition, TimedControllerEvent, topics as bench_topics};
 
 /// Block size of the `.tlog` and candump readers.
+/// The source of a bench recording's readings (each dated by the instant it was sampled).
+pub const BENCH_SENSOR: &str = "bench sensor";
+
 const BLOCK: usize = 64 * 1024;
 
 /// What kind of log a path is.
@@ -1241,7 +1244,7 @@ impl Decoder {
         if topic.starts_with(bench_topics::SENSORS) {
             // Dated by when the sensor sampled it (the bench records that).
             if let Ok(r) = serde_json::from_slice::<Reading>(data) {
-                self.measurement(r.sampled_at.as_secs_f64(), "bench sensor", &r.value, true);
+                self.measurement(r.sampled_at.as_secs_f64(), BENCH_SENSOR, &r.value, true);
             }
         } else if topic == bench_topics::CONTROL {
             if let Ok(c) = serde_json::from_slice::<ControlOutput>(data) {

@@ -2,6 +2,7 @@
 //! recorded initial state (the resting depth and pitch the log starts with), with a scenario's
 //! parameters; its depth, ascent speed and pitch against the measured ones.
 
+use plant_sim::model::ix;
 use plant_sim::{Plant, PlantInputs, ScenarioFile};
 
 use super::obs::{Observations, Signal};
@@ -25,6 +26,22 @@ pub struct Error {
     pub samples: usize,
 }
 
+/// The measured motion at an instant, which a re-simulation in segments starts each segment
+/// from (the gas, the valves and the supply carry on from the segment before).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Anchor {
+    /// When, s.
+    pub t: f64,
+    /// Depth, m.
+    pub depth: f64,
+    /// Heave velocity, m/s, positive down.
+    pub heave_velocity: f64,
+    /// Pitch, rad.
+    pub pitch: f64,
+    /// Pitch rate, rad/s.
+    pub pitch_rate: f64,
+}
+
 /// A re-simulation.
 #[derive(Debug, Clone, Default)]
 pub struct Resim {
@@ -38,6 +55,8 @@ pub struct Resim {
     pub pitch_rate_deg: Signal,
     /// The plant's own breakout time, s.
     pub breakout: Option<f64>,
+    /// The gas lift over the submerged weight when the vessel was released.
+    pub release_lift_ratio: Option<f64>,
     /// The errors against the measured signals.
     pub errors: Vec<Error>,
     /// How it was set up, in words.
@@ -90,10 +109,37 @@ pub fn resimulate(
     rest: Option<f64>,
     measured_ascent: &Signal,
 ) -> Option<Resim> {
+    let seg = Segmented {
+        until: f64::INFINITY,
+        anchors: &[],
+    };
+    resimulate_until(obs, file, rest, measured_ascent, seg)
+}
+
+/// How a re-simulation departs from the plain one.
+#[derive(Debug, Clone, Copy)]
+pub struct Segmented<'a> {
+    /// It ends here (s on the log's clock) instead of at the log's end.
+    pub until: f64,
+    /// At each of these (in time order) where the vessel is free, its motion is set to the
+    /// measured one.
+    pub anchors: &'a [Anchor],
+}
+
+/// [`resimulate`] with the departures of `seg`.
+pub fn resimulate_until(
+    obs: &Observations,
+    file: &ScenarioFile,
+    rest: Option<f64>,
+    measured_ascent: &Signal,
+    seg: Segmented,
+) -> Option<Resim> {
+    let (until, anchors) = (seg.until, seg.anchors);
     if obs.commands.is_empty() || obs.depth.is_empty() {
         return None;
     }
     let (start, end) = obs.span?;
+    let end = end.min(until);
     let t0 = start.max(0.0);
     let mut f = file.clone();
     let mut setup = Vec::new();
@@ -146,19 +192,36 @@ pub fn resimulate(
     let mut next_keep = t0 + KEEP_PERIOD;
     let mut inputs = PlantInputs::default();
     let steps = ((end - t0) / h).floor() as u64;
+    let mut anchors = anchors.iter().filter(|a| a.t > t0).peekable();
     for k in 0..steps {
         let t = t0 + k as f64 * h;
         inputs.valve = obs.command_at(t + 1e-9).unwrap_or_default();
         let o = plant.step(&inputs);
-        if out.breakout.is_none()
-            && o.events
-                .iter()
-                .any(|e| matches!(e.kind, plant_sim::EventKind::Breakout { .. }))
-        {
-            out.breakout = Some(t + h);
+        if out.breakout.is_none() {
+            for e in o.events {
+                if let plant_sim::EventKind::Breakout { lift_ratio, .. } = e.kind {
+                    out.breakout = Some(t + h);
+                    out.release_lift_ratio = Some(lift_ratio);
+                }
+            }
         }
         let now = t + h;
-        if now + 1e-9 >= next_keep {
+        if let Some(a) = anchors.next_if(|a| now + 1e-9 >= a.t) {
+            // Kept before and after, at the same instant, so nothing interpolates across it.
+            keep(&mut out, now, &plant);
+            if !plant.on_seabed() {
+                let mut x = *plant.state();
+                x[ix::Z] = a.depth;
+                x[ix::W] = a.heave_velocity;
+                x[ix::THETA] = a.pitch;
+                x[ix::Q] = a.pitch_rate;
+                plant.set_state(x, false);
+            }
+            keep(&mut out, now, &plant);
+            while now + 1e-9 >= next_keep {
+                next_keep += KEEP_PERIOD;
+            }
+        } else if now + 1e-9 >= next_keep {
             keep(&mut out, now, &plant);
             next_keep += KEEP_PERIOD;
         }

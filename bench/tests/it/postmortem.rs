@@ -6,7 +6,7 @@ use std::process::Command;
 
 use bench::board::telemetry;
 use bench::judge::Summary;
-use bench::postmortem::{self, obs::Clock};
+use bench::postmortem::{self, identify::Param, obs::Clock};
 use bench::record::McapSink;
 use bench::sim::{self, RunOptions};
 use logbook::JsonLog;
@@ -416,5 +416,59 @@ fn bad_input_exits_2_and_a_truncated_log_is_read_up_to_the_damage() {
     assert!(stdout.contains("DAMAGE"), "{stdout}");
     let html = std::fs::read_to_string(out.join("postmortem.html")).unwrap();
     assert!(html.contains("DAMAGE") && html.contains("Everything before it is analysed"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A 30 m lift whose vessel is not the defaults' (drag coefficient 1.5, displacement 6.10 m3),
+/// breakout by force: identification from the defaults finds it.
+#[test]
+fn identification_recovers_drag_displacement_and_suction_from_the_log() {
+    let dir = temp("ident");
+    let prior = "[scenario]\nname = \"field-30\"\nseabed_depth = 30.0\ninitial_flow = 0.15\ntarget_depth = 5.0\nduration = 400.0\nseed = 7\n";
+    let truth = format!("{prior}[vessel]\ndrag_coefficient = 1.5\ndisplacement = 6.10\n");
+    let (log, summary) = record(&dir, &truth);
+    let prior = bench::scenario::parse(prior, Path::new("prior.toml")).unwrap();
+    let mut pm = postmortem::analyse(&[log], Some(&prior)).unwrap();
+    pm.identify();
+    let id = pm.identification.as_ref().unwrap();
+    let got = |p: Param| {
+        let f = id.params.iter().find(|f| f.param == p).unwrap();
+        assert!(f.observable && f.sigma.is_finite(), "{f:?}");
+        f.value
+    };
+    let rel = |v: f64, t: f64| ((v - t) / t).abs();
+    let cd = got(Param::DragCoefficient);
+    assert!(rel(cd, 1.5) < 0.02, "drag coefficient {cd}");
+    let disp = got(Param::Displacement);
+    assert!(rel(disp, 6.10) < 1e-3, "displacement {disp}");
+    let kp = got(Param::SuctionFactor);
+    assert!((kp - 0.3).abs() < 3e-3, "suction factor {kp}");
+    let release = got(Param::ReleaseTime);
+    let released = summary.breakout_time.unwrap();
+    assert!((release - released).abs() < 0.01, "{release} vs {released}");
+    let depth = &id.signals[0];
+    assert!(
+        depth.rms_after < 1.5 * depth.noise && depth.rms_after < depth.rms_before / 10.0,
+        "{depth:?}"
+    );
+
+    // The field case it writes runs in `bench sim` with the fitted vessel.
+    let out = dir.join("pm");
+    postmortem::page::write(&pm, &out).unwrap();
+    let path = postmortem::page::write_fitted(&pm, &out).unwrap().unwrap();
+    let fitted = bench::scenario::load(&path).unwrap();
+    assert!(rel(fitted.vessel.drag_coefficient, 1.5) < 0.02);
+    assert!((fitted.scenario.k_p - kp).abs() < 1e-12);
+    assert!((fitted.scenario.seabed_depth - 30.0).abs() < 0.01);
+    let rerun = sim::run(
+        &fitted,
+        &RunOptions::default(),
+        &mut bench::sink::Discard,
+        |_| {},
+    );
+    let again = rerun.breakout_time.unwrap();
+    assert!((again - released).abs() < 0.5, "{again} vs {released}");
+    let html = std::fs::read_to_string(out.join("postmortem.html")).unwrap();
+    assert!(html.contains("Identification") && html.contains("vessel.drag_coefficient"));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,0 +1,900 @@
+//! Identification: the uncertain parameters of the plant (drag coefficient, structure
+//! displacement, pitch damping, breakout suction factor) fitted to a log by weighted least
+//! squares on the re-simulation ([`super::resim`]), each with its uncertainty.
+//!
+//! The residuals are the measured depth and pitch minus the re-simulated ones at the measured
+//! samples, each signal weighted by its own noise (estimated from the log), samples inside an
+//! anomaly of that sensor (stuck, disagreeing) left out. The minimiser is a Levenberg–Marquardt
+//! on nalgebra (the `levenberg-marquardt` crate is built on an older nalgebra than the
+//! workspace's, a second copy for one solver of forty lines): a damped Gauss–Newton step on
+//! parameters scaled by their prior values, the Jacobian by central differences, columns
+//! computed on two threads.
+//!
+//! The uncertainty is the covariance of the estimate with the residuals clustered by segment
+//! (the sandwich `B⁻¹ M B⁻¹` with `B = JᵀJ` and `M` the sum over segments of each segment's
+//! score `Jᵀr` times its transpose): the residuals of one segment share the error of its
+//! measured starting motion and are not independent, so the plain `s² (JᵀJ)⁻¹`, which takes
+//! every sample for an independent one, would claim far more certainty than the log holds. A
+//! parameter
+//! whose standard uncertainty is more than [`OBSERVABLE`] of its value is not observable from
+//! the log: it is put back to its prior value, the others are fitted again without it, and the
+//! report gives its uncertainty instead of a number.
+
+use nalgebra::{DMatrix, DVector};
+use plant_sim::ScenarioFile;
+use plant_sim::config::BreakoutMode;
+
+use super::analysis::Analysis;
+use super::obs::{Observations, Signal};
+use super::read;
+use super::resim::{self, Anchor, Resim, Segmented};
+
+/// A parameter whose standard uncertainty exceeds this fraction of its value is not observable.
+pub const OBSERVABLE: f64 = 0.25;
+/// A release time less certain than this is not observable, s.
+pub const RELEASE_OBSERVABLE: f64 = 1.0;
+/// The relative step of the differences (of each parameter's prior value).
+pub const DIFF_STEP: f64 = 1e-3;
+/// The two sides' differences agreeing within this fraction are averaged (a central
+/// difference); else the smaller is taken.
+pub const ONE_SIDED: f64 = 0.2;
+/// The re-simulation runs alone from the log's start to this long after breakout, s: the
+/// breakout transient, where drag and the suction factor show.
+pub const FIRST_SEGMENT: f64 = 20.0;
+/// After it, the re-simulation is started again from the measured motion this often, s. A
+/// free vessel is unstable in depth (the bags' gas expands as it rises: at 30 m with 3 m3 of
+/// gas, the lift falls by about 800 N per metre of depth, an error growing e-fold in 4 s), so a
+/// longer segment would amplify the error of the measured starting motion past what the
+/// parameters change.
+pub const SEGMENT: f64 = 4.0;
+/// Half-width of the local quadratic fit that gives the measured motion at an anchor, s.
+pub const ANCHOR_HALF_WINDOW: f64 = 1.5;
+/// Blocks this far apart still share errors (the bandwidth of the covariance's neighbour
+/// terms, in segments).
+pub const NEIGHBOURS: i64 = 2;
+/// Iterations of the minimiser at most.
+pub const MAX_ITERATIONS: usize = 30;
+/// The fit has converged when the cost falls by less than this fraction in a step.
+pub const COST_TOLERANCE: f64 = 1e-6;
+/// At most this many samples of each signal are compared (evenly spread), to bound the work.
+pub const MAX_SAMPLES: usize = 6000;
+
+/// A parameter of the identification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    /// `vessel.drag_coefficient`.
+    DragCoefficient,
+    /// `vessel.displacement`, m3.
+    Displacement,
+    /// `vessel.pitch_damping`, N m s.
+    PitchDamping,
+    /// When the seabed let the vessel go, s on the log's clock (fitted: the re-simulation
+    /// releases the vessel then, by breakout mode `time`).
+    ReleaseTime,
+    /// `scenario.k_p`, the breakout suction factor: not fitted but derived, the lift over the
+    /// submerged weight at the fitted release, less one (force breakout only).
+    SuctionFactor,
+}
+
+impl Param {
+    /// The fitted parameters.
+    pub const FITTED: [Param; 4] = [
+        Param::DragCoefficient,
+        Param::Displacement,
+        Param::PitchDamping,
+        Param::ReleaseTime,
+    ];
+
+    /// Its name: the scenario key, or what it is.
+    pub fn key(self) -> &'static str {
+        match self {
+            Param::DragCoefficient => "vessel.drag_coefficient",
+            Param::Displacement => "vessel.displacement",
+            Param::PitchDamping => "vessel.pitch_damping",
+            Param::ReleaseTime => "release time",
+            Param::SuctionFactor => "scenario.k_p",
+        }
+    }
+
+    /// In words, with the unit.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Param::DragCoefficient => "drag coefficient",
+            Param::Displacement => "structure displacement (m3)",
+            Param::PitchDamping => "pitch damping (N m s)",
+            Param::ReleaseTime => "release from the seabed (s)",
+            Param::SuctionFactor => "breakout suction factor (derived)",
+        }
+    }
+
+    /// Its value in the identification's scenario `f` (the release time is its breakout time,
+    /// the breakout mode `time`).
+    pub fn get(self, f: &ScenarioFile) -> f64 {
+        match self {
+            Param::DragCoefficient => f.vessel.drag_coefficient,
+            Param::Displacement => f.vessel.displacement,
+            Param::PitchDamping => f.vessel.pitch_damping,
+            Param::ReleaseTime => f.scenario.breakout_time,
+            Param::SuctionFactor => f.scenario.k_p,
+        }
+    }
+
+    /// Sets it in `f`, kept inside the physical range.
+    pub fn set(self, f: &mut ScenarioFile, v: f64) {
+        let (lo, hi) = self.range();
+        let v = v.clamp(lo, hi);
+        match self {
+            Param::DragCoefficient => f.vessel.drag_coefficient = v,
+            Param::Displacement => f.vessel.displacement = v,
+            Param::PitchDamping => f.vessel.pitch_damping = v,
+            Param::ReleaseTime => f.scenario.breakout_time = v,
+            Param::SuctionFactor => f.scenario.k_p = v,
+        }
+    }
+
+    /// The physical range the fit stays in.
+    fn range(self) -> (f64, f64) {
+        match self {
+            Param::DragCoefficient => (0.01, 20.0),
+            Param::Displacement => (1e-3, 1e3),
+            // A damping: the moment opposes the pitch rate (negative by the model's sign).
+            Param::PitchDamping => (-1e7, -1e-3),
+            Param::ReleaseTime => (0.0, 1e7),
+            Param::SuctionFactor => (0.0, 10.0),
+        }
+    }
+
+    /// The unit its fit is scaled by: its prior magnitude; 1 s for the release time.
+    fn scale(self, prior: &ScenarioFile) -> f64 {
+        if self == Param::ReleaseTime {
+            return 1.0;
+        }
+        let v = self.get(prior).abs();
+        if v > 0.0 { v } else { 1.0 }
+    }
+
+    /// Whether an estimate of standard uncertainty `sigma` says something: under
+    /// [`OBSERVABLE`] of its value; for the release time, under [`RELEASE_OBSERVABLE`].
+    fn determined(self, value: f64, sigma: f64) -> bool {
+        match self {
+            Param::ReleaseTime => sigma <= RELEASE_OBSERVABLE,
+            _ => sigma <= OBSERVABLE * value.abs(),
+        }
+    }
+}
+
+/// One parameter's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fitted {
+    /// Which.
+    pub param: Param,
+    /// The value it started from (the scenario's).
+    pub prior: f64,
+    /// The fitted value (the prior when not observable).
+    pub value: f64,
+    /// Its standard uncertainty (infinite when the log does not constrain it at all).
+    pub sigma: f64,
+    /// Whether the log determines it (uncertainty under [`OBSERVABLE`] of its value).
+    pub observable: bool,
+}
+
+/// The residual of one signal, before and after the fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalFit {
+    /// Which signal (`depth (m)`, `pitch (deg)`).
+    pub name: String,
+    /// Samples compared.
+    pub samples: usize,
+    /// Samples left out (inside the sensor's anomalies).
+    pub excluded: usize,
+    /// The noise the weights used (estimated from the log's successive differences).
+    pub noise: f64,
+    /// RMS of measured minus predicted, with the prior parameters.
+    pub rms_before: f64,
+    /// The same with the fitted ones.
+    pub rms_after: f64,
+}
+
+/// An identification.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    /// Each parameter.
+    pub params: Vec<Fitted>,
+    /// Each signal's fit.
+    pub signals: Vec<SignalFit>,
+    /// Pairs of fitted parameters whose estimates are strongly correlated (|r| > 0.9).
+    pub correlated: Vec<(Param, Param, f64)>,
+    /// Segments the re-simulation ran in (restarted from the measured motion between them).
+    pub segments: usize,
+    /// Iterations of the minimiser.
+    pub iterations: usize,
+    /// Re-simulations run.
+    pub evaluations: usize,
+    /// The blocks of residuals the uncertainty was estimated over.
+    pub blocks: usize,
+    /// The field case with the fitted values, for `bench sim`.
+    pub scenario: ScenarioFile,
+    /// The re-simulation with the fitted values.
+    pub resim: Resim,
+}
+
+/// The measured samples one signal is compared at.
+struct Compared {
+    name: &'static str,
+    t: Vec<f64>,
+    y: Vec<f64>,
+    noise: f64,
+    excluded: usize,
+    /// How long the sensor's reading takes from sampling to the log, s: each reading is
+    /// compared with the prediction that long before it.
+    latency: f64,
+    predicted: fn(&Resim) -> &Signal,
+}
+
+/// The noise of a signal: the median absolute successive difference over √2, scaled to a
+/// standard deviation (0.6745), floored at its smallest step so a quantised signal is not
+/// taken for a perfect one.
+fn noise_of(y: &[f64]) -> f64 {
+    let mut d: Vec<f64> = y.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    if d.is_empty() {
+        return 1.0;
+    }
+    let step = d
+        .iter()
+        .copied()
+        .filter(|x| *x > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    d.sort_by(f64::total_cmp);
+    let mad = d[d.len() / 2];
+    let sigma = mad / 0.6745 / std::f64::consts::SQRT_2;
+    sigma.max(if step.is_finite() { step } else { 1e-6 })
+}
+
+fn compared(
+    name: &'static str,
+    s: &Signal,
+    span: (f64, f64),
+    exclude: &[(f64, f64)],
+    latency: f64,
+    predicted: fn(&Resim) -> &Signal,
+) -> Option<Compared> {
+    let (mut t, mut y, mut excluded) = (Vec::new(), Vec::new(), 0);
+    for (&ti, &yi) in s.t.iter().zip(&s.y) {
+        if ti < span.0 || ti > span.1 || !yi.is_finite() {
+            continue;
+        }
+        if exclude.iter().any(|(a, b)| ti >= *a && ti <= *b) {
+            excluded += 1;
+            continue;
+        }
+        t.push(ti);
+        y.push(yi);
+    }
+    if t.len() < 10 {
+        return None;
+    }
+    let every = t.len().div_ceil(MAX_SAMPLES);
+    let noise = noise_of(&y);
+    let t: Vec<f64> = t.into_iter().step_by(every).collect();
+    let y: Vec<f64> = y.into_iter().step_by(every).collect();
+    Some(Compared {
+        name,
+        t,
+        y,
+        noise,
+        excluded,
+        latency,
+        predicted,
+    })
+}
+
+fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The problem: the log, the signals compared, how to re-simulate, what is free.
+struct Problem<'a> {
+    obs: &'a Observations,
+    /// The prior: every parameter not free takes its value from here.
+    base: ScenarioFile,
+    rest: Option<f64>,
+    ascent: &'a Signal,
+    signals: Vec<Compared>,
+    /// Where the re-simulation starts again from the measured motion.
+    anchors: Vec<Anchor>,
+    /// The free parameters and their scales (the prior's magnitudes).
+    params: Vec<Param>,
+    scale: Vec<f64>,
+    /// The samples compared lie in this window, s.
+    window: (f64, f64),
+}
+
+impl Problem<'_> {
+    /// The scenario at scaled parameters `x`.
+    fn file(&self, x: &[f64]) -> ScenarioFile {
+        let mut f = self.base.clone();
+        for ((p, s), v) in self.params.iter().zip(&self.scale).zip(x) {
+            p.set(&mut f, v * s);
+        }
+        f
+    }
+
+    /// The free parameters of `f`, scaled.
+    fn x_of(&self, f: &ScenarioFile) -> Vec<f64> {
+        self.params
+            .iter()
+            .zip(&self.scale)
+            .map(|(p, s)| p.get(f) / s)
+            .collect()
+    }
+
+    /// The samples of `s` inside the window.
+    fn inside(&self, s: &Compared) -> std::ops::Range<usize> {
+        s.t.partition_point(|t| *t < self.window.0)..s.t.partition_point(|t| *t <= self.window.1)
+    }
+
+    /// The weighted residuals (measured minus predicted, over the noise) at `x`, every signal
+    /// after the other, and the re-simulation.
+    fn eval(&self, x: &[f64]) -> Option<(DVector<f64>, Resim)> {
+        let seg = Segmented {
+            until: self.window.1,
+            anchors: &self.anchors,
+        };
+        let r = resim::resimulate_until(self.obs, &self.file(x), self.rest, self.ascent, seg)?;
+        let n: usize = self.signals.iter().map(|s| self.inside(s).len()).sum();
+        let mut out = DVector::zeros(n);
+        let mut i = 0;
+        for s in &self.signals {
+            let p = (s.predicted)(&r);
+            let k = self.inside(s);
+            for (&t, &y) in s.t[k.clone()].iter().zip(&s.y[k]) {
+                // A prediction that fails (no value) counts as far off, not as agreement.
+                out[i] = p.at(t - s.latency).map_or(1e3, |v| y - v) / s.noise;
+                i += 1;
+            }
+        }
+        Some((out, r))
+    }
+
+    /// The Jacobian of the residuals at `x` (where they are `r`) by differences, a thread per
+    /// column. Central where the two sides agree; where they do not, the side that changes
+    /// less: the residuals have a cliff beside the breakout (a vessel a little heavier, or held
+    /// a little harder, is not released by the recorded inflation at all), and a difference
+    /// across it says nothing of the slope on the side the fit is on.
+    fn jacobian(&self, x: &[f64], r: &DVector<f64>) -> Option<DMatrix<f64>> {
+        let cols: Vec<Option<DVector<f64>>> = std::thread::scope(|sc| {
+            let handles: Vec<_> = (0..x.len())
+                .map(|j| {
+                    sc.spawn(move || {
+                        let (mut up, mut down) = (x.to_vec(), x.to_vec());
+                        up[j] += DIFF_STEP;
+                        down[j] -= DIFF_STEP;
+                        let (ru, _) = self.eval(&up)?;
+                        let (rd, _) = self.eval(&down)?;
+                        let (fwd, back) = ((ru - r) / DIFF_STEP, (r - rd) / DIFF_STEP);
+                        let (nf, nb) = (fwd.norm(), back.norm());
+                        Some(if (&fwd - &back).norm() <= ONE_SIDED * nf.max(nb) {
+                            (fwd + back) / 2.0
+                        } else if nf < nb {
+                            fwd
+                        } else {
+                            back
+                        })
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a Jacobian column's thread"))
+                .collect()
+        });
+        let mut jac = DMatrix::zeros(r.len(), x.len());
+        for (j, c) in cols.into_iter().enumerate() {
+            jac.set_column(j, &c?);
+        }
+        Some(jac)
+    }
+
+    /// Makes `free` the fitted parameters, on the samples of `window`.
+    fn free(&mut self, free: &[Param], window: (f64, f64)) {
+        self.params = free.to_vec();
+        self.scale = free.iter().map(|p| p.scale(&self.base)).collect();
+        self.window = window;
+    }
+}
+
+/// A minimum.
+struct Minimum {
+    x: Vec<f64>,
+    r: DVector<f64>,
+    resim: Resim,
+    jac: DMatrix<f64>,
+    iterations: usize,
+    evaluations: usize,
+}
+
+/// Levenberg–Marquardt from `x0` (scaled parameters), with Marquardt's diagonal scaling.
+fn minimise(p: &Problem, x0: Vec<f64>) -> Option<Minimum> {
+    let (mut r, mut resim) = p.eval(&x0)?;
+    let mut x = x0;
+    let mut evaluations = 1 + 2 * x.len();
+    let mut jac = p.jacobian(&x, &r)?;
+    let mut cost = r.norm_squared();
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    'outer: while iterations < MAX_ITERATIONS && !x.is_empty() {
+        iterations += 1;
+        let jtj = jac.transpose() * &jac;
+        let g = jac.transpose() * &r;
+        // Raise the damping until a step lowers the cost; none at any damping: a minimum.
+        loop {
+            if lambda > 1e10 {
+                break 'outer;
+            }
+            let mut a = jtj.clone();
+            for i in 0..x.len() {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
+            }
+            let Some(step) = a.cholesky().map(|c| c.solve(&g)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            // J is the Jacobian of the residuals: the Gauss–Newton step is -(JᵀJ)⁻¹ Jᵀ r. The
+            // trial is read back through the scenario, which keeps it in the physical range.
+            let raw: Vec<f64> = x.iter().zip(step.iter()).map(|(xi, s)| xi - s).collect();
+            let trial = p.x_of(&p.file(&raw));
+            evaluations += 1;
+            match p.eval(&trial) {
+                Some((rt, rs)) if rt.norm_squared() < cost => {
+                    let new_cost = rt.norm_squared();
+                    let fell = (cost - new_cost) / cost.max(f64::MIN_POSITIVE);
+                    (x, r, resim, cost) = (trial, rt, rs, new_cost);
+                    lambda = (lambda / 3.0).max(1e-9);
+                    jac = p.jacobian(&x, &r)?;
+                    evaluations += 2 * x.len();
+                    if fell < COST_TOLERANCE {
+                        break 'outer;
+                    }
+                    break;
+                }
+                _ => lambda *= 4.0,
+            }
+        }
+    }
+    Some(Minimum {
+        x,
+        r,
+        resim,
+        jac,
+        iterations,
+        evaluations,
+    })
+}
+
+/// The uncertainty at a minimum.
+#[derive(Clone)]
+struct Spread {
+    /// Standard uncertainty of each free parameter, in its unit (infinite: not constrained).
+    sigma: Vec<f64>,
+    /// Correlation matrix of the estimates.
+    corr: DMatrix<f64>,
+    /// Their covariance, in the scaled units (rows and columns of unconstrained ones zero).
+    cov: DMatrix<f64>,
+    /// The blocks the residuals were grouped in.
+    blocks: usize,
+}
+
+fn spread(p: &Problem, min: &Minimum) -> Spread {
+    let (m, n) = (min.r.len(), min.x.len());
+    // Each residual's block: the segment it lies in, 4 s blocks before the first anchor.
+    let origin = p.anchors.first().map_or(f64::NEG_INFINITY, |a| a.t);
+    let times: Vec<f64> = p
+        .signals
+        .iter()
+        .flat_map(|s| s.t[p.inside(s)].iter().copied())
+        .collect();
+    let first = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let origin = if origin.is_finite() { origin } else { first };
+    let block = |t: f64| ((t - origin) / SEGMENT).floor() as i64;
+    let mut sigma = vec![f64::INFINITY; n];
+    let mut corr = DMatrix::zeros(n, n);
+    let mut full = DMatrix::zeros(n, n);
+    // A column the residuals do not move at all is left out of the inversion.
+    let norms: Vec<f64> = (0..n).map(|j| min.jac.column(j).norm()).collect();
+    let biggest = norms.iter().copied().fold(0.0, f64::max);
+    let live: Vec<usize> = (0..n)
+        .filter(|&j| norms[j] > 1e-9 * biggest && norms[j] > 0.0)
+        .collect();
+    let mut j = DMatrix::zeros(m, live.len());
+    for (c, &k) in live.iter().enumerate() {
+        j.set_column(c, &min.jac.column(k));
+    }
+    // The score of each block, Σ Jᵢ rᵢ over its residuals.
+    let mut scores: std::collections::BTreeMap<i64, DVector<f64>> = Default::default();
+    for (row, &t) in times.iter().enumerate() {
+        let sc = scores
+            .entry(block(t))
+            .or_insert_with(|| DVector::zeros(live.len()));
+        *sc += j.row(row).transpose() * min.r[row];
+    }
+    let g = scores.len();
+    // Neighbouring blocks are not independent either (an anchor's motion is fitted to the
+    // readings on both sides of it): their cross products enter with Bartlett's weights.
+    let mut meat = DMatrix::zeros(live.len(), live.len());
+    let blocks: Vec<(i64, &DVector<f64>)> = scores.iter().map(|(k, v)| (*k, v)).collect();
+    for (i, (ki, si)) in blocks.iter().enumerate() {
+        meat += *si * si.transpose();
+        for (kj, sj) in &blocks[i + 1..] {
+            let lag = kj - ki;
+            if lag > NEIGHBOURS {
+                break;
+            }
+            let w = 1.0 - lag as f64 / (NEIGHBOURS + 1) as f64;
+            meat += (*si * sj.transpose() + *sj * si.transpose()) * w;
+        }
+    }
+    // The usual small-sample factor of the clustered estimate.
+    let factor = if g > 1 && m > n {
+        (g as f64 / (g - 1) as f64) * ((m - 1) as f64 / (m - n) as f64)
+    } else {
+        f64::INFINITY
+    };
+    if let Some(bread) = (j.transpose() * &j).try_inverse() {
+        let cov = &bread * meat * &bread * factor;
+        for (a, &ka) in live.iter().enumerate() {
+            if cov[(a, a)] >= 0.0 {
+                sigma[ka] = cov[(a, a)].sqrt() * p.scale[ka];
+            }
+            for (b, &kb) in live.iter().enumerate() {
+                corr[(ka, kb)] = cov[(a, b)] / (cov[(a, a)] * cov[(b, b)]).sqrt();
+                full[(ka, kb)] = cov[(a, b)];
+            }
+        }
+    }
+    Spread {
+        sigma,
+        corr,
+        cov: full,
+        blocks: g,
+    }
+}
+
+/// The motion every [`SEGMENT`] from [`FIRST_SEGMENT`] after `from` (the breakout) to the
+/// end, where the log has it.
+fn anchors(obs: &Observations, from: f64, end: f64) -> Vec<Anchor> {
+    let mut out = Vec::new();
+    let mut t = from + FIRST_SEGMENT;
+    while t < end - SEGMENT / 2.0 {
+        if let Some((z, dz)) = local_fit(&obs.depth, t, ANCHOR_HALF_WINDOW) {
+            let (p, dp) = local_fit(&obs.pitch_deg, t, ANCHOR_HALF_WINDOW).unwrap_or((0.0, 0.0));
+            out.push(Anchor {
+                t,
+                depth: z,
+                heave_velocity: dz,
+                pitch: p.to_radians(),
+                pitch_rate: dp.to_radians(),
+            });
+        }
+        t += SEGMENT;
+    }
+    out
+}
+
+/// The value and the slope at `t` of a quadratic fitted by least squares to the samples of `s`
+/// within `half` of it (`None` with fewer than 5 there, or samples on one side only).
+pub fn local_fit(s: &Signal, t: f64, half: f64) -> Option<(f64, f64)> {
+    let lo = s.t.partition_point(|x| *x < t - half);
+    let hi = s.t.partition_point(|x| *x <= t + half);
+    if hi < lo + 5 || s.t[lo] > t || s.t[hi - 1] < t {
+        return None;
+    }
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut b = nalgebra::Vector3::<f64>::zeros();
+    for (&ti, &yi) in s.t[lo..hi].iter().zip(&s.y[lo..hi]) {
+        let d = ti - t;
+        let v = nalgebra::Vector3::new(1.0, d, d * d);
+        a += v * v.transpose();
+        b += v * yi;
+    }
+    let c = a.cholesky()?.solve(&b);
+    Some((c[0], c[1]))
+}
+
+/// Fits the parameters to the log, from `prior`'s values. `None` when the log cannot be
+/// re-simulated (no valve commands or no depth) or has too few depth samples.
+///
+/// The release from the seabed is a parameter of its own (starting from the breakout the
+/// readings show; the plant finds the instant inside its step, so the residuals move smoothly
+/// with it): released by the suction factor instead, the residuals would have a cliff at the
+/// true values (a vessel a little heavier, or held a little harder, is not released at all by
+/// the recorded inflation, which stopped when the board saw the breakout). The suction factor
+/// is then what the fitted release says: the lift over the submerged weight then, less one.
+///
+/// In two stages, as the physics separates them: the displacement alone first, on the segments
+/// after the breakout transient (slow motion, where drag is negligible and the net buoyancy is
+/// everything), then every parameter on the whole log from there. Started from the prior at
+/// once, the minimiser can settle where a large drag makes up for a wrong buoyancy.
+pub fn identify(
+    obs: &Observations,
+    analysis: &Analysis,
+    prior: &ScenarioFile,
+) -> Option<Identification> {
+    let span = obs.span?;
+    let exclude = |kinds: &[&str]| -> Vec<(f64, f64)> {
+        analysis
+            .anomalies
+            .iter()
+            .filter(|a| kinds.contains(&a.kind.as_str()))
+            .map(|a| (a.t0, a.t1))
+            .collect()
+    };
+    let depth_out = exclude(&["stuck depth sensor", "depth sources disagree"]);
+    let pitch_out = exclude(&["stuck attitude sensor"]);
+    // The sensors' latencies are the scenario's, for the readings of the plant's own sensors
+    // (the board's telemetry has its own, unknown: none assumed).
+    // A bench recording's readings carry the instant they were sampled; the bus's are dated
+    // when they crossed it, their latency after.
+    let latency = |s: &Signal, mark: &str, l: f64| {
+        if s.source.contains(mark) && !s.source.starts_with(read::BENCH_SENSOR) {
+            l
+        } else {
+            0.0
+        }
+    };
+    let sensors = &prior.sensors;
+    let depth_latency = latency(&obs.depth, "HullPressure", sensors.hull_pressure.latency);
+    let pitch_latency = latency(&obs.pitch_deg, "attitude", sensors.attitude.latency);
+    let mut signals = vec![compared(
+        "depth (m)",
+        &obs.depth,
+        span,
+        &depth_out,
+        depth_latency,
+        predicted_depth,
+    )?];
+    signals.extend(compared(
+        "pitch (deg)",
+        &obs.pitch_deg,
+        span,
+        &pitch_out,
+        pitch_latency,
+        predicted_pitch,
+    ));
+    let released = analysis.breakout.detected().or(analysis
+        .breakout
+        .reported
+        .as_ref()
+        .map(|(t, _)| *t));
+    // The identification's own scenario: released at a time, which is fitted.
+    let mut base = prior.clone();
+    let mut candidates = vec![
+        Param::DragCoefficient,
+        Param::Displacement,
+        Param::PitchDamping,
+    ];
+    if let Some(t) = released {
+        base.scenario.breakout_mode = BreakoutMode::Time;
+        base.scenario.breakout_time = t;
+        candidates.push(Param::ReleaseTime);
+    }
+    let whole = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut problem = Problem {
+        obs,
+        base: base.clone(),
+        rest: analysis.breakout.rest_depth,
+        ascent: &analysis.ascent,
+        signals,
+        anchors: anchors(obs, released.unwrap_or(span.0), span.1),
+        params: Vec::new(),
+        scale: Vec::new(),
+        window: whole,
+    };
+    let (r_prior, _) = problem.eval(&[])?;
+    let (mut iterations, mut evaluations) = (0, 1);
+    let mut fit = |problem: &mut Problem, free: &[Param], window, start: &ScenarioFile| {
+        problem.free(free, window);
+        let min = minimise(problem, problem.x_of(start))?;
+        iterations += min.iterations;
+        evaluations += min.evaluations;
+        let spread = spread(problem, &min);
+        Some((problem.file(&min.x), min, spread))
+    };
+
+    let mut start = base.clone();
+    if !problem.anchors.is_empty() {
+        let after = (problem.anchors[0].t, f64::INFINITY);
+        (start, _, _) = fit(&mut problem, &[Param::Displacement], after, &start)?;
+    }
+    let (all, all_min, all_spread) = fit(&mut problem, &candidates, whole, &start)?;
+    // What the log does not determine is put back to the prior and the rest fitted again.
+    let free: Vec<Param> = candidates
+        .iter()
+        .enumerate()
+        .filter(|(i, p)| p.determined(p.get(&all), all_spread.sigma[*i]))
+        .map(|(_, p)| *p)
+        .collect();
+    let (fitted, last, last_spread) = if free.len() == candidates.len() {
+        (all, all_min, all_spread.clone())
+    } else {
+        let mut from = base.clone();
+        for p in &free {
+            p.set(&mut from, p.get(&all));
+        }
+        fit(&mut problem, &free, whole, &from)?
+    };
+    let mut params: Vec<Fitted> = candidates
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| match free.iter().position(|q| *q == p) {
+            Some(k) => Fitted {
+                param: p,
+                prior: p.get(&base),
+                value: p.get(&fitted),
+                sigma: last_spread.sigma[k],
+                observable: true,
+            },
+            // Reported with the uncertainty it had when every parameter was fitted.
+            None => Fitted {
+                param: p,
+                prior: p.get(&base),
+                value: p.get(&base),
+                sigma: all_spread.sigma[i],
+                observable: false,
+            },
+        })
+        .collect();
+    if prior.scenario.breakout_mode == BreakoutMode::Force && free.contains(&Param::ReleaseTime) {
+        params.extend(suction(&problem, &last, &last_spread, prior));
+    }
+    let mut correlated = Vec::new();
+    for a in 0..free.len() {
+        for b in a + 1..free.len() {
+            let c = last_spread.corr[(a, b)];
+            if c.abs() > 0.9 {
+                correlated.push((free[a], free[b], c));
+            }
+        }
+    }
+    let mut signal_fits = Vec::new();
+    let mut i = 0;
+    for s in &problem.signals {
+        let k = problem.inside(s).len();
+        let unweighted = |v: &DVector<f64>| -> Vec<f64> {
+            v.as_slice()[i..i + k].iter().map(|e| e * s.noise).collect()
+        };
+        signal_fits.push(SignalFit {
+            name: s.name.to_string(),
+            samples: k,
+            excluded: s.excluded,
+            noise: s.noise,
+            rms_before: rms(&unweighted(&r_prior)),
+            rms_after: rms(&unweighted(&last.r)),
+        });
+        i += k;
+    }
+    Some(Identification {
+        scenario: scenario_of(prior, &params, &problem, span),
+        params,
+        signals: signal_fits,
+        correlated,
+        segments: problem.anchors.len() + 1,
+        iterations,
+        evaluations,
+        blocks: last_spread.blocks,
+        resim: last.resim,
+    })
+}
+
+/// The suction factor the fitted release says, with its uncertainty from the fitted
+/// parameters' covariance (its gradient by differences, on re-simulations to the release).
+fn suction(p: &Problem, min: &Minimum, sp: &Spread, prior: &ScenarioFile) -> Option<Fitted> {
+    let short = |x: &[f64]| -> Option<f64> {
+        let f = p.file(x);
+        let seg = Segmented {
+            until: f.scenario.breakout_time + 0.01,
+            anchors: &[],
+        };
+        let r = resim::resimulate_until(p.obs, &f, p.rest, p.ascent, seg)?;
+        Some(r.release_lift_ratio? - 1.0)
+    };
+    let value = short(&min.x)?;
+    let n = min.x.len();
+    let mut g = DVector::zeros(n);
+    for j in 0..n {
+        let (mut up, mut down) = (min.x.clone(), min.x.clone());
+        up[j] += DIFF_STEP;
+        down[j] -= DIFF_STEP;
+        g[j] = (short(&up)? - short(&down)?) / (2.0 * DIFF_STEP);
+    }
+    let var = (g.transpose() * &sp.cov * &g)[(0, 0)];
+    let sigma = if sp.sigma.iter().all(|s| s.is_finite()) {
+        var.max(0.0).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    Some(Fitted {
+        param: Param::SuctionFactor,
+        prior: prior.scenario.k_p,
+        value,
+        sigma,
+        observable: Param::SuctionFactor.determined(value, sigma),
+    })
+}
+
+/// The field case as a scenario `bench sim` runs: the prior with the fitted values (the
+/// suction factor's breakout in force mode, the fitted release in time mode), the log's resting
+/// depth as the seabed, and the log's length.
+fn scenario_of(
+    prior: &ScenarioFile,
+    params: &[Fitted],
+    p: &Problem,
+    span: (f64, f64),
+) -> ScenarioFile {
+    let mut f = prior.clone();
+    for q in params.iter().filter(|q| q.observable) {
+        match q.param {
+            Param::ReleaseTime if prior.scenario.breakout_mode == BreakoutMode::Time => {
+                f.scenario.breakout_time = q.value;
+            }
+            Param::ReleaseTime => {}
+            other => other.set(&mut f, q.value),
+        }
+    }
+    if let Some(rest) = p.rest {
+        f.scenario.seabed_depth = rest;
+    }
+    f.scenario.duration = (span.1 - span.0.max(0.0)).max(1.0);
+    f.scenario.name = format!("{}-fitted", prior.scenario.name);
+    f.faults.clear();
+    f.expect = None;
+    f
+}
+
+fn predicted_depth(r: &Resim) -> &Signal {
+    &r.depth
+}
+
+fn predicted_pitch(r: &Resim) -> &Signal {
+    &r.pitch_deg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_local_quadratic_gives_the_value_and_slope_of_a_quadratic() {
+        let mut s = Signal::default();
+        for i in 0..=40 {
+            let t = 10.0 + i as f64 * 0.05;
+            s.push("q", t, 2.0 + 0.5 * (t - 11.0) - 0.3 * (t - 11.0).powi(2));
+        }
+        let (v, d) = local_fit(&s, 11.0, 0.6).unwrap();
+        assert!((v - 2.0).abs() < 1e-9 && (d - 0.5).abs() < 1e-9, "{v} {d}");
+        // Samples on one side only: no estimate.
+        assert_eq!(local_fit(&s, 9.9, 0.6), None);
+    }
+
+    #[test]
+    fn a_parameter_is_determined_only_when_its_uncertainty_is_small() {
+        assert!(Param::DragCoefficient.determined(1.5, 0.1));
+        assert!(!Param::DragCoefficient.determined(1.5, 0.5));
+        assert!(!Param::Displacement.determined(6.1, f64::INFINITY));
+        assert!(Param::ReleaseTime.determined(100.0, 0.5));
+        assert!(!Param::ReleaseTime.determined(100.0, 2.0));
+    }
+
+    #[test]
+    fn the_noise_estimate_ignores_a_slow_trend() {
+        // A ramp with alternating ±1 mm: the successive differences are 2 mm apart from the
+        // ramp's 0.1 mm; the estimate is of the noise, not of the motion.
+        let y: Vec<f64> = (0..1000)
+            .map(|i| i as f64 * 1e-4 + if i % 2 == 0 { 1e-3 } else { -1e-3 })
+            .collect();
+        let n = noise_of(&y);
+        assert!(n > 1e-3 && n < 2.5e-3, "{n}");
+    }
+}
