@@ -16,3 +16,4 @@ mod interop_mavlink;
 mod model;
 mod robustness;
 mod scenario_files;
+mod trajectory;
