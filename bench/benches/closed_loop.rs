@@ -70,26 +70,45 @@ fn plant_only(file: &ScenarioFile, commands: &[(SimTime, ValveCommand)]) -> f64 
     plant.state()[plant_sim::model::ix::Z]
 }
 
-/// Median and best wall time of `runs` calls of `f` (the best is the steadier figure on a
-/// shared machine).
-fn time_runs(runs: usize, mut f: impl FnMut()) -> (Duration, Duration) {
-    let mut t: Vec<Duration> = (0..runs)
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed()
-        })
-        .collect();
-    t.sort();
-    (t[runs / 2], t[0])
+/// The CPU time this thread has run, from Linux's `/proc/thread-self/schedstat` (its first
+/// field, nanoseconds on a CPU); `None` elsewhere.
+fn thread_cpu() -> Option<Duration> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(Duration::from_nanos(ns))
 }
 
-fn report(label: &str, runs: usize, (median, best): (Duration, Duration)) {
+/// Median and best wall time of `runs` calls of `f` (the best is the steadier figure on a
+/// shared machine), and the median CPU time of a call (what the run costs whatever else
+/// shares the machine).
+fn time_runs(runs: usize, mut f: impl FnMut()) -> (Duration, Duration, Option<Duration>) {
+    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+    for _ in 0..runs {
+        let (start, cpu0) = (Instant::now(), thread_cpu());
+        f();
+        wall.push(start.elapsed());
+        if let (Some(a), Some(b)) = (cpu0, thread_cpu()) {
+            cpu.push(b - a);
+        }
+    }
+    wall.sort();
+    cpu.sort();
+    (wall[runs / 2], wall[0], cpu.get(cpu.len() / 2).copied())
+}
+
+fn report(label: &str, runs: usize, (median, best, cpu): (Duration, Duration, Option<Duration>)) {
     let ms = median.as_secs_f64() * 1e3;
     let x = DURATION / median.as_secs_f64();
     let best_ms = best.as_secs_f64() * 1e3;
+    let cpu = cpu.map_or(String::new(), |c| {
+        format!(
+            "; CPU {:.1} ms a run = {:.0} x real time",
+            c.as_secs_f64() * 1e3,
+            DURATION / c.as_secs_f64()
+        )
+    });
     println!(
-        "{label}: {DURATION:.0} s simulated in {ms:.1} ms (median of {runs}; best {best_ms:.1} ms) = {x:.0} x real time"
+        "{label}: {DURATION:.0} s simulated in {ms:.1} ms (median of {runs}; best {best_ms:.1} ms) = {x:.0} x real time{cpu}"
     );
 }
 

@@ -70,9 +70,16 @@ pub fn run<S: Sink + ?Sized>(
     next_ctrl = next_ctrl.plus_nanos(ctrl_ns);
 
     while plant.time() < end {
-        let out = plant.step(&inputs);
+        // Steps up to the next instant with something to do here: a reading or a plant event
+        // (the plant stops at those itself), the control tick, a truth record, the progress,
+        // the end. The controller's urgent tick follows only a reading, so it needs no instant
+        // of its own. The judge sees every step.
+        let until = next_ctrl
+            .min(next_truth)
+            .min(SimTime::from_nanos(next_progress))
+            .min(end);
+        let out = plant.advance(&inputs, until, |t, x| judge.step(t, x));
         let now = out.time;
-        judge.step(now, out.state);
         for r in out.readings {
             ctrl.on_reading(r);
             sink.reading(now, r);

@@ -132,6 +132,9 @@ pub struct Plant {
     faults: FaultSchedule,
     /// The valve and force faults in effect, re-read from `faults` at each window boundary.
     active: ActiveFaults,
+    /// The CPU has AVX2: [`Plant::advance`] runs in code compiled for it.
+    #[cfg(target_arch = "x86_64")]
+    avx2: bool,
 }
 
 /// The plant-side faults in effect over a step.
@@ -212,6 +215,8 @@ impl Plant {
                 ..ActiveFaults::default()
             },
             faults,
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
         }
     }
 
@@ -317,6 +322,147 @@ impl Plant {
         self.readings.clear();
         self.backup_readings.clear();
         self.events.clear();
+        let t1 = self.motion_step();
+        self.sense(t1);
+        self.output(t1)
+    }
+
+    /// Steps with `inputs` held over every step, exactly as repeated [`Plant::step`] calls
+    /// would, until a step delivers a reading or raises an event, or the plant's time reaches
+    /// `until` (at least one step is taken). `each` is given the time and the state after every
+    /// step, as a loop of [`Plant::step`] calls would see them (the judge's view). Returns what
+    /// the last step produced.
+    ///
+    /// The steps before the next sensor instant (a sample or a delivery) run in a loop of
+    /// their own while the vessel is free and its gas smooth: the state stays in locals, the
+    /// inputs are clamped once, the sensors are not asked; each step computes what
+    /// [`Plant::step`] computes, bit for bit.
+    pub fn advance<F: FnMut(SimTime, &StateVector)>(
+        &mut self,
+        inputs: &PlantInputs,
+        until: SimTime,
+        mut each: F,
+    ) -> StepOutput<'_> {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: the CPU has AVX2 (detected at run time when the plant was made).
+            unsafe { self.advance_avx2(inputs, until, &mut each) };
+            return self.output(self.time());
+        }
+        self.advance_here(inputs, until, &mut each);
+        self.output(self.time())
+    }
+
+    /// [`Plant::advance`] compiled for AVX2: the same operations in the same order (no
+    /// contraction into fused multiply-adds), so the same bits on every x86-64 CPU, in
+    /// three-operand instructions with twice the registers (the baseline build spent about
+    /// half of the step's instructions on register copies and spills).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn advance_avx2<F: FnMut(SimTime, &StateVector)>(
+        &mut self,
+        inputs: &PlantInputs,
+        until: SimTime,
+        each: &mut F,
+    ) {
+        self.advance_here(inputs, until, each);
+    }
+
+    #[inline(always)]
+    fn advance_here<F: FnMut(SimTime, &StateVector)>(
+        &mut self,
+        inputs: &PlantInputs,
+        until: SimTime,
+        each: &mut F,
+    ) {
+        self.inputs = *inputs;
+        self.readings.clear();
+        self.backup_readings.clear();
+        self.events.clear();
+        loop {
+            // The first step end at which the sensors have something to do, or the caller.
+            let sense_at = until.min(self.sensors.next_instant());
+            if !self.held && !self.breached {
+                self.free_steps(sense_at, each);
+                if !self.events.is_empty() {
+                    // No sensor is due before `sense_at`: the step that raised the event
+                    // produced nothing else.
+                    return;
+                }
+            }
+            let t1 = self.motion_step();
+            each(t1, &self.x);
+            self.sense(t1);
+            let quiet = self.readings.is_empty()
+                && self.backup_readings.is_empty()
+                && self.events.is_empty();
+            if !quiet || t1 >= until {
+                return;
+            }
+        }
+    }
+
+    /// Free steps of smooth gas that end before `sense_at`, with the faults in effect now and
+    /// `self.inputs`: the free branch of [`Plant::motion_step`] in a loop, the state and the
+    /// pitch's sine and cosine in locals. Stops after a step that raised an event, and before
+    /// a step that reaches `sense_at`, crosses a fault window's edge or is not smooth (those
+    /// go through [`Plant::motion_step`]).
+    #[inline(always)]
+    fn free_steps<F: FnMut(SimTime, &StateVector)>(&mut self, sense_at: SimTime, each: &mut F) {
+        let h = self.h;
+        let step_ns = self.step_ns;
+        // A step may start before the next fault change and must end before `sense_at`.
+        let Some(end) = sense_at.as_nanos().checked_sub(step_ns) else {
+            return;
+        };
+        let limit = end.min(self.active.next_change.as_nanos());
+        let mut t0 = self.time();
+        if t0.as_nanos() >= limit {
+            return;
+        }
+        let u = self.step_inputs(false);
+        let mut x = self.x;
+        let mut trig = self.trig;
+        let mut age = self.trig_age;
+        while t0.as_nanos() < limit && self.model.gas_is_smooth(&x, &u, h) {
+            let t1 = t0.plus_nanos(step_ns);
+            if age >= TRIG_RESYNC {
+                trig = x[ix::THETA].sin_cos();
+                age = 0;
+            }
+            let (next, dtheta) = self.model.smooth_step(&x, &u, &self.consts, trig);
+            x = next;
+            trig = rotate(trig, dtheta);
+            age += 1;
+            if x[ix::Z] >= self.seabed && x[ix::W] > 0.0 {
+                self.land(t1, &mut x);
+                age = TRIG_RESYNC;
+            }
+            if !self.breached && x[ix::Z] <= self.breach_depth {
+                self.breached = true;
+                self.events.push(Event {
+                    time: t1,
+                    kind: EventKind::Breached,
+                });
+            }
+            self.steps += 1;
+            self.after_step(t1, &mut x, &u);
+            each(t1, &x);
+            t0 = t1;
+            if !self.events.is_empty() {
+                break;
+            }
+        }
+        self.x = x;
+        self.trig = trig;
+        self.trig_age = age;
+    }
+
+    /// The physics of one step from `self.x` with `self.inputs`: faults re-read at a window's
+    /// edge, the integration, breakout, landing, breach and the limits. Returns the time at
+    /// the end of the step.
+    #[inline(always)]
+    fn motion_step(&mut self) -> SimTime {
         let t0 = self.time();
         if t0 >= self.active.next_change {
             self.update_faults(t0);
@@ -359,13 +505,22 @@ impl Plant {
         // The set-points do not depend on `held`, the only input that may have changed.
         self.after_step(t1, &mut x, &u);
         self.x = x;
+        t1
+    }
 
+    /// The sensors at the end of a step at `t1`: those due sample the state, the readings
+    /// whose latency elapsed are delivered.
+    #[inline(always)]
+    fn sense(&mut self, t1: SimTime) {
         if self.sensors.due(t1) {
             let m = self.measurand();
             self.sensors.sample(t1, &m);
         }
         self.sensors
             .deliver(t1, &mut self.readings, &mut self.backup_readings);
+    }
+
+    fn output(&self, t1: SimTime) -> StepOutput<'_> {
         StepOutput {
             time: t1,
             state: &self.x,

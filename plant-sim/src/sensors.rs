@@ -317,6 +317,13 @@ impl SensorSuite {
         self.next_sample <= now
     }
 
+    /// The earliest time at which a sensor samples or a reading is delivered: before it,
+    /// [`SensorSuite::due`] is false and [`SensorSuite::deliver`] gives nothing.
+    #[inline]
+    pub fn next_instant(&self) -> SimTime {
+        self.next_sample.min(self.next_delivery)
+    }
+
     /// Samples every sensor that is due at `now` from `truth`.
     pub fn sample(&mut self, now: SimTime, truth: &Measurand) {
         let cfg = &self.cfg;
