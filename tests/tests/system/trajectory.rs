@@ -111,8 +111,8 @@ fn the_closed_loop_follows_the_reference_trajectory_to_1e_9() {
             std::fs::write(&path, render(&keep, &summary)).unwrap();
             continue;
         }
-        let text = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let text =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let (want, want_events, want_pass) = parse(&text);
         let (got, got_events, got_pass) = parse(&render(&keep, &summary));
         assert_eq!(got.len(), want.len(), "{case}: seconds recorded");
@@ -152,5 +152,8 @@ fn the_closed_loop_follows_the_reference_trajectory_to_1e_9() {
         }
         assert_eq!(got_pass, want_pass, "{case}: verdict");
     }
-    assert!(!bless, "blessed the reference trajectories; unset SALVAGE_BLESS_TRAJECTORY");
+    assert!(
+        !bless,
+        "blessed the reference trajectories; unset SALVAGE_BLESS_TRAJECTORY"
+    );
 }
