@@ -101,6 +101,12 @@ impl Keys {
         format!("{}salvage/command/{name}", self.prefix)
     }
 
+    /// The crew's alarm acknowledgements (`gateway watch --http`): who acknowledged which
+    /// alarms when, JSON; every gateway records them, every dashboard takes them.
+    pub fn alarm_ack(&self) -> String {
+        format!("{}salvage/alarm_ack", self.prefix)
+    }
+
     /// A recording's topic the gateway does not write itself (a bench recording's `/hil/phase`,
     /// another tool's), replayed under the prefix as it is named: `/hil/phase` is `hil/phase`.
     pub fn recorded(&self, topic: &str) -> String {
@@ -143,6 +149,7 @@ impl Keys {
             ["gateway", name, "status"] => Some(KeyKind::Status(name)),
             ["gateway", name, "alive"] => Some(KeyKind::Alive(name)),
             ["can", bus, message] => Some(KeyKind::CanMessage { bus, message }),
+            ["salvage", "alarm_ack"] => Some(KeyKind::AlarmAck),
             _ => None,
         }
     }
@@ -164,6 +171,8 @@ pub enum KeyKind<'k> {
         /// The DBC message name (as a key chunk).
         message: &'k str,
     },
+    /// `salvage/alarm_ack`.
+    AlarmAck,
 }
 
 /// A string safe as one key chunk (NMEA talkers/sentences, DBC names): anything outside
@@ -226,6 +235,8 @@ mod tests {
                     message: "HullPressure"
                 })
             );
+            assert_eq!(k.parse(&k.alarm_ack()), Some(KeyKind::AlarmAck));
+            assert_eq!(k.parse(&k.command("start")), None);
             assert_eq!(k.parse(&k.mavlink_message(1, 1, "HEARTBEAT")), None);
             assert_eq!(k.parse(&k.mavlink_raw_out()), None);
         }

@@ -10,6 +10,10 @@ pub const MAVLINK_REFUSED: &str = "/mavlink/refused";
 /// The gateway's periodic status (JSON, the gateway's `health::Status`).
 pub const GATEWAY_STATUS: &str = "/gateway/status";
 
+/// The crew's alarm acknowledgements as the gateway received them on Zenoh (JSON, the
+/// gateway's `watch::AlarmAck`: who, when, which alarms).
+pub const ALARM_ACK: &str = "/gateway/alarm_ack";
+
 /// Raw MAVLink frames of input `link`.
 pub fn mavlink_raw(link: &str) -> String {
     format!("/mavlink_raw/{link}")
@@ -76,6 +80,8 @@ pub enum TopicKind<'t> {
     },
     /// [`GATEWAY_STATUS`].
     GatewayStatus,
+    /// [`ALARM_ACK`].
+    AlarmAck,
     /// A topic the gateway does not write (a bench recording's, another tool's).
     Other,
 }
@@ -87,6 +93,9 @@ pub fn parse(topic: &str) -> TopicKind<'_> {
     }
     if topic == GATEWAY_STATUS {
         return TopicKind::GatewayStatus;
+    }
+    if topic == ALARM_ACK {
+        return TopicKind::AlarmAck;
     }
     let Some(rest) = topic.strip_prefix('/') else {
         return TopicKind::Other;
@@ -141,6 +150,7 @@ mod tests {
             }
         );
         assert_eq!(parse(GATEWAY_STATUS), TopicKind::GatewayStatus);
+        assert_eq!(parse(ALARM_ACK), TopicKind::AlarmAck);
         assert_eq!(parse("/truth/plant"), TopicKind::Other);
         assert_eq!(parse("/can/a/b/c"), TopicKind::Other);
         assert_eq!(parse("mavlink/x"), TopicKind::Other);

@@ -19,7 +19,7 @@ use zenoh::time::{NTP64, Timestamp};
 /// The keys (and encodings) a recorded message goes out on, as the live gateway sent it:
 /// raw frames on the raw keys, decoded MAVLink on `mavlink/out` and its per-message key, CAN
 /// signals and NMEA sentences on theirs; refused frames not at all (live never publishes them);
-/// the gateway's status on its status key; any other topic as named ([`Keys::recorded`]).
+/// the gateway's status on its status key, the crew's alarm acknowledgements on theirs; any other topic as named ([`Keys::recorded`]).
 pub fn routes(keys: &Keys, m: &Message) -> Vec<(String, Encoding)> {
     let json = || Encoding::APPLICATION_JSON;
     match topics::parse(&m.channel.topic) {
@@ -45,6 +45,7 @@ pub fn routes(keys: &Keys, m: &Message) -> Vec<(String, Encoding)> {
             let name = gateway_name(&m.data).unwrap_or_else(|| "recorded".into());
             vec![(keys.status(&keys::chunk(&name)), json())]
         }
+        TopicKind::AlarmAck => vec![(keys.alarm_ack(), json())],
         TopicKind::Other => vec![(
             keys.recorded(&m.channel.topic),
             if m.channel.message_encoding == logbook::JSON_ENCODING {

@@ -13,13 +13,43 @@ pub const HEARTBEAT_LOST_NS: u64 = 3_000_000_000;
 /// whichever is longer.
 pub const STATUS_STALE_MIN_NS: u64 = 3_000_000_000;
 
-/// One alarm: where, and what.
+/// How bad an alarm is; ordered, the worst greatest (a banner shows the worst first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Level {
+    /// The crew should look when they can: a gateway's status late, a forwarding endpoint not
+    /// connected, a recorder error, a gateway's own alarm.
+    Advisory,
+    /// What the crew sees of a board is in doubt: a board stale or its heartbeat lost, a
+    /// gateway gone, an input link down.
+    Warning,
+    /// The lift itself: a board's `SALVAGE_ALARM` flag, a board in `CRITICAL` or `EMERGENCY`.
+    Critical,
+}
+
+impl Level {
+    /// The level's word, as the page and the table show it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Advisory => "advisory",
+            Level::Warning => "warning",
+            Level::Critical => "critical",
+        }
+    }
+}
+
+/// One alarm: where, what, how bad, and what it is while it lasts.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Alarm {
     /// `board 1/1`, `gateway surface`.
     pub source: String,
     /// What is wrong.
     pub what: String,
+    /// How bad.
+    pub level: Level,
+    /// The alarm's identity while it holds, without the figures that change as it lasts
+    /// (`board 1/1: stale`, `board 1/1: SALVAGE_ALARM_ASCENT_FAST`): what an acknowledgement
+    /// names.
+    pub id: String,
 }
 
 impl Watch {
@@ -28,68 +58,95 @@ impl Watch {
         let mut out = Vec::new();
         for (&(sys, comp), b) in &self.boards {
             let source = format!("board {sys}/{comp}");
-            let mut push = |what: String| {
+            let mut push = |level: Level, id: &str, what: String| {
                 out.push(Alarm {
+                    id: format!("{source}: {id}"),
                     source: source.clone(),
                     what,
+                    level,
                 })
             };
             let age = now_ns.saturating_sub(b.last_ns);
             if age > STALE_AFTER_NS {
-                push(format!("stale: no sample for {}", seconds(age)));
+                push(
+                    Level::Warning,
+                    "stale",
+                    format!("stale: no sample for {}", seconds(age)),
+                );
             }
             if let Some((at, state)) = &b.heartbeat {
                 let age = now_ns.saturating_sub(*at);
                 if age > HEARTBEAT_LOST_NS {
-                    push(format!("heartbeat lost {} ago", seconds(age)));
+                    push(
+                        Level::Warning,
+                        "heartbeat lost",
+                        format!("heartbeat lost {} ago", seconds(age)),
+                    );
                 }
                 if state == "MAV_STATE_CRITICAL" || state == "MAV_STATE_EMERGENCY" {
-                    push(format!("system status {}", short(state, "MAV_STATE_")));
+                    let what = format!("system status {}", short(state, "MAV_STATE_"));
+                    push(Level::Critical, &what, what.clone());
                 }
             }
             if let Some((_, t)) = &b.telemetry {
                 for a in &t.alarms {
-                    push(a.clone());
+                    push(Level::Critical, a, a.clone());
                 }
             }
         }
         for (name, g) in &self.gateways {
             let source = format!("gateway {name}");
-            let mut push = |what: String| {
+            let mut push = |level: Level, id: &str, what: String| {
                 out.push(Alarm {
+                    id: format!("{source}: {id}"),
                     source: source.clone(),
                     what,
+                    level,
                 })
             };
             if g.alive == Some(false) {
-                push("gone (liveliness token lost)".into());
+                push(
+                    Level::Warning,
+                    "gone",
+                    "gone (liveliness token lost)".into(),
+                );
             }
             let Some(s) = &g.status else {
                 continue;
             };
             let age = now_ns.saturating_sub(g.status_ns);
             if age > status_stale_after(g.period_ns) {
-                push(format!("status stale: none for {}", seconds(age)));
+                push(
+                    Level::Advisory,
+                    "status stale",
+                    format!("status stale: none for {}", seconds(age)),
+                );
             }
             for (link, l) in &s.links {
                 match LinkRole::of(&l.kind) {
-                    LinkRole::Input if !l.up => push(format!(
-                        "link {link} down{}",
-                        if l.open { "" } else { " (not open)" }
-                    )),
-                    LinkRole::Forward if !l.open => {
-                        push(format!("forward endpoint {link} not connected"))
-                    }
+                    LinkRole::Input if !l.up => push(
+                        Level::Warning,
+                        &format!("link {link} down"),
+                        format!(
+                            "link {link} down{}",
+                            if l.open { "" } else { " (not open)" }
+                        ),
+                    ),
+                    LinkRole::Forward if !l.open => push(
+                        Level::Advisory,
+                        &format!("forward {link}"),
+                        format!("forward endpoint {link} not connected"),
+                    ),
                     _ => {}
                 }
             }
             if let Some(r) = &s.recorder
                 && let Some(e) = &r.error
             {
-                push(format!("recorder: {e}"));
+                push(Level::Advisory, "recorder", format!("recorder: {e}"));
             }
             for a in &s.alarms {
-                push(a.clone());
+                push(Level::Advisory, a, a.clone());
             }
         }
         out
@@ -167,6 +224,8 @@ mod tests {
         let a = w.alarms(T0);
         assert_eq!(a.len(), 3, "{a:?}");
         assert_eq!(a[0].source, "board 1/1");
+        assert_eq!(a[0].level, Level::Critical);
+        assert_eq!(a[0].id, "board 1/1: SALVAGE_ALARM_ASCENT_FAST");
     }
 
     #[test]
@@ -178,6 +237,9 @@ mod tests {
         let a = w.alarms(T0 + STALE_AFTER_NS + 1);
         assert_eq!(a.len(), 1);
         assert!(a[0].what.starts_with("stale"), "{a:?}");
+        // The identity stays while the age in the text grows.
+        assert_eq!(w.alarms(T0 + 2 * STALE_AFTER_NS)[0].id, a[0].id);
+        assert_eq!(a[0].level, Level::Warning);
         w.liveliness("boat/gateway/gw/alive", true, T0).unwrap();
         assert_eq!(w.alarms(T0).len(), 0);
         w.liveliness("boat/gateway/gw/alive", false, T0).unwrap();

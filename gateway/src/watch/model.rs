@@ -337,7 +337,9 @@ impl Watch {
                 );
                 Ok(())
             }
-            Some(KeyKind::Alive(_)) | None => Err(Rejected::Key(key.to_owned())),
+            Some(KeyKind::Alive(_) | KeyKind::AlarmAck) | None => {
+                Err(Rejected::Key(key.to_owned()))
+            }
         }
     }
 
