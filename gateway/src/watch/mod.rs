@@ -10,9 +10,11 @@
 //!   [`Seen`]).
 //! * `alarms`: the [`Alarm`]s of the model at a given time.
 //! * `render`: the terminal table.
+//! * `page`: the browser dashboard's JSON snapshot, trends and alarm acknowledgements
+//!   ([`Page`], [`Snapshot`], [`AlarmAck`]).
 //!
-//! Dependencies run one way: `render` uses `alarms` and `model`, `alarms` uses `model`, `model`
-//! uses neither (a dashboard reuses the model and the alarms without the table).
+//! Dependencies run one way: `render` and `page` use `alarms` and `model`, `alarms` uses
+//! `model`, `model` uses none of them; `render` and `page` never use each other.
 //!
 //! What it reads:
 //! * `mavlink/out` (mavlink2rest JSON, [`crate::mavjson`]): every MAVLink component by
@@ -31,10 +33,15 @@
 
 mod alarms;
 mod model;
+mod page;
 mod render;
 
-pub use alarms::{Alarm, HEARTBEAT_LOST_NS, STALE_AFTER_NS, STATUS_STALE_MIN_NS};
+pub use alarms::{Alarm, HEARTBEAT_LOST_NS, Level, STALE_AFTER_NS, STATUS_STALE_MIN_NS};
 pub use model::{Rejected, STATUSTEXT_LINES, Seen, Telemetry, Watch};
+pub use page::{
+    ASCENT_LIMIT_M_S, AlarmAck, PITCH_LIMIT_DEG, Page, Point, Snapshot, TREND_SPAN_NS,
+    TREND_STEP_NS,
+};
 
 /// Samples the unit tests of the submodules share.
 #[cfg(test)]
