@@ -26,6 +26,9 @@
 //! * [`watch`]: `gateway watch`, sans-IO: the model of what is seen on Zenoh (boards, gateways,
 //!   CAN signals), its alarms, and its plain-text table (the model and the alarms know nothing
 //!   of the table).
+//! * [`dashboard`]: `gateway watch --http`, the crew's page in a browser: the watch's model
+//!   pushed over a WebSocket, alarm acknowledgements on Zenoh, commands through the command
+//!   queryables, behind a token.
 //! * [`logs`]: field logs after the trial: kinds told from content, `gateway info`,
 //!   `gateway convert`.
 //! * [`replay`]: the replay engine (sans-IO schedule, rate, pause, seek, step).
@@ -37,6 +40,7 @@ pub mod cancel;
 pub mod clock;
 pub mod command;
 pub mod config;
+pub mod dashboard;
 pub mod forward;
 pub mod foxglove;
 pub mod health;

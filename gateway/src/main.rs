@@ -191,6 +191,29 @@ struct WatchArgs {
     /// With `--once`: how long to wait for a board and a gateway.
     #[arg(long, default_value_t = 10_000)]
     wait_ms: u64,
+    /// Serve the crew's page in a browser at this address (e.g. 127.0.0.1:8080) instead of the
+    /// table. Loopback unless TLS and a token are given.
+    #[arg(long, value_name = "ADDR", conflicts_with = "once")]
+    http: Option<std::net::SocketAddr>,
+    /// The crew's token (a file only its owner may read): needed for commands, and for
+    /// acknowledging alarms when given.
+    #[arg(long, requires = "http")]
+    token_file: Option<PathBuf>,
+    /// Take the salvage commands from a page holding the token.
+    #[arg(long, requires = "http")]
+    commands: bool,
+    /// TLS certificate chain (PEM) of the page.
+    #[arg(long, requires_all = ["http", "tls_key"])]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM) of the page.
+    #[arg(long, requires_all = ["http", "tls_cert"])]
+    tls_key: Option<PathBuf>,
+    /// The shortest time between two pushes to a page.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(10..=1000))]
+    push_ms: u64,
+    /// This dashboard's name in the acknowledgements it publishes (default watch@HOSTNAME).
+    #[arg(long)]
+    name: Option<String>,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -462,9 +485,34 @@ fn read_session_file(path: &Path) -> anyhow::Result<(serde_json::Value, Option<S
     Ok((zenoh, prefix))
 }
 
-enum Event {
-    Sample(String, Vec<u8>, u64),
-    Alive(String, bool, u64),
+use gateway::dashboard::Event;
+
+/// The dashboard's options from the arguments, every refusal said before anything opens.
+fn dashboard_options(
+    args: &WatchArgs,
+    http: std::net::SocketAddr,
+) -> Result<gateway::dashboard::Options, gateway::dashboard::AccessError> {
+    use gateway::dashboard::{Token, access};
+    let token = args.token_file.as_deref().map(Token::load).transpose()?;
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some((c, k)),
+        _ => None,
+    };
+    access::check_listen(http, tls.is_some(), token.is_some())?;
+    access::check_commands(args.commands, token.is_some())?;
+    let tls = tls.map(|(c, k)| access::tls_config(c, k)).transpose()?;
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_owned())
+        .unwrap_or_else(|_| "localhost".into());
+    Ok(gateway::dashboard::Options {
+        listen: http,
+        tls,
+        token,
+        commands: args.commands,
+        push: Duration::from_millis(args.push_ms),
+        command_timeout: Duration::from_secs(20),
+        name: args.name.clone().unwrap_or_else(|| format!("watch@{host}")),
+    })
 }
 
 /// `gateway watch`: the session, the subscriptions feeding a [`gateway::watch::Watch`], and the
@@ -473,6 +521,16 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
     use std::io::Write as _;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicU64, Ordering};
+    let dashboard = match args.http {
+        None => None,
+        Some(addr) => match dashboard_options(&args, addr) {
+            Ok(o) => Some(o),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return Ok(ExitCode::from(2));
+            }
+        },
+    };
     let (config, prefix, endpoints) = session_setup(&args.session, &[])?;
     let mut model = gateway::watch::Watch::new(&prefix);
     let keys = model.keys().clone();
@@ -497,11 +555,16 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
     let (tx, mut rx) = tokio::sync::mpsc::channel::<Event>(16_384);
     let dropped = Arc::new(AtomicU64::new(0));
     let mut subscribers = Vec::new();
-    for key in [
+    let mut subscribed = vec![
         keys.mavlink_out(),
         keys.status_any(),
         keys.can_message_any(),
-    ] {
+    ];
+    if dashboard.is_some() {
+        // The crew's acknowledgements, this dashboard's and every other's.
+        subscribed.push(keys.alarm_ack());
+    }
+    for key in subscribed {
         let tx = tx.clone();
         let dropped = dropped.clone();
         let sub = session
@@ -541,6 +604,51 @@ async fn watch(args: WatchArgs) -> anyhow::Result<ExitCode> {
         .map_err(anyhow::Error::from_boxed)
         .context("subscribing to the gateways' liveliness")?;
     drop(tx);
+
+    if let Some(opts) = dashboard {
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let d = match gateway::dashboard::start(
+            opts,
+            session.clone(),
+            model,
+            rx,
+            gateway::Cancel(stop_rx),
+        )
+        .await
+        {
+            Ok(d) => d,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return Ok(ExitCode::from(2));
+            }
+        };
+        let scheme = if args.tls_cert.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        println!("dashboard: open {scheme}://{} in a browser", d.addr());
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?;
+        let mut joined = std::pin::pin!(d.join());
+        let r = tokio::select! {
+            _ = tokio::signal::ctrl_c() => None,
+            _ = term.recv() => None,
+            r = &mut joined => Some(r),
+        };
+        let r = match r {
+            Some(r) => r,
+            None => {
+                let _ = stop_tx.send(true);
+                joined.await
+            }
+        };
+        drop(alive);
+        drop(subscribers);
+        let _ = session.close().await;
+        r.context("the dashboard")?;
+        return Ok(ExitCode::SUCCESS);
+    }
 
     let interval = Duration::from_millis(args.interval_ms);
     let deadline = tokio::time::Instant::now() + Duration::from_millis(args.wait_ms);

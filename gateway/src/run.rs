@@ -368,6 +368,7 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
         let health = health.clone();
         let keys_z = keys.clone();
         let hub_tx = hub_tx.clone();
+        let ack_records = outputs.records.clone();
         let mavlink_in = cfg.command.mavlink_in.then(|| MavlinkIn {
             link: zenoh_in,
             gate: zenoh_in_gate,
@@ -397,7 +398,10 @@ pub async fn run(cfg: Config, config_text: String, cancel: Cancel) -> Result<(),
                 let msg = format!("liveliness token: {e}");
                 health.publisher(|p| p.last_error = Some(msg));
             }
-            let served = serve_commands(&s, &keys_z, hub_tx, mavlink_in, health.clone()).await;
+            let mut served = serve_commands(&s, &keys_z, hub_tx, mavlink_in, health.clone()).await;
+            if let Some(t) = record_acks(&s, &keys_z, ack_records, health.clone()).await {
+                served._tasks.push(t);
+            }
             let _ = session.set(s);
             cancel.cancelled().await;
             drop(served);
@@ -504,6 +508,55 @@ impl Drop for Served {
             t.abort();
         }
     }
+}
+
+/// Subscribes to the crew's alarm acknowledgements ([`Keys::alarm_ack`], from
+/// `gateway watch --http`) and records each on [`crate::topics::ALARM_ACK`], so the post-mortem
+/// sees who acknowledged what and when. A payload that is not an acknowledgement is not
+/// recorded (the publisher's last error says so).
+async fn record_acks(
+    s: &zenoh::Session,
+    keys: &Keys,
+    records: crate::outputs::Records,
+    health: Health,
+) -> Option<tokio::task::JoinHandle<()>> {
+    let key = keys.alarm_ack();
+    let sub = match s.declare_subscriber(key.as_str()).await {
+        Ok(sub) => sub,
+        Err(e) => {
+            let msg = format!("subscriber {key}: {e}");
+            health.publisher(|p| p.last_error = Some(msg));
+            return None;
+        }
+    };
+    let channel = Arc::new(ChannelSpec {
+        topic: crate::topics::ALARM_ACK.into(),
+        kind: ChannelKind::Json(
+            "gateway.AlarmAck".into(),
+            Arc::from(
+                serde_json::to_string(&schemars::schema_for!(crate::watch::AlarmAck))
+                    .unwrap_or_else(|_| "{}".into())
+                    .as_str(),
+            ),
+        ),
+    });
+    Some(tokio::spawn(async move {
+        while let Ok(sample) = sub.recv_async().await {
+            let data = sample.payload().to_bytes().into_owned();
+            if let Err(e) = serde_json::from_slice::<crate::watch::AlarmAck>(&data) {
+                let msg = format!("{key}: not an acknowledgement: {e}");
+                health.publisher(|p| p.last_error = Some(msg));
+                continue;
+            }
+            let now = now_ns();
+            records.send(Record {
+                channel: channel.clone(),
+                log_ns: now,
+                publish_ns: now,
+                data,
+            });
+        }
+    }))
 }
 
 /// What `mavlink/in` needs when it is on (`[command] mavlink_in`).
