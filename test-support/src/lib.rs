@@ -9,6 +9,9 @@
 //!   suites may run at once), and that the kernel never hands out for a port-0 bind;
 //! * [`gateway_zenoh_tail`]: the end of a test gateway's configuration: its status period and
 //!   a Zenoh peer that connects only to the test's session (no scouting);
+//! * [`browser`]: a headless Chromium (Debian's `chromium`) driven by Playwright from the venv
+//!   (`tests/browser/driver.py`), for tests of the pages the workspace serves or writes — under
+//!   CI a missing browser fails the test, elsewhere the test says it skipped;
 //! * [`bin_dir`]: the workspace's binaries, built in the calling test's profile with the very
 //!   features `cargo test --workspace` builds with (so nothing is built twice).
 
@@ -63,6 +66,126 @@ pub fn field_log(test: &str) -> Option<PathBuf> {
         path.display()
     );
     None
+}
+
+/// The system Chromium the browser tests use: `SALVAGE_CHROMIUM`, else `/usr/bin/chromium`
+/// (Debian's package, which `scripts/test` installs), if it is there.
+pub fn chromium() -> Option<PathBuf> {
+    let p = std::env::var_os("SALVAGE_CHROMIUM")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
+    p.is_file().then_some(p)
+}
+
+/// A headless Chromium driven through `tests/browser/driver.py` (Playwright, from the venv of
+/// [`python`]), one JSON command per line; see that file for the commands. `None` (and a line
+/// saying `test` skipped) where Chromium or Playwright is missing; under CI that is a failure.
+pub fn browser(test: &str) -> Option<Browser> {
+    let missing = match chromium() {
+        None => Some("no chromium (apt-get install chromium, or set SALVAGE_CHROMIUM)".to_owned()),
+        Some(_) => {
+            let ok = std::process::Command::new(python())
+                .args(["-c", "import playwright.sync_api"])
+                .output()
+                .is_ok_and(|o| o.status.success());
+            (!ok).then(|| {
+                format!(
+                    "no Playwright in {} (run ./scripts/setup-python)",
+                    python().display()
+                )
+            })
+        }
+    };
+    if let Some(why) = missing {
+        assert!(!under_ci(), "{test}: {why}, and CI must run this test");
+        eprintln!("SKIPPED {test}: {why}");
+        return None;
+    }
+    Some(Browser::start(&chromium().expect("checked above")))
+}
+
+/// The browser driver's process (ended when dropped).
+pub struct Browser {
+    child: std::process::Child,
+    stdin: std::process::ChildStdin,
+    stdout: std::io::BufReader<std::process::ChildStdout>,
+}
+
+impl Browser {
+    fn start(chromium: &Path) -> Browser {
+        use std::process::{Command, Stdio};
+        let mut child = Command::new(python())
+            .arg(workspace().join("tests/browser/driver.py"))
+            .arg("--chromium")
+            .arg(chromium)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("starting tests/browser/driver.py");
+        let stdin = child.stdin.take().expect("piped");
+        let stdout = std::io::BufReader::new(child.stdout.take().expect("piped"));
+        let mut b = Browser {
+            child,
+            stdin,
+            stdout,
+        };
+        let ready = b.answer();
+        assert_eq!(
+            ready["event"], "ready",
+            "the browser driver did not start: {ready}"
+        );
+        b
+    }
+
+    fn answer(&mut self) -> serde_json::Value {
+        use std::io::BufRead;
+        let mut line = String::new();
+        let n = self
+            .stdout
+            .read_line(&mut line)
+            .expect("reading the browser driver");
+        assert!(n > 0, "the browser driver ended");
+        serde_json::from_str(&line).expect("the browser driver's answer is JSON")
+    }
+
+    /// Sends one command and returns its answer, which may say it failed (`"ok": false`).
+    pub fn try_call(&mut self, cmd: serde_json::Value) -> serde_json::Value {
+        use std::io::Write;
+        writeln!(self.stdin, "{cmd}").expect("writing to the browser driver");
+        self.stdin.flush().expect("writing to the browser driver");
+        self.answer()
+    }
+
+    /// Sends one command; fails the test if it failed.
+    pub fn call(&mut self, cmd: serde_json::Value) -> serde_json::Value {
+        let a = self.try_call(cmd.clone());
+        assert_eq!(
+            a["ok"], true,
+            "browser command {cmd} failed: {}",
+            a["error"]
+        );
+        a
+    }
+
+    /// The console and page errors seen so far.
+    pub fn errors(&mut self) -> Vec<String> {
+        self.call(serde_json::json!({"op": "errors"}))["errors"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|e| e.as_str().map(str::to_owned))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
 
 /// The ports [`free_port`] chooses from: below the kernel's ephemeral range, so no program
