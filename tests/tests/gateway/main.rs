@@ -4,6 +4,7 @@
 
 mod bench_gateway;
 mod commands;
+mod dashboard;
 mod e2e;
 mod limits;
 mod links;
