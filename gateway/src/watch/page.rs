@@ -183,7 +183,8 @@ pub struct GatewayView {
 pub struct LinkView {
     pub name: String,
     pub kind: String,
-    /// `up`, `down`, `not open`; for a forwarding endpoint `connected` or `not connected`.
+    /// `up`, `down`, `not open`; for a forwarding endpoint `connected` or `not connected`; the
+    /// gateway's own `mavlink/in` subscriber is `internal`.
     pub state: &'static str,
     /// Whether the state is a fault (drawn as one).
     pub fault: bool,
@@ -373,6 +374,7 @@ impl Page {
                                     let (state, fault) = match LinkRole::of(&l.kind) {
                                         LinkRole::Forward if l.open => ("connected", false),
                                         LinkRole::Forward => ("not connected", true),
+                                        LinkRole::Internal => ("internal", false),
                                         _ if l.up => ("up", false),
                                         _ if l.open => ("down", true),
                                         _ => ("not open", true),

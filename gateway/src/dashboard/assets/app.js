@@ -377,7 +377,7 @@ $("ack").addEventListener("click", async () => {
   if (!s) return;
   const name = who.value.trim();
   if (!name) {
-    $("ack-last").textContent = "Type your name to acknowledge.";
+    $("ack-reply").textContent = "Type your name to acknowledge.";
     who.focus();
     return;
   }
@@ -385,9 +385,9 @@ $("ack").addEventListener("click", async () => {
   try {
     const r = await fetch("/api/ack", { method: "POST", headers: headers(), body: JSON.stringify({ who: name, alarms }) });
     const j = await r.json();
-    $("ack-last").textContent = r.ok ? "Acknowledged by " + j.ack.who : "Not acknowledged: " + j.error;
+    $("ack-reply").textContent = r.ok ? "Acknowledged by " + j.ack.who : "Not acknowledged (" + r.status + "): " + j.error;
   } catch (e) {
-    $("ack-last").textContent = "Not acknowledged: " + e;
+    $("ack-reply").textContent = "Not acknowledged: " + e;
   }
 });
 
