@@ -176,7 +176,7 @@ fn main() {
                     publisher.put(payload).wait().unwrap();
                     sent += 1;
                 };
-                if slot % 10 == 0 {
+                if slot.is_multiple_of(10) {
                     // A new depth each time: 10 m + k mm, unique per board over the run.
                     send("SALVAGE_TELEMETRY", 10.0 + k as f64 / 1000.0);
                 }
