@@ -563,24 +563,38 @@ fn spread(p: &Problem, min: &Minimum) -> Spread {
 }
 
 /// The motion every [`SEGMENT`] from [`FIRST_SEGMENT`] after `from` (the breakout) to the
-/// end, where the log has it.
-fn anchors(obs: &Observations, from: f64, end: f64) -> Vec<Anchor> {
-    let mut out = Vec::new();
+/// end, where the log has it. None is fitted to readings in `bad` (a stuck or disagreeing
+/// depth sensor); one is placed just after each such interval instead, on the readings after it.
+fn anchors(obs: &Observations, from: f64, end: f64, bad: &[(f64, f64)]) -> Vec<Anchor> {
+    let h = ANCHOR_HALF_WINDOW;
+    let clean = |t: f64| !bad.iter().any(|(a, b)| t + h >= *a && t - h <= *b);
+    let mut times = Vec::new();
     let mut t = from + FIRST_SEGMENT;
     while t < end - SEGMENT / 2.0 {
-        if let Some((z, dz)) = local_fit(&obs.depth, t, ANCHOR_HALF_WINDOW) {
-            let (p, dp) = local_fit(&obs.pitch_deg, t, ANCHOR_HALF_WINDOW).unwrap_or((0.0, 0.0));
-            out.push(Anchor {
+        times.push(t);
+        t += SEGMENT;
+    }
+    times.extend(
+        bad.iter()
+            .map(|(_, b)| b + h + 1e-3)
+            .filter(|t| *t > from && *t < end),
+    );
+    times.retain(|t| clean(*t));
+    times.sort_by(f64::total_cmp);
+    times
+        .into_iter()
+        .filter_map(|t| {
+            let (z, dz) = local_fit(&obs.depth, t, h)?;
+            let (p, dp) = local_fit(&obs.pitch_deg, t, h).unwrap_or((0.0, 0.0));
+            Some(Anchor {
                 t,
                 depth: z,
                 heave_velocity: dz,
                 pitch: p.to_radians(),
                 pitch_rate: dp.to_radians(),
-            });
-        }
-        t += SEGMENT;
-    }
-    out
+            })
+        })
+        .collect()
 }
 
 /// The value and the slope at `t` of a quadratic fitted by least squares to the samples of `s`
@@ -631,7 +645,12 @@ pub fn identify(
             .map(|a| (a.t0, a.t1))
             .collect()
     };
-    let depth_out = exclude(&["stuck depth sensor", "depth sources disagree"]);
+    let bad_depth = exclude(&["stuck depth sensor", "depth sources disagree"]);
+    // Up to the anchor after each: before it the re-simulation ran on without one.
+    let depth_out: Vec<(f64, f64)> = bad_depth
+        .iter()
+        .map(|(a, b)| (*a, b + 2.0 * ANCHOR_HALF_WINDOW))
+        .collect();
     let pitch_out = exclude(&["stuck attitude sensor"]);
     // The sensors' latencies are the scenario's, for the readings of the plant's own sensors
     // (the board's telemetry has its own, unknown: none assumed).
@@ -687,7 +706,7 @@ pub fn identify(
         rest: analysis.breakout.rest_depth,
         ascent: &analysis.ascent,
         signals,
-        anchors: anchors(obs, released.unwrap_or(span.0), span.1),
+        anchors: anchors(obs, released.unwrap_or(span.0), span.1, &bad_depth),
         params: Vec::new(),
         scale: Vec::new(),
         window: whole,

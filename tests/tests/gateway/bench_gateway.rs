@@ -28,10 +28,15 @@ const NAME: &str = "hil-gateway-70";
 
 /// `bench run FIXTURE --out OUT EXTRA...`, started now.
 fn bench_run(out: &Path, extra: &[String]) -> tokio::process::Child {
+    bench_run_of(FIXTURE, out, extra)
+}
+
+/// `bench run SCENARIO --out OUT EXTRA...`, started now.
+fn bench_run_of(scenario: &str, out: &Path, extra: &[String]) -> tokio::process::Child {
     tokio::process::Command::new(bin_dir().join("bench"))
         .current_dir(workspace())
         .arg("run")
-        .arg(FIXTURE)
+        .arg(scenario)
         .arg("--out")
         .arg(out)
         .args(extra)
@@ -53,7 +58,12 @@ fn text(o: &Output) -> String {
 
 /// The run's verdict and figures as the bench logged them.
 fn summary(out: &Path) -> serde_json::Value {
-    let log = LogFile::open(&out.join(format!("{NAME}.mcap"))).unwrap();
+    summary_of(out, NAME)
+}
+
+/// The verdict and figures of run `name` as the bench logged them.
+fn summary_of(out: &Path, name: &str) -> serde_json::Value {
+    let log = LogFile::open(&out.join(format!("{name}.mcap"))).unwrap();
     let meta = log.metadata().unwrap();
     serde_json::from_str(&meta["summary"]["json"]).unwrap()
 }
@@ -316,4 +326,73 @@ async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() 
         Some(if s["pass"] == true { 0 } else { 1 })
     );
     assert_eq!(timing_record(&out)["device"]["steps"], 70_000);
+}
+
+/// A field log made the honest way (`tests/fixtures/hil/field-30.toml`: a vessel that is not
+/// the defaults, a stuck depth sensor), then the post-mortem of the gateway's recording alone,
+/// from the default vessel: the breakout and the fault found, drag and displacement identified.
+/// The bench's own log (its truth) only judges the result.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gateway_recording_alone_identifies_the_vessel() {
+    const FIELD: &str = "tests/fixtures/hil/field-30.toml";
+    tokio::task::spawn_blocking(bin_dir).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let res = finish(bench_run_of(FIELD, &out, &["--gateway".into()]), 300).await;
+    assert!(res.status.code().is_some_and(|c| c <= 1), "{}", text(&res));
+    let truth = summary_of(&out, "field-30");
+    let released = truth["breakout_time"].as_f64().unwrap();
+
+    let mut prior = bench::scenario::load(&workspace().join(FIELD)).unwrap();
+    let defaults = plant_sim::config::Vessel::default();
+    prior.vessel.drag_coefficient = defaults.drag_coefficient;
+    prior.vessel.displacement = defaults.displacement;
+    prior.faults.clear();
+    let recording = out.join("gateway");
+    let pm = tokio::task::spawn_blocking(move || {
+        let mut pm = bench::postmortem::analyse(&[recording], Some(&prior)).unwrap();
+        pm.identify();
+        pm
+    })
+    .await
+    .unwrap();
+
+    let by_accel = pm.analysis.breakout.by_accel.unwrap();
+    assert!(
+        (by_accel - released).abs() < 0.1,
+        "{by_accel} vs {released}"
+    );
+    let stuck = pm
+        .analysis
+        .anomalies
+        .iter()
+        .find(|a| a.kind == "stuck depth sensor")
+        .unwrap_or_else(|| panic!("{:?}", pm.analysis.anomalies));
+    assert!((stuck.t0 - 250.0).abs() < 0.2, "{stuck:?}");
+    let id = pm.identification.as_ref().unwrap();
+    let fitted = |p: bench::postmortem::identify::Param, truth: f64| {
+        let f = id.params.iter().find(|f| f.param == p).unwrap();
+        assert!(f.observable, "{f:?}");
+        assert!(
+            ((f.value - truth) / truth).abs() < 0.05,
+            "{f:?} against {truth}"
+        );
+        // Within three of its sigmas: the stated uncertainties are known to be small (README).
+        assert!(
+            (f.value - truth).abs() < 3.0 * f.sigma,
+            "{f:?} against {truth}"
+        );
+    };
+    use bench::postmortem::identify::Param;
+    fitted(Param::DragCoefficient, 1.5);
+    fitted(Param::Displacement, 6.10);
+    let r = id
+        .params
+        .iter()
+        .find(|f| f.param == Param::ReleaseTime)
+        .unwrap();
+    assert!(
+        (r.value - released).abs() < 0.05,
+        "{r:?} against {released}"
+    );
 }
