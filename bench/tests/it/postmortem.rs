@@ -472,3 +472,34 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     assert!(html.contains("Identification") && html.contains("vessel.drag_coefficient"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The page opens in headless Chromium with no console errors and its figures drawn; a
+/// screenshot is kept under `target/tmp/postmortem/` for review.
+#[test]
+fn the_page_opens_in_a_browser_with_its_figures_and_no_errors() {
+    let Some(mut browser) = test_support::browser("postmortem page") else {
+        return;
+    };
+    let dir = temp("browser");
+    let (log, _) = record(&dir, NOMINAL);
+    let mut pm = postmortem::analyse(&[log], None).unwrap();
+    pm.identify();
+    let page = postmortem::page::write(&pm, &dir.join("pm")).unwrap();
+    let url = format!("file://{}", page.display());
+    let shots = workspace().join("target/tmp/postmortem");
+    std::fs::create_dir_all(&shots).unwrap();
+    for (w, h) in [(1280, 800), (390, 844)] {
+        browser.call(serde_json::json!({"op": "open", "url": url, "width": w, "height": h}));
+        browser.call(serde_json::json!({"op": "wait_text", "selector": "h1", "text": "Salvage post-mortem", "timeout_ms": 5000}));
+        // The first figure's SVG carries its axis labels: drawn, not an empty frame.
+        let svg = browser.call(serde_json::json!({"op": "text", "selector": "svg"}));
+        let text = svg["text"].as_str().unwrap_or_default();
+        assert!(text.contains("depth"), "first figure's text: {text:?}");
+        browser.call(serde_json::json!({"op": "wait_text", "selector": "body", "text": "Identification", "timeout_ms": 5000}));
+        let path = shots.join(format!("page-{w}x{h}.png"));
+        browser.call(serde_json::json!({"op": "screenshot", "path": path, "full_page": false}));
+        assert!(std::fs::metadata(&path).unwrap().len() > 10_000);
+    }
+    assert_eq!(browser.errors(), Vec::<String>::new());
+    std::fs::remove_dir_all(&dir).ok();
+}
