@@ -434,16 +434,8 @@ impl Plant {
             x = next;
             trig = rotate(trig, dtheta);
             age += 1;
-            if x[ix::Z] >= self.seabed && x[ix::W] > 0.0 {
-                self.land(t1, &mut x);
+            if self.seabed_and_surface(t1, &mut x) {
                 age = TRIG_RESYNC;
-            }
-            if !self.breached && x[ix::Z] <= self.breach_depth {
-                self.breached = true;
-                self.events.push(Event {
-                    time: t1,
-                    kind: EventKind::Breached,
-                });
             }
             self.steps += 1;
             self.after_step(t1, &mut x, &u);
@@ -456,6 +448,24 @@ impl Plant {
         self.x = x;
         self.trig = trig;
         self.trig_age = age;
+    }
+
+    /// After a free step ending at `t1` in state `x`: landing on the seabed (moving down at or
+    /// below it) and the breach of the surface, once. Whether it landed.
+    #[inline(always)]
+    fn seabed_and_surface(&mut self, t1: SimTime, x: &mut StateVector) -> bool {
+        let landed = x[ix::Z] >= self.seabed && x[ix::W] > 0.0;
+        if landed {
+            self.land(t1, x);
+        }
+        if !self.breached && x[ix::Z] <= self.breach_depth {
+            self.breached = true;
+            self.events.push(Event {
+                time: t1,
+                kind: EventKind::Breached,
+            });
+        }
+        landed
     }
 
     /// The physics of one step from `self.x` with `self.inputs`: faults re-read at a window's
@@ -490,16 +500,7 @@ impl Plant {
                 x = self.model.rk4(&x, &u, h);
                 self.trig_age = TRIG_RESYNC;
             }
-            if x[ix::Z] >= self.seabed && x[ix::W] > 0.0 {
-                self.land(t1, &mut x);
-            }
-            if !self.breached && x[ix::Z] <= self.breach_depth {
-                self.breached = true;
-                self.events.push(Event {
-                    time: t1,
-                    kind: EventKind::Breached,
-                });
-            }
+            self.seabed_and_surface(t1, &mut x);
         }
         self.steps += 1;
         // The set-points do not depend on `held`, the only input that may have changed.
