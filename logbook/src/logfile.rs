@@ -50,61 +50,35 @@ impl LogFile {
         })
     }
 
-    /// Every message in file order; reads a file without summary (a crashed writer's) too.
-    pub fn messages(&self) -> Result<Vec<LoggedMessage>, LogError> {
-        let stream = mcap::MessageStream::new(&self.bytes).map_err(|source| LogError::Mcap {
+    /// The file's messages in file order, each error naming the file.
+    fn stream(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<mcap::Message<'_>, LogError>> + '_, LogError> {
+        let err = |source| LogError::Mcap {
             path: self.path.clone(),
             source,
-        })?;
-        let mut out = Vec::new();
-        for m in stream {
-            let m = m.map_err(|source| LogError::Mcap {
-                path: self.path.clone(),
-                source,
-            })?;
-            out.push(LoggedMessage {
-                topic: m.channel.topic.clone(),
-                log_time: m.log_time,
-                publish_time: m.publish_time,
-                data: m.data.into_owned(),
-            });
-        }
-        Ok(out)
+        };
+        let stream = mcap::MessageStream::new(&self.bytes).map_err(err)?;
+        Ok(stream.map(move |m| m.map_err(err)))
+    }
+
+    /// Every message in file order; reads a file without summary (a crashed writer's) too.
+    pub fn messages(&self) -> Result<Vec<LoggedMessage>, LogError> {
+        self.stream()?.map(|m| m.map(logged)).collect()
     }
 
     /// Every message of every complete chunk, in file order, stopping at the first damaged
     /// record (a crashed writer's open chunk); the error, if any, comes with them.
     pub fn messages_until_damage(&self) -> (Vec<LoggedMessage>, Option<LogError>) {
         let mut out = Vec::new();
-        let stream = match mcap::MessageStream::new(&self.bytes) {
+        let stream = match self.stream() {
             Ok(s) => s,
-            Err(source) => {
-                return (
-                    out,
-                    Some(LogError::Mcap {
-                        path: self.path.clone(),
-                        source,
-                    }),
-                );
-            }
+            Err(e) => return (out, Some(e)),
         };
         for m in stream {
             match m {
-                Ok(m) => out.push(LoggedMessage {
-                    topic: m.channel.topic.clone(),
-                    log_time: m.log_time,
-                    publish_time: m.publish_time,
-                    data: m.data.into_owned(),
-                }),
-                Err(source) => {
-                    return (
-                        out,
-                        Some(LogError::Mcap {
-                            path: self.path.clone(),
-                            source,
-                        }),
-                    );
-                }
+                Ok(m) => out.push(logged(m)),
+                Err(e) => return (out, Some(e)),
             }
         }
         (out, None)
@@ -166,16 +140,9 @@ impl LogFile {
 
     /// The schema of each topic's messages.
     pub fn schemas(&self) -> Result<BTreeMap<String, TopicSchema>, LogError> {
-        let stream = mcap::MessageStream::new(&self.bytes).map_err(|source| LogError::Mcap {
-            path: self.path.clone(),
-            source,
-        })?;
         let mut out = BTreeMap::new();
-        for m in stream {
-            let m = m.map_err(|source| LogError::Mcap {
-                path: self.path.clone(),
-                source,
-            })?;
+        for m in self.stream()? {
+            let m = m?;
             if let Some(s) = &m.channel.schema {
                 out.entry(m.channel.topic.clone())
                     .or_insert_with(|| TopicSchema {
@@ -186,6 +153,16 @@ impl LogFile {
             }
         }
         Ok(out)
+    }
+}
+
+/// A message read, owned.
+fn logged(m: mcap::Message<'_>) -> LoggedMessage {
+    LoggedMessage {
+        topic: m.channel.topic.clone(),
+        log_time: m.log_time,
+        publish_time: m.publish_time,
+        data: m.data.into_owned(),
     }
 }
 

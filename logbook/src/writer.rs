@@ -122,20 +122,11 @@ impl<W: Write + Seek> JsonLog<W> {
                 source,
             });
         }
-        let seq = self.seq.entry(ch.id).or_insert(0);
-        *seq = seq.wrapping_add(1);
-        let header = mcap::records::MessageHeader {
-            channel_id: ch.id,
-            sequence: *seq,
-            log_time,
-            publish_time,
-        };
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| LogError::Mcap {
-                path: self.path.clone(),
-                source,
-            })
+        // The buffer is lent out for the write and kept for the next message.
+        let buf = std::mem::take(&mut self.buf);
+        let written = self.write_bytes(ch, log_time, publish_time, &buf);
+        self.buf = buf;
+        written
     }
 
     /// Adds a channel on `topic` without schema, whose messages are bytes in `message_encoding`
