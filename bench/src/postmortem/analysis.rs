@@ -21,6 +21,14 @@ pub const STALE: f64 = 1.0;
 pub const STUCK: f64 = 2.0;
 /// A valve command at its capacity this long is saturated, s.
 pub const SATURATED: f64 = 0.5;
+/// The anomaly of primary and second depth apart.
+pub const DEPTH_DISAGREE: &str = "depth sources disagree";
+
+/// The anomaly of sensor `name` (`depth`, `attitude`, ...) repeating one value.
+pub fn stuck_kind(name: &str) -> String {
+    format!("stuck {name} sensor")
+}
+
 /// Supply below this fraction of its first reading is running low.
 pub const SUPPLY_LOW: f64 = 0.1;
 
@@ -586,7 +594,7 @@ pub fn analyse(
                 a.anomalies.push(Anomaly {
                     t0,
                     t1,
-                    kind: "depth sources disagree".into(),
+                    kind: DEPTH_DISAGREE.into(),
                     evidence: format!(
                         "{} and {} differ by up to {v:.2} m (more than {DISAGREE} m)",
                         obs.depth.source, obs.depth_board.source
@@ -613,7 +621,7 @@ pub fn analyse(
             a.anomalies.push(Anomaly {
                 t0,
                 t1,
-                kind: format!("stuck {name} sensor"),
+                kind: stuck_kind(name),
                 evidence: format!("{} repeated {v} for {:.1} s", s.source, t1 - t0),
             });
         }

@@ -24,7 +24,7 @@ use nalgebra::{DMatrix, DVector};
 use plant_sim::ScenarioFile;
 use plant_sim::config::BreakoutMode;
 
-use super::analysis::Analysis;
+use super::analysis::{self, Analysis};
 use super::obs::{Observations, Signal};
 use super::read;
 use super::resim::{self, Anchor, Resim, Segmented};
@@ -645,17 +645,16 @@ pub fn identify(
             .map(|a| (a.t0, a.t1))
             .collect()
     };
-    let bad_depth = exclude(&["stuck depth sensor", "depth sources disagree"]);
+    let bad_depth = exclude(&[&analysis::stuck_kind("depth"), analysis::DEPTH_DISAGREE]);
     // Up to the anchor after each: before it the re-simulation ran on without one.
     let depth_out: Vec<(f64, f64)> = bad_depth
         .iter()
         .map(|(a, b)| (*a, b + 2.0 * ANCHOR_HALF_WINDOW))
         .collect();
-    let pitch_out = exclude(&["stuck attitude sensor"]);
-    // The sensors' latencies are the scenario's, for the readings of the plant's own sensors
-    // (the board's telemetry has its own, unknown: none assumed).
-    // A bench recording's readings carry the instant they were sampled; the bus's are dated
-    // when they crossed it, their latency after.
+    let pitch_out = exclude(&[&analysis::stuck_kind("attitude")]);
+    // The bus's readings of the plant's own sensors are dated when they crossed it, the
+    // scenario's latency after they were sampled; a bench recording's carry the instant they
+    // were sampled, and the board's telemetry has a latency of its own, unknown: none assumed.
     let latency = |s: &Signal, mark: &str, l: f64| {
         if s.source.contains(mark) && !s.source.starts_with(read::BENCH_SENSOR) {
             l
