@@ -7,6 +7,8 @@
 //! * The stranger (a certificate of the boat's CA, but not the console's) neither commands the
 //!   board by query nor by a put on `mavlink/in`; the console's start is acknowledged by the
 //!   board.
+//! * The console's acknowledgement of an alarm (`salvage/alarm_ack`, as the dashboard puts it)
+//!   is recorded by the boat's gateway; the stranger's is not.
 //! * The gateway's link to the router is cut and restored: the recording loses nothing, and the
 //!   console receives the board's telemetry again.
 //!
@@ -401,6 +403,19 @@ async fn across_namespaces_only_the_console_commands_and_a_cut_link_loses_nothin
         commands_at(&board)
     );
 
+    // Acknowledgements of an alarm, as the dashboard puts them: the console's and the
+    // stranger's (who the recording below must not hold).
+    let ack = |who: &str| {
+        serde_json::json!({"who": who, "at_ns": 1, "alarms": ["supply low"], "from": who})
+            .to_string()
+    };
+    shore(
+        &net,
+        &stranger,
+        &["put", "salvage/alarm_ack", &ack("stranger")],
+    );
+    shore(&net, &console, &["put", "salvage/alarm_ack", &ack("deck")]);
+
     // The link to the router is cut for three seconds and restored. (The shipped router and
     // gateway rules once kept the gateway from learning of subscribers: its publishers went
     // silent after the reconnection. This is what caught it.)
@@ -421,6 +436,11 @@ async fn across_namespaces_only_the_console_commands_and_a_cut_link_loses_nothin
     let out = gateway.stop();
     assert!(out.status.success(), "the gateway failed: {:?}", out.status);
     drop(router);
+    let acks: Vec<String> = logged(&logs, "/gateway/alarm_ack")
+        .iter()
+        .map(|d| serde_json::from_slice::<serde_json::Value>(d).unwrap()["who"].to_string())
+        .collect();
+    assert_eq!(acks, ["\"deck\""], "the recorded acknowledgements");
     let seqs: Vec<u8> = logged(&logs, "/mavlink_raw/radio")
         .iter()
         .filter_map(|d| {
