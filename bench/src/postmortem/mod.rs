@@ -9,6 +9,8 @@
 //! * [`resim`]: plant-sim's plant driven by the recorded valve commands, against the log.
 //! * [`identify`]: drag, displacement, pitch damping and the release fitted to the log by least
 //!   squares on the re-simulation, with their uncertainties; the suction factor derived.
+//! * [`replay`]: the controller replay: today's board and controller fed what the recorded
+//!   board heard, its commands against the recorded ones.
 //! * [`page`]: the terminal summary and the HTML page (figures drawn by
 //!   [`crate::report::render`]).
 //!
@@ -20,6 +22,7 @@ pub mod identify;
 pub mod obs;
 pub mod page;
 pub mod read;
+pub mod replay;
 pub mod resim;
 
 use std::path::{Path, PathBuf};
@@ -72,6 +75,8 @@ pub struct PostMortem {
     pub scenario: ScenarioFile,
     /// The identification, when asked for and the log allows it.
     pub identification: Option<identify::Identification>,
+    /// The controller replay, when the log has the board's CAN readings and its commands.
+    pub controller: Option<replay::ControllerReplay>,
 }
 
 impl PostMortem {
@@ -139,6 +144,13 @@ pub fn analyse(paths: &[PathBuf], scenario: Option<&ScenarioFile>) -> Result<Pos
         file.environment.breach_depth,
     );
     let resim = resim::resimulate(&obs, &file, analysis.breakout.rest_depth, &analysis.ascent);
+    let controller = replay::replay(&obs, &file);
+    let mut analysis = analysis;
+    if controller.is_none() {
+        analysis.cannot.push(
+            "controller replay: the log has no CAN sensor readings (what the board heard) with the commands it answered".into(),
+        );
+    }
     Ok(PostMortem {
         obs,
         analysis,
@@ -146,5 +158,6 @@ pub fn analyse(paths: &[PathBuf], scenario: Option<&ScenarioFile>) -> Result<Pos
         scenario_note: vec![format!("Re-simulated with {note}.")],
         scenario: file,
         identification: None,
+        controller,
     })
 }

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 
+use protocols::can::CanFrame;
 use protocols::valve::ValveCommand;
 
 /// Which clock the observations' times are on.
@@ -139,6 +140,25 @@ pub struct CanStats {
     pub span: (f64, f64),
 }
 
+/// Something the recorded board heard, at its time on the analysis clock: what the controller
+/// replay feeds a board again.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BoardInput {
+    /// A CAN frame from another node (the plant's readings, `Sync`, `SerialMark`, heartbeats).
+    Can(f64, CanFrame),
+    /// A MAVLink frame from the surface to the board (a command).
+    Mavlink(f64, Vec<u8>),
+}
+
+impl BoardInput {
+    /// Its time, s.
+    pub fn t(&self) -> f64 {
+        match self {
+            BoardInput::Can(t, _) | BoardInput::Mavlink(t, _) => *t,
+        }
+    }
+}
+
 /// A heartbeat missing for longer than this is a link loss, s (MAVLink's usual 1 Hz, with a
 /// margin for a busy radio).
 pub const HEARTBEAT_GAP: f64 = 3.0;
@@ -182,6 +202,10 @@ pub struct Observations {
     pub commands: Vec<(f64, ValveCommand)>,
     /// Where the valve commands came from.
     pub command_source: String,
+    /// What the board heard on the bus and from the surface, in log order (CAN logs only).
+    pub board_inputs: Vec<BoardInput>,
+    /// Every `ValveCommand` frame the board sent, with its time (CAN logs only).
+    pub board_answers: Vec<(f64, CanFrame)>,
     /// The timeline.
     pub events: Vec<Event>,
     /// MAVLink links by name.

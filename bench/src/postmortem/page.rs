@@ -1,15 +1,17 @@
 //! The post-mortem's terminal summary and its HTML page: figures 4 to 8 from the measured
 //! signals (with the re-simulation overlaid and the events marked) and the link quality, drawn
 //! by [`crate::report::render`]; the summary, verdict, timeline, anomalies, links and
-//! re-simulation tables.
+//! re-simulation, identification and controller replay tables.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::identify::{Fitted, Identification};
 use super::obs::{Event, Signal};
+use super::replay::ControllerReplay;
 use super::{PmError, PostMortem};
 use crate::report::render::{self, Figure, Marker, Series, Table};
+use protocols::valve::ValveCommand;
 
 /// At most this many events are marked on a figure (the timeline table has them all).
 pub const MAX_MARKERS: usize = 14;
@@ -106,24 +108,17 @@ pub fn figures(pm: &PostMortem) -> Vec<Figure> {
     }
     let mut flow = Vec::new();
     if !o.commands.is_empty() {
-        // The commands as steps.
-        let (mut t, mut y) = (Vec::new(), Vec::new());
-        for (i, (ct, c)) in o.commands.iter().enumerate() {
-            if i > 0 {
-                t.push(*ct);
-                y.push(y[y.len() - 1]);
-            }
-            t.push(*ct);
-            y.push(c.net());
-        }
-        if let Some((_, end)) = o.span {
-            t.push(end);
-            y.push(y[y.len() - 1]);
-        }
-        flow.push(Series::new(
-            format!("commanded: {}", o.command_source),
-            t,
-            y,
+        flow.push(steps(
+            &format!("commanded: {}", o.command_source),
+            &o.commands,
+            o.span.map(|s| s.1),
+        ));
+    }
+    if let Some(c) = &pm.controller {
+        flow.push(steps(
+            "replayed: today's controller on the recorded readings",
+            &c.commands,
+            o.span.map(|s| s.1),
         ));
     }
     if !o.fill_flow.is_empty() {
@@ -182,6 +177,24 @@ pub fn figures(pm: &PostMortem) -> Vec<Figure> {
         markers: marks,
     });
     figures
+}
+
+/// Valve commands as a step line of their net flow, held to `end`.
+fn steps(label: &str, commands: &[(f64, ValveCommand)], end: Option<f64>) -> Series {
+    let (mut t, mut y) = (Vec::new(), Vec::new());
+    for (i, (ct, c)) in commands.iter().enumerate() {
+        if i > 0 {
+            t.push(*ct);
+            y.push(y[y.len() - 1]);
+        }
+        t.push(*ct);
+        y.push(c.net());
+    }
+    if let (Some(end), Some(&last)) = (end, y.last()) {
+        t.push(end);
+        y.push(last);
+    }
+    Series::new(label, t, y)
 }
 
 fn opt(t: Option<f64>) -> String {
@@ -415,6 +428,9 @@ pub fn tables(pm: &PostMortem) -> Vec<Table> {
     if let Some(id) = &pm.identification {
         out.push(identification_table(id));
     }
+    if let Some(c) = &pm.controller {
+        out.push(replay_table(c));
+    }
     out.push(Table {
         caption: "What this log cannot support".into(),
         headers: vec!["analysis left out".into()],
@@ -484,6 +500,59 @@ fn identification_table(id: &Identification) -> Table {
     Table {
         caption: "Identification: the plant's parameters fitted to the log".into(),
         headers: vec!["parameter".into(), "prior".into(), "fitted".into()],
+        rows,
+        notes,
+    }
+}
+
+fn replay_table(c: &ControllerReplay) -> Table {
+    let mut rows = vec![
+        vec!["verdict".into(), c.verdict()],
+        vec![
+            "fed".into(),
+            format!(
+                "{} CAN frames, {} surface commands ({:?} timing)",
+                c.fed.0, c.fed.1, c.timing
+            ),
+        ],
+        vec![
+            "compared with".into(),
+            format!(
+                "{} ({} frames); the replayed board sent {}",
+                c.recorded_source, c.recorded_frames, c.replayed_frames
+            ),
+        ],
+    ];
+    for (name, d) in [("fill", &c.fill), ("dump", &c.dump)] {
+        rows.push(vec![
+            format!("{name} valve, replayed - recorded"),
+            format!(
+                "RMS {:.5} Nm3/s, max {:.5} at {:.2} s",
+                d.rms, d.max.0, d.max.1
+            ),
+        ]);
+    }
+    for (e, recorded) in &c.events {
+        rows.push(vec![
+            format!("event at {:.3} s", e.t),
+            format!(
+                "{} (recorded: {})",
+                e.text,
+                recorded.map_or("none of this kind".into(), |r| format!(
+                    "{r:.3} s, {:+.3} s",
+                    e.t - r
+                ))
+            ),
+        ]);
+    }
+    let mut notes = c.notes.clone();
+    notes.push(format!(
+        "Today's board and controller (the scenario's) fed what the recorded board heard, open loop: its commands do not move the recording. The commands diverge where a valve differs by more than {} % of its capacity.",
+        super::replay::DIVERGENCE * 100.0
+    ));
+    Table {
+        caption: "Controller replay: would today's controller have commanded the same?".into(),
+        headers: vec!["".into(), "".into()],
         rows,
         notes,
     }
@@ -564,6 +633,9 @@ pub fn text(pm: &PostMortem) -> String {
                 f.prior
             );
         }
+    }
+    if let Some(c) = &pm.controller {
+        let _ = writeln!(s, "controller replay: {}", c.verdict());
     }
     for c in &pm.analysis.cannot {
         let _ = writeln!(s, "not supported: {c}");

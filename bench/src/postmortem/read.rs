@@ -24,7 +24,7 @@ use protocols::valve::ValveCommand;
 
 use super::PmError;
 use super::obs::{
-    CanStats, Clock, Event, HEARTBEAT_GAP, LinkStats, Observations, QUALITY_BIN, Signal,
+    BoardInput, CanStats, Clock, Event, HEARTBEAT_GAP, LinkStats, Observations, QUALITY_BIN, Signal,
 };
 use crate::controller::{ControlOutput, ControllerEvent};
 use crate::record::{FaultTransition, TimedControllerEvent, topics as bench_topics};
@@ -1002,6 +1002,9 @@ impl Decoder {
                 p1,
                 target,
             } => {
+                self.obs
+                    .board_inputs
+                    .push(BoardInput::Mavlink(t, bytes.to_vec()));
                 self.obs.event(
                     t,
                     &who,
@@ -1129,7 +1132,13 @@ impl Decoder {
         }
         track.last = Some(t);
         let AnyFrame::Classic(f) = frame else { return };
-        let Ok(d) = catalog::from_frame(f) else {
+        let decoded = catalog::from_frame(f);
+        if matches!(decoded, Ok(CanDecoded::ValveCommand { .. })) {
+            self.obs.board_answers.push((t, *f));
+        } else {
+            self.obs.board_inputs.push(BoardInput::Can(t, *f));
+        }
+        let Ok(d) = decoded else {
             return;
         };
         let src = format!("CAN {bus}");

@@ -70,7 +70,11 @@ fn summary_of(out: &Path, name: &str) -> serde_json::Value {
 
 /// The `/hil/timing` record of the run's log.
 fn timing_record(out: &Path) -> serde_json::Value {
-    let log = LogFile::open(&out.join(format!("{NAME}.mcap"))).unwrap();
+    timing_record_of(out, NAME)
+}
+
+fn timing_record_of(out: &Path, name: &str) -> serde_json::Value {
+    let log = LogFile::open(&out.join(format!("{name}.mcap"))).unwrap();
     let msgs = log.messages().unwrap();
     let m = msgs.iter().find(|m| m.topic == "/hil/timing").unwrap();
     serde_json::from_slice(&m.data).unwrap()
@@ -330,60 +334,98 @@ async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() 
 
 /// A field log made the honest way (`tests/fixtures/hil/field-30.toml`: a vessel that is not
 /// the defaults, a stuck depth sensor), then the post-mortem of the gateway's recording alone,
-/// from the default vessel: the breakout and the fault found, drag and displacement identified.
-/// The bench's own log (its truth) only judges the result.
+/// and of its `.tlog` + candump form (`gateway convert`), from the default vessel: the breakout
+/// and the fault found, drag and displacement identified, and the controller replay: the
+/// board's own scenario answers every recorded Sync with the recorded frame; the default
+/// vessel's design commands otherwise from the breakout on. The bench's own log (its truth)
+/// only judges the results.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_gateway_recording_alone_identifies_the_vessel() {
+async fn the_gateway_recording_alone_identifies_the_vessel_and_replays_its_controller() {
     const FIELD: &str = "tests/fixtures/hil/field-30.toml";
     tokio::task::spawn_blocking(bin_dir).await.unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let res = finish(bench_run_of(FIELD, &out, &["--gateway".into()]), 300).await;
     assert!(res.status.code().is_some_and(|c| c <= 1), "{}", text(&res));
-    let truth = summary_of(&out, "field-30");
-    let released = truth["breakout_time"].as_f64().unwrap();
+    let truth = Truth {
+        released: summary_of(&out, "field-30")["breakout_time"]
+            .as_f64()
+            .unwrap(),
+        answers: timing_record_of(&out, "field-30")["device"]["steps"]
+            .as_u64()
+            .unwrap()
+            + 1,
+        board: bench::scenario::load(&workspace().join(FIELD)).unwrap(),
+    };
 
-    let mut prior = bench::scenario::load(&workspace().join(FIELD)).unwrap();
+    let recording = out.join("gateway");
+    let (tlog, dump) = (dir.path().join("field.tlog"), dir.path().join("field.log"));
+    for form in [&tlog, &dump] {
+        let res = std::process::Command::new(bin_dir().join("gateway"))
+            .arg("convert")
+            .arg(&recording)
+            .arg(form)
+            .output()
+            .unwrap();
+        assert!(res.status.success(), "{}", text(&res));
+    }
+    for logs in [vec![recording], vec![tlog, dump]] {
+        let truth = truth.clone();
+        tokio::task::spawn_blocking(move || post_mortem_finds_the_truth(&logs, &truth))
+            .await
+            .unwrap();
+    }
+}
+
+/// What the bench knows of the field log's run.
+#[derive(Clone)]
+struct Truth {
+    /// When the seabed let the vessel go, s.
+    released: f64,
+    /// The board's answers: one per plant step and one to the first Sync.
+    answers: u64,
+    /// The scenario the board ran.
+    board: plant_sim::ScenarioFile,
+}
+
+fn post_mortem_finds_the_truth(logs: &[std::path::PathBuf], truth: &Truth) {
+    use bench::postmortem::identify::Param;
+    let released = truth.released;
+    let mut prior = truth.board.clone();
     let defaults = plant_sim::config::Vessel::default();
     prior.vessel.drag_coefficient = defaults.drag_coefficient;
     prior.vessel.displacement = defaults.displacement;
     prior.faults.clear();
-    let recording = out.join("gateway");
-    let pm = tokio::task::spawn_blocking(move || {
-        let mut pm = bench::postmortem::analyse(&[recording], Some(&prior)).unwrap();
-        pm.identify();
-        pm
-    })
-    .await
-    .unwrap();
+    let mut pm = bench::postmortem::analyse(logs, Some(&prior)).unwrap();
+    pm.identify();
+    let form = pm.obs.inputs.join(", ");
 
     let by_accel = pm.analysis.breakout.by_accel.unwrap();
     assert!(
         (by_accel - released).abs() < 0.1,
-        "{by_accel} vs {released}"
+        "{form}: {by_accel} vs {released}"
     );
     let stuck = pm
         .analysis
         .anomalies
         .iter()
         .find(|a| a.kind == "stuck depth sensor")
-        .unwrap_or_else(|| panic!("{:?}", pm.analysis.anomalies));
-    assert!((stuck.t0 - 250.0).abs() < 0.2, "{stuck:?}");
+        .unwrap_or_else(|| panic!("{form}: {:?}", pm.analysis.anomalies));
+    assert!((stuck.t0 - 250.0).abs() < 0.2, "{form}: {stuck:?}");
     let id = pm.identification.as_ref().unwrap();
-    let fitted = |p: bench::postmortem::identify::Param, truth: f64| {
+    let fitted = |p: Param, truth: f64| {
         let f = id.params.iter().find(|f| f.param == p).unwrap();
-        assert!(f.observable, "{f:?}");
+        assert!(f.observable, "{form}: {f:?}");
         assert!(
             ((f.value - truth) / truth).abs() < 0.05,
-            "{f:?} against {truth}"
+            "{form}: {f:?} against {truth}"
         );
         // Within three of its sigmas: the stated uncertainties are known to be small (README).
         assert!(
             (f.value - truth).abs() < 3.0 * f.sigma,
-            "{f:?} against {truth}"
+            "{form}: {f:?} against {truth}"
         );
     };
-    use bench::postmortem::identify::Param;
     fitted(Param::DragCoefficient, 1.5);
     fitted(Param::Displacement, 6.10);
     let r = id
@@ -393,6 +435,30 @@ async fn the_gateway_recording_alone_identifies_the_vessel() {
         .unwrap();
     assert!(
         (r.value - released).abs() < 0.05,
-        "{r:?} against {released}"
+        "{form}: {r:?} against {released}"
+    );
+
+    let same = bench::postmortem::replay::replay(&pm.obs, &truth.board).unwrap();
+    assert!(same.identical, "{form}: {}", same.verdict());
+    assert_eq!(same.replayed_frames as u64, truth.answers, "{form}");
+    assert_eq!(same.first_divergence, None, "{form}");
+    assert_eq!((same.fill.rms, same.dump.rms), (0.0, 0.0), "{form}");
+    let detected = same
+        .events
+        .iter()
+        .find(|(e, _)| e.kind == "breakout_detected")
+        .unwrap_or_else(|| panic!("{form}: {:?}", same.events));
+    // The board announced it on its telemetry, a radio's latency after.
+    let announced = detected.1.unwrap();
+    assert!(
+        (0.0..0.1).contains(&(announced - detected.0.t)),
+        "{form}: {detected:?}"
+    );
+    let other = pm.controller.as_ref().unwrap();
+    assert!(!other.identical, "{form}: {}", other.verdict());
+    let d = other.first_divergence.unwrap();
+    assert!(
+        d.t > released - 0.01 && d.t < released + 1.0,
+        "{form}: {d:?} against the release at {released}"
     );
 }
