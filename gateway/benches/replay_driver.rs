@@ -99,9 +99,12 @@ async fn run(
     end_s: Option<u64>,
     port: Option<u16>,
 ) -> (f64, gateway::replay::Summary) {
-    let source = Source::open(&[path.to_owned()], &TopicFilter::default(), |first| {
-        (None, end_s.map(|s| first + s * 1000 * MS))
-    })
+    let source = Source::open(
+        &[path.to_owned()],
+        &TopicFilter::default(),
+        &Default::default(),
+        |first| (None, end_s.map(|s| first + s * 1000 * MS)),
+    )
     .unwrap();
     let mut outs = Outputs::default();
     if let Some(port) = port {

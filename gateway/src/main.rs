@@ -133,6 +133,12 @@ struct ReplayArgs {
     /// Leave out the topics matching this regular expression.
     #[arg(long)]
     exclude: Option<String>,
+    /// Leave out these CAN frames on every output (repeat, or separate with commas): an
+    /// identifier in hex (0x20), a DBC message (ValveCommand), or a DBC node (CONTROLLER: every
+    /// message it transmits). Replaying a trial's bus to a live board: --exclude-can
+    /// CONTROLLER,SerialMark plays only the plant's frames.
+    #[arg(long, value_name = "ID|MESSAGE|NODE", value_delimiter = ',')]
+    exclude_can: Vec<String>,
     /// The replay's name in its Zenoh keys (replay/NAME/status, ...); default the first log's
     /// file name.
     #[arg(long)]
@@ -894,14 +900,23 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
         exclude: regex_arg("--exclude", &args.exclude)?,
     };
     let (start_arg, end_arg) = (args.start, args.end);
-    let source = source::Source::open(&args.logs, &filter, |first| {
+    let can = source::CanExclude(args.exclude_can.clone());
+    let mut source = source::Source::open(&args.logs, &filter, &can, |first| {
         (
             start_arg.map(|t| t.resolve(first)),
             end_arg.map(|t| t.resolve(first)),
         )
     })?;
+    // Zenoh and Foxglove carry every topic; wires alone, only their own.
+    if !zenoh && foxglove.is_none() {
+        let to: Vec<String> = wires.iter().map(|w| format!("--to {w}")).collect();
+        source.retain_topics(|t| wires.iter().any(|w| w.wants(t)), &to.join(", "))?;
+    }
     for d in source.damage() {
         eprintln!("note: {d}; the replay plays what was kept");
+    }
+    for n in source.notes() {
+        eprintln!("note: {n}");
     }
     let (start, end) = source.range();
     let length_s = (end - start) as f64 * 1e-9;

@@ -8,7 +8,7 @@
 
 use super::kind::LogKind;
 use super::layout;
-use super::{LogsError, for_each_block, io_err};
+use super::{LogsError, for_each_block, for_each_line, io_err};
 use crate::keys::chunk;
 use crate::link::MavlinkLink;
 use crate::mavjson::{self, Catalogue};
@@ -165,12 +165,13 @@ pub fn convert(
     let result = match (from, to) {
         (LogKind::Tlog, LogKind::Mcap) => tlog_to_mcap(&inputs[0], &partial, opts),
         (LogKind::Candump, LogKind::Mcap) => candump_to_mcap(&inputs[0], &partial, opts),
+        (LogKind::Nmea, LogKind::Mcap) => nmea_to_mcap(&inputs[0], &partial, opts),
         (LogKind::Mcap, LogKind::Mcap) => mcap_to_mcap(inputs, &partial, opts),
         (LogKind::Mcap, LogKind::Tlog) => mcap_to_tlog(inputs, &partial, opts),
         (LogKind::Mcap, LogKind::Candump) => mcap_to_candump(inputs, &partial, opts),
         (from, to) => Err(LogsError::Invalid(format!(
-            "cannot convert {from} to {to}: supported are tlog and candump to MCAP, MCAP to \
-             tlog, candump and MCAP"
+            "cannot convert {from} to {to}: supported are tlog, candump and NMEA 0183 to MCAP, \
+             MCAP to tlog, candump and MCAP"
         ))),
     };
     match result {
@@ -426,6 +427,66 @@ fn candump_to_mcap(
             dbc.name
         ));
     }
+    Ok(done)
+}
+
+/// The link an NMEA capture's sentences are recorded under (`/nmea/capture`).
+pub const NMEA_CAPTURE_LINK: &str = "capture";
+
+/// An NMEA 0183 capture to MCAP: each line on `/nmea/capture` at the time its sentences'
+/// own UTC fields give ([`super::nmea`]), read twice (the first reading finds the date and
+/// the first time, so memory stays bounded).
+fn nmea_to_mcap(input: &Path, out: &Path, opts: &ConvertOptions) -> Result<Converted, LogsError> {
+    let mut survey = super::nmea::Survey::default();
+    for_each_line(input, |l, len| {
+        survey.line(l, len);
+        Ok(())
+    })?;
+    let modified = std::fs::metadata(input)
+        .and_then(|m| m.modified())
+        .map_err(io_err(input))?;
+    let end_ns = modified
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let mut clock = survey.clock(end_ns / 86_400_000_000_000, end_ns);
+    let mut log = JsonLog::create(out)?;
+    log.metadata("gateway", metadata(input, LogKind::Nmea))?;
+    let topic = topics::nmea_raw(NMEA_CAPTURE_LINK);
+    let mut done = Converted::default();
+    let mut channel = None;
+    for_each_line(input, |l, len| {
+        let t = clock.line(l, len);
+        if !opts.wants_time(t) || !opts.wants_topic(&topic) {
+            done.filtered += 1;
+            return Ok(());
+        }
+        let ch = match channel {
+            Some(c) => c,
+            None => {
+                *channel.insert(log.raw_channel(&topic, layout::NMEA_ENCODING, BTreeMap::new())?)
+            }
+        };
+        log.write_bytes(ch, t, t, l)?;
+        done.written += 1;
+        Ok(())
+    })?;
+    log.finish()?;
+    done.notes.push(if clock.timed() {
+        format!(
+            "{}: paced by the UTC times of its {} RMC, GGA, GLL and ZDA sentences; the lines \
+             between go with the timed sentence before them",
+            input.display(),
+            survey.timed()
+        )
+    } else {
+        format!(
+            "{}: no sentence with a UTC time (RMC, GGA, GLL, ZDA): paced by its bytes at {} \
+             baud, ending at the file's modification time",
+            input.display(),
+            super::nmea::UNTIMED_BAUD
+        )
+    });
     Ok(done)
 }
 

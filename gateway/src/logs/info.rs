@@ -500,34 +500,20 @@ fn read_candump(path: &Path, ins: &mut Inspector) -> Result<String, LogsError> {
 }
 
 fn read_nmea(path: &Path, ins: &mut Inspector) -> Result<String, LogsError> {
-    let mut line = Vec::new();
     let mut lines = 0u64;
-    let one = |line: &[u8], ins: &mut Inspector| {
-        let l = line.strip_suffix(b"\r").unwrap_or(line);
-        if l.is_empty() {
-            return;
-        }
+    let mut survey = super::nmea::Survey::default();
+    super::for_each_line(path, |l, len| {
+        lines += 1;
+        survey.line(l, len);
         if let Some(a) = ins.nmea_line(l) {
             ins.message(None, &a, "nmea0183", None);
         }
-    };
-    for_each_block(path, |b| {
-        for &byte in b {
-            if byte == b'\n' {
-                one(&line, ins);
-                lines += 1;
-                line.clear();
-            } else if line.len() < 1024 {
-                line.push(byte);
-            }
-        }
         Ok(())
     })?;
-    if !line.is_empty() {
-        one(&line, ins);
-        lines += 1;
-    }
-    Ok(format!("{lines} lines, no timestamps"))
+    Ok(match survey.timed() {
+        0 => format!("{lines} lines, no timestamps and no sentence with a UTC time"),
+        n => format!("{lines} lines, no timestamps; {n} sentences with a UTC time pace it"),
+    })
 }
 
 fn utc(ns: u64) -> String {

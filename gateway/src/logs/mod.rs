@@ -7,7 +7,9 @@
 //!   topics are [`crate::topics`]).
 //! * [`info`]: a sans-IO [`info::Inspector`] fed message by message, and [`info::describe`],
 //!   the streaming driver over files of any kind.
-//! * [`convert`]: `.tlog` and candump to and from MCAP, MCAP to MCAP by time range and topics.
+//! * [`convert`]: `.tlog` and candump to and from MCAP, NMEA 0183 captures to MCAP, MCAP to
+//!   MCAP by time range and topics.
+//! * [`nmea`]: an NMEA capture's times, from its sentences' own UTC fields.
 //!
 //! Every reader streams (memory bounded whatever the file size): MCAP through
 //! [`logbook::reader`], the other kinds through the `protocols` codecs fed in blocks.
@@ -16,6 +18,7 @@ pub mod convert;
 pub mod info;
 pub mod kind;
 pub mod layout;
+pub mod nmea;
 
 pub use kind::{LogKind, detect};
 
@@ -60,6 +63,40 @@ pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LogsError + 
         path: path.to_owned(),
         source,
     }
+}
+
+/// Longer lines are cut here (an NMEA sentence is 82 bytes at most).
+const MAX_LINE: usize = 1024;
+
+/// Each line of `input` in order, without its line end (empty lines left out), with its
+/// length on the wire (CR LF counted).
+pub(crate) fn for_each_line(
+    input: &Path,
+    mut each: impl FnMut(&[u8], u64) -> Result<(), LogsError>,
+) -> Result<(), LogsError> {
+    let mut line = Vec::new();
+    let mut one = |line: &[u8]| {
+        let l = line.strip_suffix(b"\r").unwrap_or(line);
+        if l.is_empty() {
+            return Ok(());
+        }
+        each(l, l.len() as u64 + 2)
+    };
+    for_each_block(input, |b| {
+        for &byte in b {
+            if byte == b'\n' {
+                one(&line)?;
+                line.clear();
+            } else if line.len() < MAX_LINE {
+                line.push(byte);
+            }
+        }
+        Ok(())
+    })?;
+    if !line.is_empty() {
+        one(&line)?;
+    }
+    Ok(())
 }
 
 /// Feeds `path` to `each` in blocks of [`BLOCK`] bytes (memory bounded whatever its size).

@@ -206,9 +206,10 @@ pub async fn play(
                 Poll::Idle if engine.status().state == State::Ended && !opts.stay => break,
                 Poll::Idle => {
                     // Reaching the end is a change of state to tell before waiting for
-                    // commands (the terminal's bar, the status key, the Foxglove app).
+                    // commands (the terminal's bar, the status key, the Foxglove app), and
+                    // so is what went out while paused (a step, a seek's latest values).
                     let st = engine.status();
-                    if st.state != shown.state {
+                    if st != shown {
                         status_sink(&st);
                         shown = st;
                     }

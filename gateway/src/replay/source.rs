@@ -4,10 +4,12 @@
 //! a bounded queue (memory stays bounded) and repositions on a seek: the latest message of each
 //! chosen topic before the seek point first, then the recording from it.
 
-use crate::logs::{LogKind, LogsError, convert};
+use crate::logs::{LogKind, LogsError, convert, layout};
+use crate::topics::{self, TopicKind};
 use logbook::{Message, ReadOptions, Recording};
+use protocols::can::CanId;
 use regex::Regex;
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 
 /// Messages read ahead of the schedule.
@@ -29,15 +31,169 @@ impl TopicFilter {
     }
 }
 
+/// CAN frames left out of every output (`--exclude-can`), as given: a frame's identifier in
+/// hex (`0x20`, `0x1F334455`; eight digits or above `0x7FF`: extended), a DBC message's name
+/// (`ValveCommand`), or a DBC node's (`CONTROLLER`: every message the DBC says it transmits).
+/// Names are looked up in the DBCs the recording was decoded with (its attachments), else in
+/// the salvage catalogue. All of a bus's frames share one raw topic, so a topic filter cannot
+/// leave out one sender's frames: this can.
+#[derive(Debug, Clone, Default)]
+pub struct CanExclude(pub Vec<String>);
+
+/// [`CanExclude`] resolved against the recording's DBCs: per bus (`""`: every bus), the
+/// identifiers left out of the raw channels and the messages left out of the decoded ones.
+#[derive(Debug, Clone, Default)]
+struct CanDrop {
+    ids: HashMap<String, HashSet<CanId>>,
+    names: HashMap<String, HashSet<String>>,
+}
+
+impl CanDrop {
+    fn resolve(items: &CanExclude, rec: &Recording) -> Result<CanDrop, LogsError> {
+        let mut out = CanDrop::default();
+        if items.0.is_empty() {
+            return Ok(out);
+        }
+        let dbcs = recorded_dbcs(rec)?;
+        for item in &items.0 {
+            if let Some(hex) = item.strip_prefix("0x").or_else(|| item.strip_prefix("0X")) {
+                let id = parse_id(hex).ok_or_else(|| {
+                    LogsError::Invalid(format!(
+                        "--exclude-can {item}: not a CAN identifier (0x0 to 0x7FF, or 29 bits \
+                         for an extended one)"
+                    ))
+                })?;
+                out.ids.entry(String::new()).or_default().insert(id);
+                for (bus, _, db) in &dbcs {
+                    if let Some(m) = db.messages().iter().find(|m| m.id == id) {
+                        out.names
+                            .entry(bus.clone())
+                            .or_default()
+                            .insert(m.name.clone());
+                    }
+                }
+                continue;
+            }
+            let mut found = false;
+            for (bus, _, db) in &dbcs {
+                for m in db.messages() {
+                    if m.name == *item || m.transmitter.as_deref() == Some(item.as_str()) {
+                        out.ids.entry(bus.clone()).or_default().insert(m.id);
+                        out.names
+                            .entry(bus.clone())
+                            .or_default()
+                            .insert(m.name.clone());
+                        found = true;
+                    }
+                }
+            }
+            if !found {
+                let files: Vec<&str> = dbcs.iter().map(|(_, f, _)| f.as_str()).collect();
+                let nodes: BTreeSet<&str> = dbcs
+                    .iter()
+                    .flat_map(|(_, _, db)| db.messages().iter())
+                    .filter_map(|m| m.transmitter.as_deref())
+                    .collect();
+                return Err(LogsError::Invalid(format!(
+                    "--exclude-can {item}: no message or node of that name in {} (its nodes: \
+                     {}; or give an identifier, 0x20)",
+                    files.join(", "),
+                    nodes.into_iter().collect::<Vec<_>>().join(", ")
+                )));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Whether `m` plays: a raw frame whose identifier, or a decoded message whose name, is
+    /// left out on its bus does not.
+    fn keeps(&self, m: &Message) -> bool {
+        fn on<T, Q>(per_bus: &HashMap<String, HashSet<T>>, bus: &str, x: &Q) -> bool
+        where
+            T: Eq + std::hash::Hash + std::borrow::Borrow<Q>,
+            Q: Eq + std::hash::Hash + ?Sized,
+        {
+            [bus, ""]
+                .iter()
+                .any(|b| per_bus.get(*b).is_some_and(|s| s.contains(x)))
+        }
+        if self.ids.is_empty() && self.names.is_empty() {
+            return true;
+        }
+        match topics::parse(&m.channel.topic) {
+            TopicKind::CanRaw(bus) => protocols::candump::parse_frame(&m.data)
+                .map_or(true, |f| !on(&self.ids, bus, &f.id())),
+            TopicKind::Can { bus, message } => !on(&self.names, bus, message),
+            _ => true,
+        }
+    }
+}
+
+/// A CAN identifier in hex: eight digits (as candump writes extended ones) or a value above
+/// the 11 bits of a standard one is extended.
+fn parse_id(hex: &str) -> Option<CanId> {
+    let raw = u32::from_str_radix(hex, 16).ok()?;
+    if hex.len() < 8 && raw <= 0x7FF {
+        CanId::standard(raw).ok()
+    } else {
+        CanId::extended(raw).ok()
+    }
+}
+
+/// The DBCs a recording was decoded with: (bus, `""` for every bus; file name; catalogue)
+/// from its attachments (`can/<bus>/<file>`), else the salvage catalogue for every bus.
+fn recorded_dbcs(
+    rec: &Recording,
+) -> Result<Vec<(String, String, protocols::dbc::Database)>, LogsError> {
+    let mut out = Vec::new();
+    let mut seen = BTreeSet::new();
+    for f in rec.files() {
+        for (name, media, data) in f.attachments()? {
+            if !(media == layout::DBC_MEDIA || name.ends_with(".dbc")) || !seen.insert(name.clone())
+            {
+                continue;
+            }
+            let db = protocols::dbc::Database::from_bytes(&data).map_err(|e| {
+                LogsError::Invalid(format!(
+                    "{}: its attachment {name} is not a DBC the replay reads: {e}",
+                    f.path().display()
+                ))
+            })?;
+            let bus = layout::dbc_attachment_bus(&name)
+                .unwrap_or_default()
+                .to_owned();
+            out.push((bus, name, db));
+        }
+    }
+    if out.is_empty() {
+        let db = protocols::dbc::Database::parse(protocols::dbc::SALVAGE_DBC)
+            .map_err(|e| LogsError::Invalid(format!("the salvage catalogue: {e}")))?;
+        out.push((
+            String::new(),
+            "salvage.dbc (no DBC in the recording)".into(),
+            db,
+        ));
+    }
+    Ok(out)
+}
+
 /// A recording ready to play: its files, the topics chosen, the log times of the range.
 pub struct Source {
     rec: Recording,
     topics: BTreeSet<String>,
+    can_drop: CanDrop,
     first: u64,
     start: u64,
     end: u64,
-    /// The converted copy of a `.tlog` or candump log, removed when the replay ends.
-    _converted: Option<tempfile::TempDir>,
+    /// The converted copy of a `.tlog`, candump log or NMEA capture, removed when the replay
+    /// ends.
+    converted: Option<Converted>,
+}
+
+/// A log converted for the replay: its folder and what the conversion said.
+struct Converted {
+    _dir: tempfile::TempDir,
+    notes: Vec<String>,
 }
 
 impl Source {
@@ -48,9 +204,11 @@ impl Source {
     pub fn open(
         paths: &[PathBuf],
         filter: &TopicFilter,
+        can: &CanExclude,
         range: impl FnOnce(u64) -> (Option<u64>, Option<u64>),
     ) -> Result<Source, LogsError> {
         let (rec, converted) = open_recording(paths)?;
+        let can_drop = CanDrop::resolve(can, &rec)?;
         let (first, last) = rec
             .time_range()
             .ok_or_else(|| LogsError::Invalid(format!("{}: no messages to play", names(paths))))?;
@@ -75,10 +233,11 @@ impl Source {
         Ok(Source {
             rec,
             topics,
+            can_drop,
             first,
             start: start.max(first),
             end: end.min(last.saturating_add(1)),
-            _converted: converted,
+            converted,
         })
     }
 
@@ -113,9 +272,34 @@ impl Source {
             .collect()
     }
 
+    /// What converting a `.tlog`, candump log or NMEA capture said (how an NMEA capture is
+    /// paced, frames kept undecoded).
+    pub fn notes(&self) -> &[String] {
+        self.converted.as_ref().map_or(&[], |c| &c.notes)
+    }
+
     /// The topics played.
     pub fn topics(&self) -> &BTreeSet<String> {
         &self.topics
+    }
+
+    /// Plays only the chosen topics that `wanted` keeps (the outputs' own: a replay to a CAN
+    /// bus alone reads and schedules none of the decoded channels); an error, naming `what`,
+    /// when that leaves none.
+    pub fn retain_topics(
+        &mut self,
+        wanted: impl Fn(&str) -> bool,
+        what: &str,
+    ) -> Result<(), LogsError> {
+        let kept: BTreeSet<String> = self.topics.iter().filter(|t| wanted(t)).cloned().collect();
+        if kept.is_empty() {
+            return Err(LogsError::Invalid(format!(
+                "{what}: no topic of the recording goes there (the topics chosen: {})",
+                self.topics.iter().cloned().collect::<Vec<_>>().join(", ")
+            )));
+        }
+        self.topics = kept;
+        Ok(())
     }
 
     /// The bytes of the chosen topics in the range that `wanted` keeps, read through once (for
@@ -132,7 +316,10 @@ impl Source {
         };
         let mut n = 0u64;
         for m in self.rec.messages(&opts)? {
-            n += m?.data.len() as u64;
+            let m = m?;
+            if self.can_drop.keeps(&m) {
+                n += m.data.len() as u64;
+            }
         }
         Ok(n)
     }
@@ -166,7 +353,7 @@ impl Source {
             if at > self.first {
                 match self.rec.latest_before(at, Some(&self.topics)) {
                     Ok(latest) => {
-                        for m in latest {
+                        for m in latest.into_iter().filter(|m| self.can_drop.keeps(m)) {
                             if tx.blocking_send((generation, Fed::Message(m))).is_err() {
                                 return;
                             }
@@ -196,6 +383,7 @@ impl Source {
                     continue 'position;
                 }
                 match messages.next() {
+                    Some(Ok(m)) if !self.can_drop.keeps(&m) => {}
                     Some(Ok(m)) => {
                         if tx.blocking_send((generation, Fed::Message(m))).is_err() {
                             return;
@@ -272,8 +460,9 @@ fn names(paths: &[PathBuf]) -> String {
         .join(", ")
 }
 
-/// MCAP files and folders open as one recording; one `.tlog` or candump log converted first.
-fn open_recording(paths: &[PathBuf]) -> Result<(Recording, Option<tempfile::TempDir>), LogsError> {
+/// MCAP files and folders open as one recording; one `.tlog`, candump log or NMEA capture
+/// converted first (an NMEA capture paced by its sentences' UTC times, [`crate::logs::nmea`]).
+fn open_recording(paths: &[PathBuf]) -> Result<(Recording, Option<Converted>), LogsError> {
     let kinds = paths
         .iter()
         .map(|p| {
@@ -289,23 +478,82 @@ fn open_recording(paths: &[PathBuf]) -> Result<(Recording, Option<tempfile::Temp
     }
     let [path] = paths else {
         return Err(LogsError::Invalid(format!(
-            "{}: a .tlog or candump log plays on its own (MCAP files and folders play together)",
+            "{}: a .tlog, candump log or NMEA capture plays on its own (MCAP files and folders \
+             play together)",
             names(paths)
         )));
     };
-    if kinds[0] == LogKind::Nmea {
-        return Err(LogsError::Invalid(format!(
-            "{}: an NMEA capture has no times to play it by; record it through the gateway",
-            path.display()
-        )));
-    }
     let dir = tempfile::tempdir().map_err(crate::logs::io_err(path))?;
     let out = dir.path().join("converted.mcap");
-    convert::convert(
+    let done = convert::convert(
         paths,
         &out,
         LogKind::Mcap,
         &convert::ConvertOptions::default(),
     )?;
-    Ok((Recording::open(&[out])?, Some(dir)))
+    let converted = Converted {
+        _dir: dir,
+        notes: done.notes,
+    };
+    Ok((Recording::open(&[out])?, Some(converted)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn message(topic: &str, data: &str) -> Message {
+        Message {
+            channel: std::sync::Arc::new(logbook::ChannelInfo {
+                id: 1,
+                topic: topic.into(),
+                message_encoding: "candump".into(),
+                metadata: Default::default(),
+                schema: None,
+            }),
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+            data: data.as_bytes().to_vec(),
+        }
+    }
+
+    #[test]
+    fn identifiers_in_hex_are_standard_up_to_0x7ff_and_in_fewer_than_eight_digits() {
+        assert_eq!(parse_id("20"), Some(CanId::standard(0x20).unwrap()));
+        assert_eq!(parse_id("7FF"), Some(CanId::standard(0x7FF).unwrap()));
+        assert_eq!(parse_id("800"), Some(CanId::extended(0x800).unwrap()));
+        assert_eq!(parse_id("00000020"), Some(CanId::extended(0x20).unwrap()));
+        assert_eq!(parse_id("20000000"), None);
+        assert_eq!(parse_id("ValveCommand"), None);
+    }
+
+    #[test]
+    fn a_left_out_frame_goes_from_its_bus_raw_and_decoded_and_nothing_else_does() {
+        let mut d = CanDrop::default();
+        // ValveCommand (0x20) on can0 only; 0x100 on every bus.
+        d.ids
+            .entry("can0".into())
+            .or_default()
+            .insert(CanId::standard(0x20).unwrap());
+        d.names
+            .entry("can0".into())
+            .or_default()
+            .insert("ValveCommand".into());
+        d.ids
+            .entry(String::new())
+            .or_default()
+            .insert(CanId::standard(0x100).unwrap());
+        assert!(!d.keeps(&message("/can_raw/can0", "020#0011223344")));
+        assert!(d.keeps(&message("/can_raw/can1", "020#0011223344")));
+        assert!(d.keeps(&message("/can_raw/can0", "010#00")));
+        // The same number as an extended identifier is another frame.
+        assert!(d.keeps(&message("/can_raw/can0", "00000020#00")));
+        assert!(!d.keeps(&message("/can_raw/can1", "100#00")));
+        assert!(!d.keeps(&message("/can/can0/ValveCommand", "{}")));
+        assert!(d.keeps(&message("/can/can1/ValveCommand", "{}")));
+        assert!(d.keeps(&message("/can/can0/Sync", "{}")));
+        assert!(d.keeps(&message("/mavlink_raw/radio", "020#00")));
+        assert!(CanDrop::default().keeps(&message("/can_raw/can0", "020#00")));
+    }
 }
