@@ -10,4 +10,5 @@ mod limits;
 mod links;
 mod netns;
 mod python;
+mod replay_board;
 mod support;
