@@ -351,10 +351,9 @@ async fn the_gateway_recording_alone_identifies_the_vessel_and_replays_its_contr
         released: summary_of(&out, "field-30")["breakout_time"]
             .as_f64()
             .unwrap(),
-        answers: timing_record_of(&out, "field-30")["device"]["steps"]
+        answers: timing_record_of(&out, "field-30")["bus"]["commands"]
             .as_u64()
-            .unwrap()
-            + 1,
+            .unwrap(),
         board: bench::scenario::load(&workspace().join(FIELD)).unwrap(),
     };
 
@@ -382,7 +381,7 @@ async fn the_gateway_recording_alone_identifies_the_vessel_and_replays_its_contr
 struct Truth {
     /// When the seabed let the vessel go, s.
     released: f64,
-    /// The board's answers: one per plant step and one to the first Sync.
+    /// The board's answers (its `ValveCommand` frames) the bench saw on the bus.
     answers: u64,
     /// The scenario the board ran.
     board: plant_sim::ScenarioFile,
