@@ -3,7 +3,9 @@
 //! within 500 ms, a `SALVAGE_ALARM` raises the banner and its acknowledgement reaches Zenoh and
 //! the gateway's MCAP, a command without the token is refused and one with it is acknowledged
 //! by the board on the pty, a killed gateway is shown down and a lost dashboard makes the page
-//! say it is stale. Screenshots at 1280x800 and 390x844 go to `target/tmp/dashboard/`.
+//! say it is stale. Screenshots at 1280x800 and 390x844 go to `target/tmp/dashboard/`. With
+//! `--tls-cert`/`--tls-key` the page is served over TLS to a client that trusts the
+//! certificate's CA, and to nobody else.
 
 use crate::support;
 
@@ -343,4 +345,126 @@ fn the_dashboard_refuses_what_it_must_not_serve() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("chmod 600"), "{err}");
     assert!(!err.contains(TOKEN), "the token is never said: {err}");
+}
+
+/// A CA and a certificate it signs for `127.0.0.1` (`server.pem`, `server.key`, `ca.pem` in
+/// `dir`); a second CA (`other-ca.pem`) that signed nothing here.
+fn tls_files(dir: &std::path::Path) {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+    let ca = |name: &str| {
+        let key = KeyPair::generate().unwrap();
+        let mut p = CertificateParams::new(Vec::<String>::new()).unwrap();
+        p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        p.distinguished_name.push(DnType::CommonName, name);
+        let cert = p.self_signed(&key).unwrap();
+        (cert.pem(), Issuer::new(p, key))
+    };
+    let (pem, issuer) = ca("the boat's CA");
+    std::fs::write(dir.join("ca.pem"), pem).unwrap();
+    std::fs::write(dir.join("other-ca.pem"), ca("somebody else's CA").0).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let mut p = CertificateParams::new(vec!["127.0.0.1".to_owned()]).unwrap();
+    p.distinguished_name.push(DnType::CommonName, "dashboard");
+    let cert = p.signed_by(&key, &issuer).unwrap();
+    std::fs::write(dir.join("server.pem"), cert.pem()).unwrap();
+    std::fs::write(dir.join("server.key"), key.serialize_pem()).unwrap();
+}
+
+/// `GET path` over TLS to `addr`, trusting only the CA in `ca`: the response, or why the
+/// handshake or the exchange failed.
+async fn https_get(addr: &str, ca: &std::path::Path, path: &str) -> Result<String, String> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio_rustls::rustls;
+    use tokio_rustls::rustls::pki_types::pem::PemObject;
+    use tokio_rustls::rustls::pki_types::{CertificateDer, ServerName};
+    let mut roots = rustls::RootCertStore::empty();
+    for c in CertificateDer::pem_file_iter(ca).unwrap() {
+        roots.add(c.unwrap()).unwrap();
+    }
+    // ring, as the gateway's TLS in this build.
+    #[allow(deprecated)]
+    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+    let config = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .unwrap()
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    let connector = tokio_rustls::TlsConnector::from(std::sync::Arc::new(config));
+    let tcp = tokio::net::TcpStream::connect(addr)
+        .await
+        .map_err(|e| e.to_string())?;
+    let host = addr.rsplit_once(':').unwrap().0.to_owned();
+    let mut tls = connector
+        .connect(ServerName::try_from(host).unwrap(), tcp)
+        .await
+        .map_err(|e| e.to_string())?;
+    let ask = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    tls.write_all(ask.as_bytes())
+        .await
+        .map_err(|e| e.to_string())?;
+    let mut got = Vec::new();
+    // A server may close without TLS's close_notify: what came before counts.
+    let _ = tls.read_to_end(&mut got).await;
+    Ok(String::from_utf8_lossy(&got).into_owned())
+}
+
+/// The page over TLS: a client trusting the certificate's CA gets it; one trusting another CA
+/// refuses the handshake; plain HTTP to the same port gets no page.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_is_served_over_tls_to_who_trusts_its_certificate_only() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let rig = Rig::new("dash-tls").await;
+    tls_files(rig.dir.path());
+    let token = rig.dir.path().join("token");
+    std::fs::write(&token, TOKEN).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let http = format!("127.0.0.1:{}", free_port());
+    let mut watch = Guard(
+        Command::new(bin_dir().join("gateway"))
+            .args(["watch", "--connect"])
+            .arg(format!("tcp/127.0.0.1:{}", rig.port))
+            .args(["--http", &http, "--name", "watch@tls"])
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--tls-cert")
+            .arg(rig.dir.path().join("server.pem"))
+            .arg("--tls-key")
+            .arg(rig.dir.path().join("server.key"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    );
+    let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
+    let mut line = String::new();
+    tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
+    assert!(line.contains(&format!("https://{http}")), "{line:?}");
+
+    let page = https_get(&http, &rig.dir.path().join("ca.pem"), "/")
+        .await
+        .unwrap();
+    assert!(page.starts_with("HTTP/1.1 200"), "{page:.300}");
+    assert!(page.to_ascii_lowercase().contains("<html"), "{page:.300}");
+
+    let refused = https_get(&http, &rig.dir.path().join("other-ca.pem"), "/").await;
+    let why = refused.expect_err("a client of another CA was served");
+    assert!(why.contains("UnknownIssuer"), "{why}");
+
+    let mut plain = tokio::net::TcpStream::connect(&http).await.unwrap();
+    plain
+        .write_all(
+            format!("GET / HTTP/1.1\r\nHost: {http}\r\nConnection: close\r\n\r\n").as_bytes(),
+        )
+        .await
+        .unwrap();
+    let mut got = Vec::new();
+    let _ = plain.read_to_end(&mut got).await;
+    let got = String::from_utf8_lossy(&got);
+    assert!(
+        !got.contains("<html"),
+        "plain HTTP was served the page: {got:.300}"
+    );
 }
