@@ -94,11 +94,12 @@ fn periodic_frames_have_a_sequence_counter_and_ids_follow_priority() {
         .map(|m| (m.id.raw(), m.name.as_str()))
         .collect();
     ids.sort();
-    // The lockstep's frames first (the SerialMark ahead of the Sync it announces), then the
-    // controller's command.
+    // The lockstep's frames first (the SerialMark ahead of the Sync it announces, the board's
+    // NextSync ahead of the command it goes with), then the controller's command.
     assert_eq!(ids[0].1, "SerialMark");
     assert_eq!(ids[1].1, "Sync");
-    assert_eq!(ids[2].1, "ValveCommand");
+    assert_eq!(ids[2].1, "NextSync");
+    assert_eq!(ids[3].1, "ValveCommand");
 }
 
 #[test]
