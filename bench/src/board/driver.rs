@@ -456,6 +456,9 @@ pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
         )),
     };
     let mut cfg = super::BoardConfig::from_scenario(&file, timing);
+    // The plant decides whether it steps to the next instant or per step; the answer costs
+    // one frame either way.
+    cfg.next_sync = timing == super::Timing::Lockstep;
     cfg.mavlink.sysid = args.sysid;
     cfg.mavlink.unix_boot_us = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

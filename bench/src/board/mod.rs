@@ -14,7 +14,8 @@
 //!
 //! # Links
 //! * CAN (`protocols/can/salvage.dbc`): sensor frames and `Sync` in; `ValveCommand`,
-//!   `ControllerStatus` (10 Hz) and `ControllerHeartbeat` (10 Hz, node id 2) out.
+//!   `NextSync` (lockstep), `ControllerStatus` (10 Hz) and `ControllerHeartbeat` (10 Hz, node
+//!   id 2) out.
 //! * NMEA 0183 at 38400 baud, from the plant's backup sensors (see [`nmea`]).
 //! * MAVLink 2 at 57600 baud to the surface (see [`telemetry`]).
 //!
@@ -25,7 +26,11 @@
 //!   `ValveCommand` goes out whose `Seq` echoes the Sync's. The controller ticks once at time
 //!   zero at boot, as `bench sim` does before its first step, so a plant that wants the command
 //!   for step 0 sends a `Sync` with `SimTime = 0` before stepping: it gets that command back.
-//!   `ControllerStatus` and `ControllerHeartbeat` follow the Sync time.
+//!   `ControllerStatus` and `ControllerHeartbeat` follow the Sync time. Before the answer,
+//!   with [`BoardConfig::next_sync`] (`bench controller --lockstep`), a `NextSync` carries the
+//!   plant time of the next Sync the board has work at (its next tick, status or heartbeat:
+//!   [`Board::next_wake`]); an event-driven plant sends none between, except with readings
+//!   (which may ask for an urgent tick, answered at their own Sync) or its own frames.
 //! * Real time: every reading is stamped with the board's clock on receipt and fed at once; the
 //!   controller ticks on the board's clock at its rate (and at once when it wants a tick);
 //!   each tick sends a `ValveCommand` with the board's own `Seq`. `Sync` frames are counted

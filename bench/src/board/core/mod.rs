@@ -75,6 +75,10 @@ pub struct BoardConfig {
     pub mavlink: MavlinkConfig,
     /// Board events kept for [`Board::poll_event`] before the oldest are dropped.
     pub event_queue: usize,
+    /// Lockstep: answer each Sync with a `NextSync` too (before the `ValveCommand`): the plant
+    /// time of the next Sync the board needs (its next tick, status or heartbeat), so an
+    /// event-driven plant steps alone until then. `bench controller --lockstep` sets it.
+    pub next_sync: bool,
 }
 
 impl BoardConfig {
@@ -92,6 +96,7 @@ impl BoardConfig {
             p_atm: model.p_atm,
             mavlink: MavlinkConfig::default(),
             event_queue: 4096,
+            next_sync: false,
         }
     }
 }
@@ -752,7 +757,22 @@ impl Board {
         // before the next Sync can (a frame after the answer could be overtaken by it, and the
         // bench would then date a phase change one step late, depending on the load).
         self.can_periodic(t, t);
+        if self.cfg.next_sync {
+            let next = messages::NextSync {
+                sim_time: self.next_wake().as_secs_f64(),
+                seq: sync.seq,
+            };
+            self.can_out.push_back(next.encode().frame);
+        }
         self.send_valve_command(Some(sync.seq));
+    }
+
+    /// Lockstep: the plant time of the next Sync the board has work at (a tick, a status, a
+    /// heartbeat); readings that come before it are answered at their own Sync anyway.
+    pub fn next_wake(&self) -> SimTime {
+        self.next_ctrl
+            .min(self.next_status)
+            .min(self.next_can_heartbeat)
     }
 
     fn tick(&mut self, now: SimTime) {
