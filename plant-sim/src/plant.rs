@@ -521,6 +521,12 @@ impl Plant {
             .deliver(t1, &mut self.readings, &mut self.backup_readings);
     }
 
+    /// What the last [`Plant::step`] or [`Plant::advance`] produced (its last step's
+    /// readings and events, the state now).
+    pub fn last_output(&self) -> StepOutput<'_> {
+        self.output(self.time())
+    }
+
     fn output(&self, t1: SimTime) -> StepOutput<'_> {
         StepOutput {
             time: t1,

@@ -6,9 +6,15 @@
 //! truth link (`--truth HOST:PORT`, plant_sim::device::link), or only the final figures to
 //! stdout as JSON without it.
 //!
-//! Modes: `--lockstep` (default) waits after each Sync for the command that echoes its Seq,
-//! with a wall-clock timeout per step (counted); `--realtime` steps at 1 kHz against absolute
-//! wall-clock deadlines and measures execution time, overruns and send jitter.
+//! Modes: `--lockstep` (default) is event-driven: the plant steps alone to the next instant at
+//! which something must cross the bus (plant_sim::device::Device::advance: a reading, its
+//! heartbeat, the Sync the board asked for in its `NextSync`, a fault window's edge, the
+//! fail-safe deadline, the end), sends that instant's frames and a Sync, and waits for the
+//! command that echoes its Seq, with a wall-clock timeout (counted). `--per-step` does that
+//! after every step. `--realtime` steps at 1 kHz against absolute wall-clock deadlines under
+//! `SCHED_FIFO` with its memory locked where permitted (it says whether it got them) and
+//! measures execution time, overruns and send jitter; `--jitter` does that alone on a bus of its
+//! own for `--duration` seconds (600 by default) and prints the figures.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -100,7 +106,7 @@ struct Cli {
     /// CAN bus address: socketcand:HOST:PORT/BUS, slcan:PATH@BAUD or socketcan:IF.
     #[arg(
         long,
-        required_unless_present = "host_bus",
+        required_unless_present_any = ["host_bus", "jitter"],
         conflicts_with = "host_bus"
     )]
     can: Option<String>,
@@ -116,12 +122,28 @@ struct Cli {
     /// ignores the rate). Without it the backup readings are not sent.
     #[arg(long)]
     nmea: Option<String>,
-    /// Wait for the board's command after every step (the default).
+    /// Lockstep (the default): step alone to the next instant something crosses the bus, then
+    /// wait for the board's command.
     #[arg(long, conflicts_with = "realtime")]
     lockstep: bool,
+    /// Lockstep with a Sync and a wait for the board's command after every step (for
+    /// comparison: the same trajectory, a round trip per step).
+    #[arg(long, conflicts_with = "realtime")]
+    per_step: bool,
     /// Step at 1 kHz on the wall clock.
     #[arg(long)]
     realtime: bool,
+    /// Real time: the SCHED_FIFO priority asked for (1 to 99; 0: do not ask).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=99))]
+    rt_priority: i32,
+    /// Measure the real-time loop alone: real time on a bus of the plant's own that nobody
+    /// joins (no board: the fail-safe shuts the valves), for --duration seconds (600 by
+    /// default); prints step execution time, send jitter and overruns.
+    #[arg(long, conflicts_with_all = ["can", "host_bus", "lockstep", "per_step", "truth", "nmea"])]
+    jitter: bool,
+    /// Plant seconds to run instead of the scenario's duration.
+    #[arg(long)]
+    duration: Option<f64>,
     /// Override the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -142,6 +164,11 @@ struct Cli {
 
 /// The bus name of a hosted bus.
 const HOSTED_BUS: &str = "can0";
+
+/// `--jitter`'s run when no `--duration` is given: ten minutes.
+const JITTER_DURATION_S: f64 = 600.0;
+/// The longest `--duration` the Sync's time field carries (28 bits of ms), s.
+const MAX_DURATION_S: f64 = 268_435.0;
 
 /// How long a hosted bus waits for its members.
 const MEMBERS_TIMEOUT: Duration = Duration::from_secs(30);
@@ -201,8 +228,21 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     if let Some(seed) = cli.seed {
         file.scenario.seed = seed;
     }
-    let realtime = cli.realtime;
-    let bus = match (&cli.can, &cli.host_bus) {
+    let duration = cli.duration.or(cli.jitter.then_some(JITTER_DURATION_S));
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0 && d < MAX_DURATION_S) {
+            bail!("--duration {d}: must be a positive number of seconds below {MAX_DURATION_S}");
+        }
+        file.scenario.duration = d;
+    }
+    let realtime = cli.realtime || cli.jitter;
+    let per_step = realtime || cli.per_step;
+    let host_bus = if cli.jitter {
+        Some("127.0.0.1:0".to_string())
+    } else {
+        cli.host_bus.clone()
+    };
+    let bus = match (&cli.can, &host_bus) {
         (Some(can), _) => PlantBus::Open(
             CanBus::open(can)
                 .await
@@ -293,8 +333,13 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let mut dev_events = Vec::new();
     let mut frames: Vec<CanFrame> = Vec::with_capacity(16);
 
+    let (sched_fifo, memory_locked) = if realtime {
+        realtime_setup(cli.rt_priority)
+    } else {
+        (false, false)
+    };
     let started = Instant::now();
-    let (first, mut seq) = device.start();
+    let (first, _) = device.start();
     frames.extend_from_slice(first);
     bus.send_batch(&frames)
         .await
@@ -326,11 +371,31 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             drain(&bus, &mut device).await?;
         }
         let t0 = Instant::now();
-        let s = device.step();
+        let recording = out.enabled();
+        let s = if per_step {
+            let s = device.step();
+            if recording {
+                link::put_step(&mut out.buf, s.time, s.state);
+            }
+            s
+        } else {
+            // Stops at the next truth record too (no Sync for it); every step's record is
+            // written as the plant takes it.
+            let pause = if recording {
+                next_truth
+            } else {
+                SimTime(u64::MAX)
+            };
+            let buf = &mut out.buf;
+            device.advance(pause, |t, x| {
+                if recording {
+                    link::put_step(buf, t, x);
+                }
+            })
+        };
         let now = s.time;
         frames.clear();
         frames.extend_from_slice(s.frames);
-        seq = s.sync_seq;
         let expect_answer = s.expect_answer;
         if let (Some(port), false) = (nmea.as_mut(), s.nmea.is_empty()) {
             // The backup line goes first, so its bytes are on their way before the Sync.
@@ -338,16 +403,17 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
                 .await
                 .context("writing the NMEA line")?;
         }
-        if out.enabled() {
-            link::put_step(&mut out.buf, now, s.state);
+        if recording {
             for e in s.events {
                 link::put_report(&mut out.buf, &Report::Event(*e));
             }
         }
         exec.push(t0.elapsed().as_nanos() as u64);
-        bus.send_batch(&frames)
-            .await
-            .context("sending on the CAN bus")?;
+        if !frames.is_empty() || realtime {
+            bus.send_batch(&frames)
+                .await
+                .context("sending on the CAN bus")?;
+        }
         sent_at = Instant::now();
         if realtime {
             let ideal = started + Duration::from_nanos(k * step_ns);
@@ -364,11 +430,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         device.drain_events(&mut dev_events);
         for e in dev_events.drain(..) {
             log_device_event(&e);
-            if out.enabled() {
+            if recording {
                 link::put_report(&mut out.buf, &Report::Device(e));
             }
         }
-        if out.enabled() {
+        if recording {
             if now >= next_truth {
                 link::put_report(&mut out.buf, &Report::Truth(device.truth()));
                 next_truth = next_truth.plus_nanos(truth_ns);
@@ -376,7 +442,6 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             out.flush_if(64 * 1024).await?;
         }
     }
-    let _ = seq;
     let wall = started.elapsed().as_secs_f64();
     let stop = device.stop_frame();
     bus.send(&stop).await.context("sending on the CAN bus")?;
@@ -384,6 +449,9 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let hub_report = bus.end().await;
     let timing = Timing {
         realtime,
+        per_step: per_step && !realtime,
+        sched_fifo,
+        memory_locked,
         wall_seconds: wall,
         speed: device.time().as_secs_f64() / wall.max(1e-9),
         step_exec: Percentiles::of(&mut exec),
@@ -405,8 +473,81 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             s.shutdown().await.ok();
         }
     }
+    if realtime {
+        let text = realtime_text(device.time(), &timing, cli.rt_priority);
+        if cli.jitter {
+            println!("{text}");
+            return Ok(());
+        }
+        eprintln!("{text}");
+    }
     println!("{}", serde_json::to_string(&end)?);
     Ok(())
+}
+
+/// Real time: asks for `SCHED_FIFO` at `priority` (0: does not ask) and locks the process's
+/// memory, now and to come; says on stderr what it got. Returns (SCHED_FIFO, memory locked).
+fn realtime_setup(priority: i32) -> (bool, bool) {
+    let fifo = priority > 0 && {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: sched_setscheduler reads the parameter it is given and changes only the
+        // scheduling of the calling thread (pid 0), the one that steps the plant.
+        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if r == 0 {
+            eprintln!("plant-sim: real time: SCHED_FIFO at priority {priority}");
+        } else {
+            eprintln!(
+                "plant-sim: real time: SCHED_FIFO refused ({}): the default scheduling policy",
+                std::io::Error::last_os_error()
+            );
+        }
+        r == 0
+    };
+    // SAFETY: mlockall takes flags only; it pins the process's pages and changes no memory.
+    let locked = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
+    if locked {
+        eprintln!("plant-sim: real time: memory locked");
+    } else {
+        eprintln!(
+            "plant-sim: real time: memory not locked ({}): page faults may stall a step",
+            std::io::Error::last_os_error()
+        );
+    }
+    (fifo, locked)
+}
+
+/// The real-time figures of a run, for the terminal.
+fn realtime_text(simulated: SimTime, t: &Timing, priority: i32) -> String {
+    let us = |ns: u64| ns as f64 * 1e-3;
+    format!(
+        "plant-sim real time: {:.1} s in {:.1} s wall, {} steps at 1 kHz; SCHED_FIFO {}, memory {}\n\
+         step execution p50/p99/max: {:.1}/{:.1}/{:.1} us\n\
+         send jitter p50/p99/max: {:.1}/{:.1}/{:.1} us; overruns (a step's frames sent after the next step's deadline): {}",
+        simulated.as_secs_f64(),
+        t.wall_seconds,
+        t.step_exec.count,
+        if t.sched_fifo {
+            format!("at priority {priority}")
+        } else if priority == 0 {
+            "not asked for".to_string()
+        } else {
+            "refused".to_string()
+        },
+        if t.memory_locked {
+            "locked"
+        } else {
+            "not locked"
+        },
+        us(t.step_exec.p50),
+        us(t.step_exec.p99),
+        us(t.step_exec.max),
+        us(t.send_jitter.p50),
+        us(t.send_jitter.p99),
+        us(t.send_jitter.max),
+        t.overruns
+    )
 }
 
 /// Lockstep: reads frames until the command answering the last Sync. `false` when the

@@ -63,13 +63,26 @@ pub struct Timing {
     pub wall_seconds: f64,
     /// Plant time over wall time.
     pub speed: f64,
-    /// Execution time of each step (plant step and frame encoding), ns.
+    /// Lockstep: a Sync and a round trip after every step (`plant-sim --per-step`), not only
+    /// at the instants something crosses the bus.
+    #[serde(default)]
+    pub per_step: bool,
+    /// Real time: the plant's thread runs under `SCHED_FIFO` (it asks; a process without the
+    /// privilege is refused and runs under the default policy).
+    #[serde(default)]
+    pub sched_fifo: bool,
+    /// Real time: the plant's memory is locked (`mlockall`), so no page fault waits on a disk.
+    #[serde(default)]
+    pub memory_locked: bool,
+    /// Execution time of the plant's work between two sends on the bus (per step in real time
+    /// and per-step lockstep; event-driven, the steps to the next instant and its frames), ns.
     pub step_exec: Percentiles,
     /// Real time: lateness of each step's frames against the ideal 1 kHz grid, ns.
     pub send_jitter: Percentiles,
     /// Real time: steps that finished after the next step's deadline.
     pub overruns: u64,
-    /// Lockstep: wall time from Sync sent to the matching command received, ns.
+    /// Lockstep: wall time from Sync sent to the matching command received, ns; its count is
+    /// the round trips of the run.
     pub round_trip: Percentiles,
     /// Lockstep: steps whose command did not come within the wall-clock timeout.
     pub answer_timeouts: u64,

@@ -9,6 +9,13 @@
 //! written to the serial backup line so far) when the step wrote to that line. Frames from the bus go to
 //! [`Device::on_frame`]; a `ValveCommand` whose `Seq` equals the last `Sync`'s answers that step.
 //!
+//! Event-driven ([`Device::advance`]): the same steps, bit for bit, taken alone up to the next
+//! instant at which something must cross the bus, where the frames are those of the step that
+//! ends there and a `Sync` closes them. The board says when it next needs a Sync in a
+//! `NextSync` before its answer; a board that does not say gets one every step. So the board
+//! sees every reading at the Sync of the step that delivered it, and ticks at its own times, as
+//! in per-step lockstep: the same commands at the same plant times, the same trajectory.
+//!
 //! Fail-safe: no `ValveCommand` for [`FAILSAFE_TIMEOUT_NS`] of plant time closes both valves and
 //! reports [`DeviceEventKind::FailSafeEngaged`]; the heartbeat's `State` is then `Degraded`.
 //! The next command clears it ([`DeviceEventKind::FailSafeCleared`]).
@@ -188,6 +195,40 @@ impl LinkFaults {
     fn is_empty(&self) -> bool {
         self.0.is_empty()
     }
+
+    /// Whether the step ending at `t` is inside a window or the step before one (`step_ns`
+    /// long): the steps event-driven lockstep takes one at a time.
+    fn near(&self, t: SimTime, step_ns: u64) -> bool {
+        self.0
+            .iter()
+            .any(|f| f.window.window.contains(t) || f.window.window.contains(t.plus_nanos(step_ns)))
+    }
+
+    /// The first time after `t` from which [`LinkFaults::near`] holds (a window's start less
+    /// a step), or never.
+    fn next_near(&self, t: SimTime, step_ns: u64) -> SimTime {
+        self.0
+            .iter()
+            .map(|f| SimTime::from_nanos(f.window.window.start.as_nanos().saturating_sub(step_ns)))
+            .filter(|&s| s > t)
+            .min()
+            .unwrap_or(SimTime(u64::MAX))
+    }
+}
+
+/// Every fault window's edges (starts and ends), sorted, without repeats.
+fn fault_edges(file: &ScenarioFile) -> Vec<SimTime> {
+    let Ok(schedule) = file.fault_schedule() else {
+        return Vec::new();
+    };
+    let mut edges: Vec<SimTime> = schedule
+        .faults()
+        .iter()
+        .flat_map(|f| std::iter::once(f.window.start).chain(f.window.end))
+        .collect();
+    edges.sort_unstable();
+    edges.dedup();
+    edges
 }
 
 /// The plant and its CAN devices.
@@ -209,6 +250,10 @@ pub struct Device {
     sentence: Vec<u8>,
     can_faults: LinkFaults,
     nmea_faults: LinkFaults,
+    /// Every fault window's start and end, in order: instants with a Sync of their own.
+    fault_edges: Vec<SimTime>,
+    /// Event-driven: the Sync the board asked for last (its `NextSync`), else the next step.
+    board_wake: SimTime,
     device_events: Vec<DeviceEvent>,
     stats: DeviceStats,
 }
@@ -234,6 +279,8 @@ impl Device {
             sentence: Vec::with_capacity(96),
             can_faults: LinkFaults::new(file, Link::Can),
             nmea_faults: LinkFaults::new(file, Link::Nmea),
+            fault_edges: fault_edges(file),
+            board_wake: SimTime::ZERO,
             device_events: Vec::with_capacity(2),
             stats: DeviceStats::default(),
         }
@@ -287,9 +334,77 @@ impl Device {
         (&self.frames, self.sync_seq)
     }
 
-    /// Advances the plant one step and gathers the frames it implies.
+    /// Advances the plant one step and gathers the frames it implies, a `Sync` last (per-step
+    /// lockstep, and real time).
     pub fn step(&mut self) -> DeviceStep<'_> {
-        self.frames.clear();
+        self.check_failsafe();
+        self.inputs.valve = self.applied_command();
+        self.stats.steps += 1;
+        self.stats.failsafe_steps += u64::from(self.failsafe);
+        self.plant.step(&self.inputs);
+        self.gather(true)
+    }
+
+    /// Event-driven lockstep: steps the plant alone (through [`Plant::advance`], bit for bit
+    /// the steps [`Device::step`] takes) to the next instant at which something must cross the
+    /// bus, or to `pause` (the driver's own instant: a truth record), whichever comes first.
+    /// `each` is given every step's time and state.
+    ///
+    /// The instants that cross the bus, each closed by a `Sync` to answer: a step that
+    /// delivered a reading (a CAN frame or serial backup bytes), the plant heartbeat, the
+    /// Sync the board asked for in its last `NextSync` (the next step when it did not say), a
+    /// fault window's start or end, the fail-safe deadline (500 ms after the last command),
+    /// the end of the run. Within a step of a CAN link fault window and inside it, every step
+    /// is such an instant: the faults draw from their random stream per frame and per step,
+    /// as in per-step lockstep, and the commands the fault let through are taken when they
+    /// come. A stop at `pause` or at a plant event alone sends nothing (`frames` empty,
+    /// `expect_answer` false).
+    pub fn advance<F: FnMut(SimTime, &StateVector)>(
+        &mut self,
+        pause: SimTime,
+        each: F,
+    ) -> DeviceStep<'_> {
+        self.check_failsafe();
+        let t0 = self.plant.time();
+        let step_ns = self.plant.step_nanos();
+        let next = t0.plus_nanos(step_ns);
+        let sync_at = if self.can_faults.near(next, step_ns) {
+            next
+        } else {
+            let deadline = if self.failsafe {
+                SimTime(u64::MAX)
+            } else {
+                self.last_command
+                    .unwrap_or(SimTime::ZERO)
+                    .plus_nanos(FAILSAFE_TIMEOUT_NS)
+            };
+            let edge = self
+                .fault_edges
+                .iter()
+                .copied()
+                .find(|&e| e > t0)
+                .unwrap_or(SimTime(u64::MAX));
+            self.board_wake
+                .min(self.next_heartbeat)
+                .min(self.end)
+                .min(deadline)
+                .min(edge)
+                .min(self.can_faults.next_near(t0, step_ns))
+        };
+        self.inputs.valve = self.applied_command();
+        self.plant.advance(&self.inputs, sync_at.min(pause), each);
+        let steps = (self.plant.time().as_nanos() - t0.as_nanos()) / step_ns;
+        self.stats.steps += steps;
+        if self.failsafe {
+            self.stats.failsafe_steps += steps;
+        }
+        let at_instant = self.plant.time() >= sync_at;
+        self.gather(at_instant)
+    }
+
+    /// Engages the fail-safe before a step starting now when the last command is
+    /// [`FAILSAFE_TIMEOUT_NS`] old.
+    fn check_failsafe(&mut self) {
         let t0 = self.plant.time();
         let stale = match self.last_command {
             Some(t) => t0.as_nanos().saturating_sub(t.as_nanos()) >= FAILSAFE_TIMEOUT_NS,
@@ -305,13 +420,15 @@ impl Device {
                 },
             });
         }
-        if self.failsafe {
-            self.stats.failsafe_steps += 1;
-        }
-        self.inputs.valve = self.applied_command();
-        self.stats.steps += 1;
+    }
+
+    /// The frames and bytes of the plant's last step: its readings, the heartbeat when due,
+    /// then (with `sync`, or whenever there is something to send) the `SerialMark` of a step
+    /// that wrote to the backup line and the `Sync`; CAN link faults applied.
+    fn gather(&mut self, sync: bool) -> DeviceStep<'_> {
+        self.frames.clear();
         let step_s = 1e-9 * self.plant.step_nanos() as f64;
-        let out = self.plant.step(&self.inputs);
+        let out = self.plant.last_output();
         let now = out.time;
         for r in out.readings {
             let idx = (r.value.sensor() as usize).min(7);
@@ -361,6 +478,7 @@ impl Device {
             );
             self.frames.push(f);
         }
+        let sync = sync || !self.frames.is_empty() || !self.nmea.is_empty();
         if !self.nmea.is_empty() {
             // Before the Sync: a lockstep board waits for these bytes before it answers it.
             self.frames.push(
@@ -373,14 +491,18 @@ impl Device {
             );
             self.mark_seq = (self.mark_seq + 1) & 0x0F;
         }
-        let f = sync_frame(
-            &mut self.sync_seq,
-            &mut self.next_sync_seq,
-            self.stats.steps,
-            now,
-        );
-        self.frames.push(f);
-        let mut expect_answer = true;
+        if sync {
+            let f = sync_frame(
+                &mut self.sync_seq,
+                &mut self.next_sync_seq,
+                self.stats.steps,
+                now,
+            );
+            self.frames.push(f);
+            // Until the answer's NextSync says otherwise, the next step.
+            self.board_wake = now.plus_nanos(self.plant.step_nanos());
+        }
+        let mut expect_answer = sync;
         if !self.can_faults.is_empty() {
             let before = self.frames.len();
             let faults = &mut self.can_faults;
@@ -472,6 +594,13 @@ impl Device {
                     self.stats.stale_commands += 1;
                 }
                 answers
+            }
+            Ok(Decoded::Other(messages::Message::NextSync(n))) => {
+                if n.seq == self.sync_seq {
+                    let ms = (n.sim_time * 1000.0).round().max(0.0) as u64;
+                    self.board_wake = SimTime::from_nanos(ms * 1_000_000);
+                }
+                false
             }
             Ok(_) => false,
             Err(_) => {
