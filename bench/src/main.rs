@@ -162,10 +162,14 @@ struct RunArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Lockstep: the plant waits for the board's command each step (the default with the
-    /// virtual board).
+    /// Lockstep: the plant steps alone to the next instant something must cross the bus (a
+    /// reading, its heartbeat, the board's next tick, a fault's edge) and waits for the board's
+    /// command there (the default with the virtual board).
     #[arg(long, conflicts_with = "realtime")]
     lockstep: bool,
+    /// Lockstep with a round trip after every plant step (the same trajectory, for comparison).
+    #[arg(long, conflicts_with = "realtime")]
+    per_step: bool,
     /// Real time: the plant steps at 1 kHz on the wall clock (the default with a real board).
     #[arg(long)]
     realtime: bool,
@@ -570,6 +574,7 @@ fn run_cmd(a: RunArgs) -> Result<bool, BadInput> {
         bench_exe: std::env::current_exe().context("locating the bench executable")?,
         truth_rate: a.truth_rate,
         answer_timeout_ms: a.answer_timeout_ms,
+        per_step: a.per_step,
         gateway: gateway_exe.map(|exe| run::gateway::GatewaySetup {
             exe,
             zenoh_listen: a

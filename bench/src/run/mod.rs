@@ -75,6 +75,9 @@ pub struct Setup {
     pub truth_rate: f64,
     /// Lockstep: wall-clock wait for one step's command before the plant goes on, ms.
     pub answer_timeout_ms: u64,
+    /// Lockstep: a round trip after every plant step (`plant-sim --per-step`), not only at the
+    /// instants something crosses the bus.
+    pub per_step: bool,
     /// Start the telemetry gateway too (`--gateway`).
     pub gateway: Option<gateway::GatewaySetup>,
 }

@@ -15,6 +15,7 @@ use super::Setup;
 use super::gateway::{self, Gateway};
 use super::lines::{drain_reader, pipe};
 use super::links::{Links, TruthLink};
+use bench::board::Timing;
 
 /// The sibling executable `name` next to this one (cargo puts every binary of a workspace in
 /// one folder).
@@ -90,6 +91,9 @@ pub(super) fn plant_args(setup: &Setup, links: &Links) -> Vec<String> {
         args.push(p.clone());
     }
     args.push(setup.mode.flag().into());
+    if setup.per_step && setup.mode == Timing::Lockstep {
+        args.push("--per-step".into());
+    }
     args
 }
 

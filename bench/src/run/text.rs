@@ -59,25 +59,43 @@ pub fn timing_text(o: &Outcome) -> String {
         o.summary.duration, t.wall_seconds, t.speed, o.steps
     );
     s += &format!(
-        "step execution p50/p99/max: {:.4}/{:.4}/{:.4} ms\n",
+        "{} p50/p99/max: {:.4}/{:.4}/{:.4} ms\n",
+        if t.realtime || t.per_step {
+            "step execution"
+        } else {
+            "plant work per instant (its steps and frames)"
+        },
         ms(t.step_exec.p50),
         ms(t.step_exec.p99),
         ms(t.step_exec.max)
     );
     if t.realtime {
         s += &format!(
-            "sensor frame send jitter p50/p99/max: {:.4}/{:.4}/{:.4} ms, overruns {}\n",
+            "sensor frame send jitter p50/p99/max: {:.4}/{:.4}/{:.4} ms, overruns {}; the plant {} SCHED_FIFO, memory {}\n",
             ms(t.send_jitter.p50),
             ms(t.send_jitter.p99),
             ms(t.send_jitter.max),
-            t.overruns
+            t.overruns,
+            if t.sched_fifo { "under" } else { "not under" },
+            if t.memory_locked {
+                "locked"
+            } else {
+                "not locked"
+            }
         );
     } else {
         s += &format!(
-            "lockstep round trip p50/p99/max: {:.4}/{:.4}/{:.4} ms, answer timeouts {}\n",
+            "lockstep ({}) round trip p50/p99/max: {:.4}/{:.4}/{:.4} ms, {} round trips ({:.1} per simulated second), answer timeouts {}\n",
+            if t.per_step {
+                "per step"
+            } else {
+                "event-driven"
+            },
             ms(t.round_trip.p50),
             ms(t.round_trip.p99),
             ms(t.round_trip.max),
+            t.round_trip.count,
+            t.round_trip.count as f64 / o.summary.duration.max(1e-9),
             t.answer_timeouts
         );
     }
