@@ -202,10 +202,11 @@ fn lockstep_run_follows_the_in_process_trajectory() {
         sim_summary.max_ascent_speed
     );
 
-    // The bus is in the log: the Syncs and commands of every step, the sensor frames.
+    // The bus is in the log: the Syncs and commands of every instant the plant and the board
+    // met (event-driven: 130 a simulated second), the sensor frames.
     let msgs = log.messages().unwrap();
     let count = |topic: &str| msgs.iter().filter(|m| m.topic == topic).count();
-    assert!(count("/can/frames") > 400_000, "{}", count("/can/frames"));
+    assert!(count("/can/frames") > 100_000, "{}", count("/can/frames"));
     assert!(count("/sensors/hull_pressure") > 3_000);
     assert_eq!(count("/hil/timing"), 1);
 }
@@ -361,4 +362,179 @@ fn realtime_run_reports_its_timing_and_the_board_commands_at_its_rate() {
     assert!(commands > 50, "{rec}");
     assert_eq!(d["failsafe_engaged"].as_u64(), Some(0), "{rec}");
     assert_eq!(rec["bus"]["syncs"].as_u64(), Some(3001), "{rec}");
+}
+
+/// `scenario` (a path from the workspace) cut to `duration` seconds, with `faults` (TOML
+/// `[[faults]]` tables) added, written to `dir`.
+fn shortened(scenario: &str, duration: f64, faults: &str, dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(workspace().join(scenario)).unwrap();
+    let mut cut = String::new();
+    let mut replaced = false;
+    for line in text.lines() {
+        if line.starts_with("duration = ") && !replaced {
+            cut += &format!("duration = {duration:.1}\n");
+            replaced = true;
+        } else {
+            cut += line;
+            cut += "\n";
+        }
+    }
+    assert!(replaced, "{scenario} has no duration line");
+    // `[[faults]]` before `[expect]`, so they are not read as keys of that table.
+    let cut = match cut.find("\n[expect]") {
+        Some(at) => format!("{}\n{faults}{}", &cut[..at], &cut[at..]),
+        None => format!("{cut}\n{faults}"),
+    };
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join(Path::new(scenario).file_name().unwrap());
+    std::fs::write(&path, cut).unwrap();
+    path
+}
+
+/// Every message of a log by topic, (log time, bytes) in the log's order.
+fn by_topic(log: &LogFile) -> std::collections::BTreeMap<String, Vec<(u64, Vec<u8>)>> {
+    let mut topics = std::collections::BTreeMap::<String, Vec<(u64, Vec<u8>)>>::new();
+    for m in log.messages().unwrap() {
+        topics
+            .entry(m.topic)
+            .or_default()
+            .push((m.log_time, m.data));
+    }
+    topics
+}
+
+/// Event-driven lockstep (the default: a round trip only at the instants something crosses the
+/// bus) writes what per-step lockstep writes, to the bit: the truth records, the plant's events,
+/// every sensor reading, the board's commands and phase, the fail-safe's events, the verdict.
+/// Only the bus log (fewer Syncs and answers) and the wall-clock figures differ. A paper case
+/// through breakout, the command-link drop (the fail-safe 500 ms after the last command), and
+/// a case with random CAN frame loss and error frames around breakout and NMEA corruption
+/// throughout (the faults' random draws must fall on the same frames and steps).
+#[test]
+fn event_driven_lockstep_writes_what_per_step_lockstep_writes() {
+    let dir = temp("event-driven");
+    let random_faults = "[[faults]]\nstart = 100.5\nend = 102.5\nlink = \"can\"\n\
+                         mode = \"frame_loss\"\nprobability = 0.3\n\n\
+                         [[faults]]\nstart = 101.0\nend = 103.0\nlink = \"can\"\n\
+                         mode = \"error_frames\"\nrate = 50.0\n\n\
+                         [[faults]]\nstart = 0.0\nlink = \"nmea\"\n\
+                         mode = \"corruption\"\nprobability = 0.01\n\n";
+    let cases = [
+        ("paper", shortened(SHORT, 115.0, "", &dir.join("paper"))),
+        (
+            "command link drop",
+            shortened(
+                "scenarios/faults/hil-command-link-drop.toml",
+                90.0,
+                "",
+                &dir.join("drop"),
+            ),
+        ),
+        (
+            "random link faults",
+            shortened(SHORT, 110.0, random_faults, &dir.join("random")),
+        ),
+    ];
+    for (what, scenario) in &cases {
+        let file = ScenarioFile::load(scenario).unwrap();
+        let stem = file.scenario.name.clone();
+        let run_mode = |mode: &str, extra: &[&str]| {
+            let out = scenario.parent().unwrap().join(mode);
+            let res = bench_run(scenario.to_str().unwrap(), &out, extra);
+            assert!(
+                matches!(res.status.code(), Some(0 | 1)),
+                "{what} {mode}: {}\n{}",
+                String::from_utf8_lossy(&res.stdout),
+                String::from_utf8_lossy(&res.stderr)
+            );
+            (
+                res,
+                LogFile::open(&out.join(format!("{stem}.mcap"))).unwrap(),
+            )
+        };
+        let (ev_res, ev) = run_mode("event", &["--lockstep"]);
+        let (ps_res, ps) = run_mode("per-step", &["--lockstep", "--per-step"]);
+        assert_eq!(ev_res.status.code(), ps_res.status.code(), "{what}");
+        let (a, b) = (by_topic(&ev), by_topic(&ps));
+        assert_eq!(
+            a.keys().collect::<Vec<_>>(),
+            b.keys().collect::<Vec<_>>(),
+            "{what}: the same channels"
+        );
+        for (topic, msgs) in &a {
+            let theirs = &b[topic];
+            match topic.as_str() {
+                // Fewer Syncs and answers on the bus, other wall-clock figures.
+                "/can/frames" | "/hil/timing" => {}
+                // Lines from the truth link and the bus, in the order the bench read them.
+                "/log" => {
+                    let (mut x, mut y) = (msgs.clone(), theirs.clone());
+                    x.sort();
+                    y.sort();
+                    assert_eq!(x, y, "{what}: {topic}");
+                }
+                _ => {
+                    assert_eq!(msgs.len(), theirs.len(), "{what}: {topic}");
+                    if let Some(i) = msgs.iter().zip(theirs).position(|(x, y)| x != y) {
+                        panic!(
+                            "{what}: {topic} differs at message {i}: event-driven {} {}, per step {} {}",
+                            msgs[i].0,
+                            String::from_utf8_lossy(&msgs[i].1),
+                            theirs[i].0,
+                            String::from_utf8_lossy(&theirs[i].1)
+                        );
+                    }
+                }
+            }
+        }
+        let meta = |log: &LogFile| log.metadata().unwrap()["summary"]["json"].clone();
+        assert_eq!(meta(&ev), meta(&ps), "{what}: the verdict");
+        // What the run's own figures say: one round trip a step against one an instant.
+        let (te, tp) = (timing_record(&ev), timing_record(&ps));
+        let trips = |t: &serde_json::Value| t["timing"]["round_trip"]["count"].as_u64().unwrap();
+        let steps = tp["device"]["steps"].as_u64().unwrap();
+        assert_eq!(te["device"]["steps"].as_u64(), Some(steps), "{what}");
+        assert_eq!(trips(&tp), steps + 1, "{what}: per step");
+        assert_eq!(tp["timing"]["per_step"], true);
+        assert_eq!(te["timing"]["per_step"], false);
+        let per_second = trips(&te) as f64 / file.scenario.duration;
+        eprintln!(
+            "{what}: {} round trips event-driven ({per_second:.1} a simulated second), {} per step",
+            trips(&te),
+            trips(&tp)
+        );
+        assert!(
+            trips(&te) * 4 < trips(&tp),
+            "{what}: {} round trips event-driven",
+            trips(&te)
+        );
+        let stdout = String::from_utf8_lossy(&ev_res.stdout);
+        assert!(stdout.contains("per simulated second"), "{stdout}");
+        for line in [
+            "lockstep (event-driven) round trip",
+            "lockstep (per step) round trip",
+        ] {
+            let text = if line.contains("event") {
+                stdout.to_string()
+            } else {
+                String::from_utf8_lossy(&ps_res.stdout).to_string()
+            };
+            assert!(text.contains(line), "{text}");
+        }
+        // The faults drew the same: the same frames lost both ways, the same error frames and
+        // corrupted bytes; and they did draw.
+        if *what == "random link faults" {
+            for key in [
+                "can_lost_out",
+                "can_lost_in",
+                "error_frames",
+                "nmea_bytes_corrupted",
+            ] {
+                let n = tp["device"][key].as_u64().unwrap();
+                assert!(n > 0, "{what}: no {key}");
+                assert_eq!(te["device"][key].as_u64(), Some(n), "{what}: {key}");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
