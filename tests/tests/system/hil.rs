@@ -494,7 +494,14 @@ fn event_driven_lockstep_writes_what_per_step_lockstep_writes() {
         let trips = |t: &serde_json::Value| t["timing"]["round_trip"]["count"].as_u64().unwrap();
         let steps = tp["device"]["steps"].as_u64().unwrap();
         assert_eq!(te["device"]["steps"].as_u64(), Some(steps), "{what}");
-        assert_eq!(trips(&tp), steps + 1, "{what}: per step");
+        // Per step: one a step and the one before the first, but for the Syncs a CAN fault
+        // took (nothing answers those).
+        let lost_syncs = steps + 1 - trips(&tp);
+        if *what == "random link faults" {
+            assert!(lost_syncs > 0, "{what}: no Sync lost");
+        } else {
+            assert_eq!(lost_syncs, 0, "{what}: per step");
+        }
         assert_eq!(tp["timing"]["per_step"], true);
         assert_eq!(te["timing"]["per_step"], false);
         let per_second = trips(&te) as f64 / file.scenario.duration;
