@@ -95,39 +95,14 @@ fn ddmmyy(f: &str) -> Option<u64> {
     days_from_civil(year, m, d)
 }
 
-/// Days since 1970-01-01 of a Gregorian date (`None` for no such date).
+/// Days since 1970-01-01 of a Gregorian date (`None` for no such date): humantime's RFC 3339
+/// parser knows the calendar.
 fn days_from_civil(y: u32, m: u32, d: u32) -> Option<u64> {
-    let leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
-    let month_days = [
-        31,
-        if leap { 29 } else { 28 },
-        31,
-        30,
-        31,
-        30,
-        31,
-        31,
-        30,
-        31,
-        30,
-        31,
-    ];
-    if !(1970..=9999).contains(&y)
-        || !(1..=12).contains(&m)
-        || d == 0
-        || d > month_days[m as usize - 1]
-    {
+    if !(1970..=9999).contains(&y) {
         return None;
     }
-    let years = u64::from(y - 1970);
-    let leaps = |y: u64| y / 4 - y / 100 + y / 400;
-    let before = u64::from(y - 1);
-    let mut days = years * 365 + leaps(before) - leaps(1969);
-    days += month_days[..m as usize - 1]
-        .iter()
-        .map(|&x| u64::from(x))
-        .sum::<u64>();
-    Some(days + u64::from(d - 1))
+    let t = humantime::parse_rfc3339(&format!("{y:04}-{m:02}-{d:02}T00:00:00Z")).ok()?;
+    Some(t.duration_since(std::time::UNIX_EPOCH).ok()?.as_secs() / 86_400)
 }
 
 /// What a first reading of the capture found: enough to place its first line.
