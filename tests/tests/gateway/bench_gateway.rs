@@ -205,7 +205,17 @@ async fn a_run_through_the_gateway_is_seen_on_zenoh_and_judged_as_without_it() {
     let count = |topic: &str| msgs.iter().filter(|m| m.topic == topic).count() as u64;
     let bus = &rec["bus"];
     let frames = bus["frames"].as_u64().unwrap();
-    assert!(frames > 100_000, "{rec}");
+    let kinds: u64 = [
+        "syncs",
+        "commands",
+        "sensor_frames",
+        "statuses",
+        "heartbeats",
+    ]
+    .iter()
+    .map(|k| bus[k].as_u64().unwrap())
+    .sum();
+    assert!(bus["syncs"].as_u64() > Some(0) && frames >= kinds, "{rec}");
     if bus["dropped_total"].as_u64() == Some(0) {
         assert_eq!(count("/can_raw/can0"), frames, "{rec}");
     } else {

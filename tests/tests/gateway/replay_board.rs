@@ -28,9 +28,9 @@ use transport::{CanInterface, VirtualBus};
 
 const FIXTURE: &str = "tests/fixtures/hil/gateway-70.toml";
 
-/// The board's own frames (the DBC's `CONTROLLER` node): ValveCommand, ControllerStatus,
+/// The board's own frames (the DBC's `CONTROLLER` node): NextSync, ValveCommand, ControllerStatus,
 /// ControllerHeartbeat.
-const BOARD_IDS: [u32; 3] = [0x020, 0x200, 0x702];
+const BOARD_IDS: [u32; 4] = [0x011, 0x020, 0x200, 0x702];
 /// The plant's `SerialMark` (the backup line's byte count before a Sync).
 const SERIAL_MARK: u32 = 0x00F;
 
@@ -149,7 +149,8 @@ async fn the_plants_frames_replayed_into_a_fresh_board_give_the_recorded_boards_
         .filter(|f| !is_board(f) && id(f) != SERIAL_MARK)
         .collect();
     let recorded_syncs = recorded_plant.iter().filter(|f| id(f) == 0x010).count();
-    assert!(recorded_syncs > 60_000, "{recorded_syncs} Syncs recorded");
+    // Event-driven lockstep: a Sync at least at every one of the board's 50 Hz ticks of the 70 s.
+    assert!(recorded_syncs >= 3_500, "{recorded_syncs} Syncs recorded");
 
     // The bench: a fresh bus, a fresh board on it, and this test listening.
     let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
