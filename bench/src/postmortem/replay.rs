@@ -117,11 +117,7 @@ pub fn replay(obs: &Observations, file: &ScenarioFile) -> Option<ControllerRepla
         (obs.commands.clone(), obs.command_source.clone())
     } else {
         (
-            changes(
-                obs.board_answers
-                    .iter()
-                    .filter_map(|(t, f)| command(f).map(|c| (*t, c))),
-            ),
+            commanded(&obs.board_answers),
             "the board's ValveCommand frames on the bus".to_string(),
         )
     };
@@ -188,9 +184,10 @@ pub fn replay(obs: &Observations, file: &ScenarioFile) -> Option<ControllerRepla
     });
 
     let model = plant_sim::Model::new(file);
+    let replayed = commanded(&run.answers);
     let compared = compare(
         &recorded,
-        &run.changes,
+        &replayed,
         end_of(obs),
         model.fill_max,
         model.dump_max,
@@ -233,7 +230,7 @@ pub fn replay(obs: &Observations, file: &ScenarioFile) -> Option<ControllerRepla
         first_divergence: compared.0,
         fill: compared.1,
         dump: compared.2,
-        commands: run.changes,
+        commands: replayed,
         events,
         notes,
     })
@@ -243,7 +240,6 @@ pub fn replay(obs: &Observations, file: &ScenarioFile) -> Option<ControllerRepla
 #[derive(Default)]
 struct Run {
     answers: Vec<(f64, CanFrame)>,
-    changes: Vec<(f64, ValveCommand)>,
     events: Vec<Event>,
 }
 
@@ -253,7 +249,7 @@ impl Run {
     /// controller events.
     fn drain(&mut self, board: &mut Board, t: f64) {
         while let Some(f) = board.poll_can() {
-            if let Some(c) = command(&f) {
+            if command(&f).is_some() {
                 let at = match board.config().timing {
                     Timing::Lockstep => {
                         let sync = board.control_time().as_secs_f64();
@@ -266,9 +262,6 @@ impl Run {
                     Timing::Realtime => t,
                 };
                 self.answers.push((at, f));
-                if self.changes.last().is_none_or(|x| x.1 != c) {
-                    self.changes.push((at, c));
-                }
             }
         }
         while board.poll_mavlink().is_some() {}
@@ -294,10 +287,13 @@ fn command(f: &CanFrame) -> Option<ValveCommand> {
     }
 }
 
-/// The commands as they changed.
-fn changes(all: impl Iterator<Item = (f64, ValveCommand)>) -> Vec<(f64, ValveCommand)> {
+/// The commands of `ValveCommand` frames as they changed.
+fn commanded(answers: &[(f64, CanFrame)]) -> Vec<(f64, ValveCommand)> {
     let mut out: Vec<(f64, ValveCommand)> = Vec::new();
-    for (t, c) in all {
+    for (t, c) in answers
+        .iter()
+        .filter_map(|(t, f)| command(f).map(|c| (*t, c)))
+    {
         if out.last().is_none_or(|x| x.1 != c) {
             out.push((t, c));
         }
