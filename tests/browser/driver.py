@@ -3,7 +3,7 @@ per line on stdout: what the Rust browser tests use (test_support::Browser start
 
 The browser is Debian's chromium (--chromium PATH), never Playwright's own download; each run
 has a fresh profile. Console errors and page errors are kept from the start and returned by
-"errors".
+"errors". tests/browser/firefox.mjs speaks this same protocol for Firefox.
 
 Commands (each answered {"ok": true, ...} or {"ok": false, "error": "..."}):
   {"op": "open", "url": U, "width": W, "height": H}   a page at that viewport size
