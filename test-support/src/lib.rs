@@ -9,9 +9,11 @@
 //!   suites may run at once), and that the kernel never hands out for a port-0 bind;
 //! * [`gateway_zenoh_tail`]: the end of a test gateway's configuration: its status period and
 //!   a Zenoh peer that connects only to the test's session (no scouting);
-//! * [`browser`]: a headless Chromium (Debian's `chromium`) driven by Playwright from the venv
-//!   (`tests/browser/driver.py`), for tests of the pages the workspace serves or writes — under
-//!   CI a missing browser fails the test, elsewhere the test says it skipped;
+//! * [`browser`], [`browser_of`]: a headless Chromium (Debian's `chromium`) driven by
+//!   Playwright from the venv (`tests/browser/driver.py`), or a headless Firefox (Debian's
+//!   `firefox-esr`) driven by puppeteer-core under Node (`tests/browser/firefox.mjs`), both
+//!   behind one line protocol, for tests of the pages the workspace serves or writes — under
+//!   CI a missing browser or driver fails the test, elsewhere the test says it skipped;
 //! * [`bin_dir`]: the workspace's binaries, built in the calling test's profile with the very
 //!   features `cargo test --workspace` builds with (so nothing is built twice).
 
@@ -71,61 +73,139 @@ pub fn field_log(test: &str) -> Option<PathBuf> {
 /// The system Chromium the browser tests use: `SALVAGE_CHROMIUM`, else `/usr/bin/chromium`
 /// (Debian's package, which `scripts/test` installs), if it is there.
 pub fn chromium() -> Option<PathBuf> {
-    let p = std::env::var_os("SALVAGE_CHROMIUM")
+    system_browser("SALVAGE_CHROMIUM", "/usr/bin/chromium")
+}
+
+/// The system Firefox the browser tests use: `SALVAGE_FIREFOX`, else `/usr/bin/firefox-esr`
+/// (Debian's package, which `scripts/test` installs), if it is there.
+pub fn firefox() -> Option<PathBuf> {
+    system_browser("SALVAGE_FIREFOX", "/usr/bin/firefox-esr")
+}
+
+fn system_browser(var: &str, default: &str) -> Option<PathBuf> {
+    let p = std::env::var_os(var)
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
+        .unwrap_or_else(|| PathBuf::from(default));
     p.is_file().then_some(p)
 }
 
-/// A headless Chromium driven through `tests/browser/driver.py` (Playwright, from the venv of
-/// [`python`]), one JSON command per line; see that file for the commands. `None` (and a line
-/// saying `test` skipped) where Chromium or Playwright is missing; under CI that is a failure.
-pub fn browser(test: &str) -> Option<Browser> {
-    let missing = match chromium() {
-        None => Some("no chromium (apt-get install chromium, or set SALVAGE_CHROMIUM)".to_owned()),
-        Some(_) => {
-            let ok = std::process::Command::new(python())
-                .args(["-c", "import playwright.sync_api"])
-                .output()
-                .is_ok_and(|o| o.status.success());
-            (!ok).then(|| {
-                format!(
+/// Which browser a [`Browser`] is, each behind a driver of the same line protocol.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BrowserKind {
+    /// [`chromium`] under Playwright, from the venv of [`python`] (`tests/browser/driver.py`).
+    Chromium,
+    /// [`firefox`] over WebDriver BiDi under puppeteer-core, run by Node from
+    /// `tests/browser/node_modules` (`tests/browser/firefox.mjs`, installed by
+    /// `scripts/setup-node`).
+    Firefox,
+}
+
+impl BrowserKind {
+    /// The browser's executable, or why it cannot be run.
+    fn executable(self) -> Result<PathBuf, String> {
+        match self {
+            BrowserKind::Chromium => chromium().ok_or_else(|| {
+                "no chromium (apt-get install chromium, or set SALVAGE_CHROMIUM)".to_owned()
+            }),
+            BrowserKind::Firefox => firefox().ok_or_else(|| {
+                "no firefox-esr (apt-get install firefox-esr, or set SALVAGE_FIREFOX)".to_owned()
+            }),
+        }
+    }
+
+    /// The driver's command line for `browser`, or why it cannot be run: its interpreter must
+    /// load the driver's library.
+    fn driver(self, browser: &Path) -> Result<std::process::Command, String> {
+        use std::process::Command;
+        let dir = workspace().join("tests/browser");
+        let (mut check, mut run, why) = match self {
+            BrowserKind::Chromium => {
+                let mut check = Command::new(python());
+                check.args(["-c", "import playwright.sync_api"]);
+                let mut run = Command::new(python());
+                run.arg(dir.join("driver.py")).arg("--chromium");
+                let why = format!(
                     "no Playwright in {} (run ./scripts/setup-python)",
                     python().display()
-                )
-            })
+                );
+                (check, run, why)
+            }
+            BrowserKind::Firefox => {
+                let mut check = Command::new(node());
+                check
+                    .args([
+                        "--input-type=module",
+                        "-e",
+                        "await import('puppeteer-core')",
+                    ])
+                    .current_dir(&dir);
+                let mut run = Command::new(node());
+                run.arg(dir.join("firefox.mjs")).arg("--firefox");
+                let why = format!(
+                    "no Node ({}) with puppeteer-core in {} (run ./scripts/setup-node)",
+                    node().display(),
+                    dir.join("node_modules").display()
+                );
+                (check, run, why)
+            }
+        };
+        let ok = check.output().is_ok_and(|o| o.status.success());
+        if !ok {
+            return Err(why);
         }
-    };
-    if let Some(why) = missing {
-        assert!(!under_ci(), "{test}: {why}, and CI must run this test");
-        eprintln!("SKIPPED {test}: {why}");
-        return None;
+        run.arg(browser);
+        Ok(run)
     }
-    Some(Browser::start(&chromium().expect("checked above")))
+}
+
+/// The Node.js that runs the Firefox driver: `SALVAGE_NODE`, else `node` on the `PATH`.
+pub fn node() -> PathBuf {
+    std::env::var_os("SALVAGE_NODE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("node"))
+}
+
+/// A headless Chromium driven through `tests/browser/driver.py`: [`browser_of`] with
+/// [`BrowserKind::Chromium`].
+pub fn browser(test: &str) -> Option<Browser> {
+    browser_of(BrowserKind::Chromium, test)
+}
+
+/// A headless browser of `kind` behind its driver, one JSON command per line (the same
+/// commands for both; see `tests/browser/driver.py`). `None` (and a line saying `test`
+/// skipped) where the browser or its driver's library is missing; under CI that is a failure.
+pub fn browser_of(kind: BrowserKind, test: &str) -> Option<Browser> {
+    match kind.executable().and_then(|exe| kind.driver(&exe)) {
+        Ok(driver) => Some(Browser::start(kind, driver)),
+        Err(why) => {
+            assert!(!under_ci(), "{test}: {why}, and CI must run this test");
+            eprintln!("SKIPPED {test}: {why}");
+            None
+        }
+    }
 }
 
 /// The browser driver's process (ended when dropped).
 pub struct Browser {
+    kind: BrowserKind,
     child: std::process::Child,
     stdin: std::process::ChildStdin,
     stdout: std::io::BufReader<std::process::ChildStdout>,
 }
 
 impl Browser {
-    fn start(chromium: &Path) -> Browser {
-        use std::process::{Command, Stdio};
-        let mut child = Command::new(python())
-            .arg(workspace().join("tests/browser/driver.py"))
-            .arg("--chromium")
-            .arg(chromium)
+    fn start(kind: BrowserKind, mut driver: std::process::Command) -> Browser {
+        use std::process::Stdio;
+        let mut child = driver
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
-            .expect("starting tests/browser/driver.py");
+            .unwrap_or_else(|e| panic!("starting the {kind:?} driver {driver:?}: {e}"));
         let stdin = child.stdin.take().expect("piped");
         let stdout = std::io::BufReader::new(child.stdout.take().expect("piped"));
         let mut b = Browser {
+            kind,
             child,
             stdin,
             stdout,
@@ -133,7 +213,7 @@ impl Browser {
         let ready = b.answer();
         assert_eq!(
             ready["event"], "ready",
-            "the browser driver did not start: {ready}"
+            "the {kind:?} driver did not start: {ready}"
         );
         b
     }
@@ -144,8 +224,8 @@ impl Browser {
         let n = self
             .stdout
             .read_line(&mut line)
-            .expect("reading the browser driver");
-        assert!(n > 0, "the browser driver ended");
+            .unwrap_or_else(|e| panic!("reading the {:?} driver: {e}", self.kind));
+        assert!(n > 0, "the {:?} driver ended", self.kind);
         serde_json::from_str(&line).expect("the browser driver's answer is JSON")
     }
 
@@ -182,7 +262,22 @@ impl Browser {
 }
 
 impl Drop for Browser {
+    /// Asks the driver to close its browser first: killed at once, the driver would leave the
+    /// browser it started running (puppeteer's clean-up runs only on a normal exit). Killed
+    /// after 10 s if it has not ended.
     fn drop(&mut self) {
+        use std::io::Write;
+        let asked = writeln!(self.stdin, "{}", serde_json::json!({"op": "close"}))
+            .and_then(|()| self.stdin.flush())
+            .is_ok();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while asked && std::time::Instant::now() < deadline {
+            match self.child.try_wait() {
+                Ok(Some(_)) => return,
+                Ok(None) => std::thread::sleep(std::time::Duration::from_millis(20)),
+                Err(_) => break,
+            }
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }

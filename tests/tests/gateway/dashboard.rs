@@ -3,7 +3,9 @@
 //! within 500 ms, a `SALVAGE_ALARM` raises the banner and its acknowledgement reaches Zenoh and
 //! the gateway's MCAP, a command without the token is refused and one with it is acknowledged
 //! by the board on the pty, a killed gateway is shown down and a lost dashboard makes the page
-//! say it is stale. Screenshots at 1280x800 and 390x844 go to `target/tmp/dashboard/`. With
+//! say it is stale. In headless Firefox (Debian's firefox-esr under puppeteer-core), at both
+//! sizes, the page loads without errors, shows a depth in time and raises the banner.
+//! Screenshots at 1280x800 and 390x844 go to `target/tmp/dashboard/`. With
 //! `--tls-cert`/`--tls-key` the page is served over TLS to a client that trusts the
 //! certificate's CA, and to nobody else.
 
@@ -11,143 +13,28 @@ use crate::support;
 
 use serde_json::{Value, json};
 use std::io::BufRead;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use support::board::Board;
+use support::dashboard::{Dashboard, Guard, TOKEN, call, shots};
 use support::*;
-use zenoh::Wait;
-
-const TOKEN: &str = "dashboard-test-token-0123456789";
-
-/// Kills the child when the test ends, passing or not.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// The watch's fixture telemetry of board 1/1 with `depth` and the `alarms` flags.
-fn telemetry(depth: f64, alarms: &str) -> Vec<u8> {
-    let path = workspace().join("gateway/tests/fixtures/watch/salvage_telemetry_1_1.json");
-    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    v["message"]["depth"] = json!(depth);
-    v["message"]["alarms"] = json!(alarms);
-    serde_json::to_vec(&v).unwrap()
-}
-
-fn call(b: &mut test_support::Browser, cmd: Value) -> Value {
-    tokio::task::block_in_place(|| b.call(cmd))
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_with_the_token() {
     let Some(mut browser) = test_support::browser("dashboard") else {
         return;
     };
-    let rig = Rig::new("dash").await;
-    let board = Board::start(rig.pty(), None, true);
-    let logs = rig.dir.path().join("logs");
-    let rest = format!(
-        "[command]\nretry_ms = 200\nretries = 1\n[output.mcap]\ndir = \"{}\"\nflush_ms = 100\n",
-        logs.display()
-    );
-    let cfg = rig.dir.path().join("gateway.toml");
-    std::fs::write(
-        &cfg,
-        radio_config(&rig.name, &rig.link, "", &rest, 200, rig.port),
-    )
-    .unwrap();
-    let gateway_bin = bin_dir().join("gateway");
-    let mut gw = Guard(
-        Command::new(&gateway_bin)
-            .args(["run", "--config"])
-            .arg(&cfg)
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap(),
-    );
-    wait_alive(&rig.session, &rig.name).await;
-    let _hb = rig.heard().await;
-
-    let token = rig.dir.path().join("token");
-    std::fs::write(&token, TOKEN).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o600)).unwrap();
-    }
-    let http = format!("127.0.0.1:{}", free_port());
-    let mut watch = Guard(
-        Command::new(&gateway_bin)
-            .args(["watch", "--connect"])
-            .arg(format!("tcp/127.0.0.1:{}", rig.port))
-            .args(["--http", &http, "--commands", "--name", "watch@test"])
-            .arg("--token-file")
-            .arg(&token)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap(),
-    );
-    let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
-    let mut line = String::new();
-    tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
-    assert!(line.contains(&format!("http://{http}")), "{line:?}");
-    let url = format!("http://{http}/");
-
-    let shots = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard");
-    std::fs::create_dir_all(&shots).unwrap();
-    let session = &rig.session;
-    let put = |payload: Vec<u8>| {
-        session
-            .put("mavlink/out", payload)
-            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-            .wait()
-            .unwrap();
-    };
-    put(telemetry(20.0, ""));
-    call(
-        &mut browser,
-        json!({"op": "open", "url": url, "width": 1280, "height": 800}),
-    );
-    call(
-        &mut browser,
-        json!({"op": "wait_attr", "selector": "#conn", "attr": "data-state", "value": "live"}),
-    );
-    call(
-        &mut browser,
-        json!({"op": "wait_text", "selector": ".gateway[data-name='dash'] .gw-state", "text": "UP"}),
-    );
+    let mut dash = Dashboard::start("dash").await;
+    let shots = shots();
+    let session = &dash.rig.session;
+    dash.put(20.0, "");
+    dash.open(&mut browser, 1280, 800);
 
     // A changed depth is on the page within 500 ms of its put; a short trend before it.
-    for i in 0..30 {
-        put(telemetry(20.0 - f64::from(i) * 0.05, ""));
-        tokio::time::sleep(Duration::from_millis(60)).await;
-    }
-    let t0 = Instant::now();
-    put(telemetry(12.34, ""));
-    call(
-        &mut browser,
-        json!({"op": "wait_text", "selector": ".board[data-id='1/1'] span.depth", "text": "12.34",
-               "timeout_ms": 5000}),
-    );
-    let took = t0.elapsed();
-    assert!(took < Duration::from_millis(500), "the depth took {took:?}");
+    dash.shows_depth_in_time(&mut browser, 12.34).await;
 
     // An alarm raises the banner; its acknowledgement reaches Zenoh and the gateway's MCAP.
     let (acks, _acks) = collect(session, "salvage/alarm_ack");
-    put(telemetry(12.30, "SALVAGE_ALARM_ASCENT_FAST"));
-    call(
-        &mut browser,
-        json!({"op": "wait_attr", "selector": "#banner", "attr": "data-level", "value": "critical"}),
-    );
-    call(
-        &mut browser,
-        json!({"op": "wait_text", "selector": "#banner-text", "text": "SALVAGE_ALARM_ASCENT_FAST"}),
-    );
+    dash.raises_the_banner(&mut browser, 12.30);
     // With a token, acknowledging needs it too: typed once, as the crew does.
     call(
         &mut browser,
@@ -172,11 +59,11 @@ async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_wi
         "{ack}"
     );
     wait_until(10, "the acknowledgement in the MCAP", || {
-        !logged(&logs, gateway::topics::ALARM_ACK).is_empty()
+        !logged(&dash.logs, gateway::topics::ALARM_ACK).is_empty()
     })
     .await;
     let recorded: Value =
-        serde_json::from_slice(&logged(&logs, gateway::topics::ALARM_ACK)[0]).unwrap();
+        serde_json::from_slice(&logged(&dash.logs, gateway::topics::ALARM_ACK)[0]).unwrap();
     assert_eq!(recorded, ack);
     call(
         &mut browser,
@@ -242,7 +129,7 @@ async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_wi
         text["text"]
     );
     assert!(
-        board.commands().is_empty(),
+        dash.board.commands().is_empty(),
         "a refused command reached the board"
     );
 
@@ -276,13 +163,13 @@ async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_wi
         "{}",
         text["text"]
     );
-    let sent = board.commands();
+    let sent = dash.board.commands();
     assert_eq!(sent.len(), 1, "one START reached the board");
     assert_eq!(sent[0].param1, 12.5);
 
     // The gateway killed: its state turns down.
-    gw.0.kill().unwrap();
-    gw.0.wait().unwrap();
+    dash.gateway.0.kill().unwrap();
+    dash.gateway.0.wait().unwrap();
     call(
         &mut browser,
         json!({"op": "wait_attr", "selector": ".gateway[data-name='dash']", "attr": "data-state",
@@ -295,8 +182,8 @@ async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_wi
 
     // The dashboard gone: the page says it is stale at once.
     let t0 = Instant::now();
-    watch.0.kill().unwrap();
-    watch.0.wait().unwrap();
+    dash.watch.0.kill().unwrap();
+    dash.watch.0.wait().unwrap();
     call(
         &mut browser,
         json!({"op": "wait_attr", "selector": "#conn", "attr": "data-state", "value": "stale",
@@ -311,7 +198,45 @@ async fn the_crews_page_shows_alarms_takes_acknowledgements_and_commands_only_wi
         &mut browser,
         json!({"op": "screenshot", "path": shots.join("1280x800-stale.png")}),
     );
-    drop(board);
+}
+
+/// The same page in headless Firefox (Debian's firefox-esr over WebDriver BiDi,
+/// `test_support::BrowserKind::Firefox`), opened afresh at each of the crew's sizes, a laptop's
+/// 1280x800 and a phone's 390x844: live, the gateway up, a depth put on Zenoh on the page within
+/// 500 ms, an alarm raising the banner, then cleared; no console or page error, no failed
+/// request; screenshots beside Chromium's (`firefox-*.png`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_crews_page_works_in_firefox_on_a_laptop_and_a_phone() {
+    let Some(mut browser) =
+        test_support::browser_of(test_support::BrowserKind::Firefox, "dashboard in firefox")
+    else {
+        return;
+    };
+    let dash = Dashboard::start("dash-firefox").await;
+    let shots = shots();
+    dash.put(20.0, "");
+    for ((width, height), depth) in [((1280, 800), 12.34), ((390, 844), 11.22)] {
+        dash.open(&mut browser, width, height);
+        dash.shows_depth_in_time(&mut browser, depth).await;
+        dash.raises_the_banner(&mut browser, depth - 0.04);
+        let name = format!("firefox-{width}x{height}");
+        call(
+            &mut browser,
+            json!({"op": "screenshot", "path": shots.join(format!("{name}.png"))}),
+        );
+        call(
+            &mut browser,
+            json!({"op": "screenshot", "path": shots.join(format!("{name}-full.png")), "full_page": true}),
+        );
+        // Cleared, so that the next size sees it raised, not already there.
+        dash.put(depth - 0.05, "");
+        call(
+            &mut browser,
+            json!({"op": "wait_attr", "selector": "#banner", "attr": "data-level", "value": "none"}),
+        );
+    }
+    let errors = tokio::task::block_in_place(|| browser.errors());
+    assert!(errors.is_empty(), "errors in firefox: {errors:?}");
 }
 
 /// Refusals before anything opens: a non-loopback address without TLS and a token, commands
