@@ -10,12 +10,11 @@
 //! parameters scaled by their prior values, the Jacobian by central differences, columns
 //! computed on two threads.
 //!
-//! The uncertainty is the covariance of the estimate with the residuals clustered by segment
-//! (the sandwich `B⁻¹ M B⁻¹` with `B = JᵀJ` and `M` the sum over segments of each segment's
-//! score `Jᵀr` times its transpose): the residuals of one segment share the error of its
-//! measured starting motion and are not independent, so the plain `s² (JᵀJ)⁻¹`, which takes
-//! every sample for an independent one, would claim far more certainty than the log holds. A
-//! parameter
+//! The uncertainty is the covariance of the estimate from the readings' noise, carried both
+//! ways a reading enters the fit: as a compared sample, and through the measured motion of the
+//! anchor whose local fit it is in, which moves a whole segment of predictions ([`spread`]).
+//! Taking every sample for an independent one instead (`s² (JᵀJ)⁻¹`) would claim far more
+//! certainty than the log holds. A parameter
 //! whose standard uncertainty is more than [`OBSERVABLE`] of its value is not observable from
 //! the log: it is put back to its prior value, the others are fitted again without it, and the
 //! report gives its uncertainty instead of a number.
@@ -49,9 +48,6 @@ pub const FIRST_SEGMENT: f64 = 20.0;
 pub const SEGMENT: f64 = 4.0;
 /// Half-width of the local quadratic fit that gives the measured motion at an anchor, s.
 pub const ANCHOR_HALF_WINDOW: f64 = 1.5;
-/// Blocks this far apart still share errors (the bandwidth of the covariance's neighbour
-/// terms, in segments).
-pub const NEIGHBOURS: i64 = 2;
 /// Iterations of the minimiser at most.
 pub const MAX_ITERATIONS: usize = 30;
 /// The fit has converged when the cost falls by less than this fraction in a step.
@@ -210,8 +206,8 @@ pub struct Identification {
     pub iterations: usize,
     /// Re-simulations run.
     pub evaluations: usize,
-    /// The blocks of residuals the uncertainty was estimated over.
-    pub blocks: usize,
+    /// The anchors whose measured motion's error the uncertainty carries.
+    pub anchors: usize,
     /// The field case with the fitted values, for `bench sim`.
     pub scenario: ScenarioFile,
     /// The re-simulation with the fitted values.
@@ -221,8 +217,12 @@ pub struct Identification {
 /// The measured samples one signal is compared at.
 struct Compared {
     name: &'static str,
+    /// Which measured signal the samples are of.
+    source: Measured,
     t: Vec<f64>,
     y: Vec<f64>,
+    /// Each sample's index in the measured signal.
+    index: Vec<usize>,
     noise: f64,
     excluded: usize,
     /// How long the sensor's reading takes from sampling to the log, s: each reading is
@@ -250,16 +250,34 @@ fn noise_of(y: &[f64]) -> f64 {
     sigma.max(if step.is_finite() { step } else { 1e-6 })
 }
 
+/// The measured signals the fit compares, and which the anchors' motion is fitted to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Measured {
+    Depth = 0,
+    Pitch = 1,
+}
+
+impl Measured {
+    fn of(self, obs: &Observations) -> &Signal {
+        match self {
+            Measured::Depth => &obs.depth,
+            Measured::Pitch => &obs.pitch_deg,
+        }
+    }
+}
+
 fn compared(
     name: &'static str,
-    s: &Signal,
+    source: Measured,
+    obs: &Observations,
     span: (f64, f64),
     exclude: &[(f64, f64)],
     latency: f64,
     predicted: fn(&Resim) -> &Signal,
 ) -> Option<Compared> {
-    let (mut t, mut y, mut excluded) = (Vec::new(), Vec::new(), 0);
-    for (&ti, &yi) in s.t.iter().zip(&s.y) {
+    let s = source.of(obs);
+    let (mut t, mut y, mut index, mut excluded) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    for (j, (&ti, &yi)) in s.t.iter().zip(&s.y).enumerate() {
         if ti < span.0 || ti > span.1 || !yi.is_finite() {
             continue;
         }
@@ -269,6 +287,7 @@ fn compared(
         }
         t.push(ti);
         y.push(yi);
+        index.push(j);
     }
     if t.len() < 10 {
         return None;
@@ -277,10 +296,13 @@ fn compared(
     let noise = noise_of(&y);
     let t: Vec<f64> = t.into_iter().step_by(every).collect();
     let y: Vec<f64> = y.into_iter().step_by(every).collect();
+    let index: Vec<usize> = index.into_iter().step_by(every).collect();
     Some(Compared {
         name,
+        source,
         t,
         y,
+        index,
         noise,
         excluded,
         latency,
@@ -305,6 +327,8 @@ struct Problem<'a> {
     signals: Vec<Compared>,
     /// Where the re-simulation starts again from the measured motion.
     anchors: Vec<Anchor>,
+    /// The readings each anchor's motion was fitted to.
+    anchor_fits: Vec<AnchorFit>,
     /// The free parameters and their scales (the prior's magnitudes).
     params: Vec<Param>,
     scale: Vec<f64>,
@@ -339,9 +363,14 @@ impl Problem<'_> {
     /// The weighted residuals (measured minus predicted, over the noise) at `x`, every signal
     /// after the other, and the re-simulation.
     fn eval(&self, x: &[f64]) -> Option<(DVector<f64>, Resim)> {
+        self.eval_from(x, &self.anchors)
+    }
+
+    /// [`Problem::eval`] with the segments started from `anchors` instead.
+    fn eval_from(&self, x: &[f64], anchors: &[Anchor]) -> Option<(DVector<f64>, Resim)> {
         let seg = Segmented {
             until: self.window.1,
-            anchors: &self.anchors,
+            anchors,
         };
         let r = resim::resimulate_until(self.obs, &self.file(x), self.rest, self.ascent, seg)?;
         let n: usize = self.signals.iter().map(|s| self.inside(s).len()).sum();
@@ -483,22 +512,47 @@ struct Spread {
     corr: DMatrix<f64>,
     /// Their covariance, in the scaled units (rows and columns of unconstrained ones zero).
     cov: DMatrix<f64>,
-    /// The blocks the residuals were grouped in.
-    blocks: usize,
+    /// The anchors whose measured motion's error was carried into it.
+    anchors: usize,
 }
 
-fn spread(p: &Problem, min: &Minimum) -> Spread {
+/// How far each state of an anchor is moved to see what the residuals owe it: depth (m), heave
+/// velocity (m/s), pitch (rad), pitch rate (rad/s).
+const ANCHOR_STEP: [f64; 4] = [1e-3, 1e-3, 1e-4, 1e-4];
+
+/// `anchors` with state `c` (in [`ANCHOR_STEP`]'s order) of each moved by `by`.
+fn moved(anchors: &[Anchor], c: usize, by: f64) -> Vec<Anchor> {
+    let mut out = anchors.to_vec();
+    for a in &mut out {
+        match c {
+            0 => a.depth += by,
+            1 => a.heave_velocity += by,
+            2 => a.pitch += by,
+            _ => a.pitch_rate += by,
+        }
+    }
+    out
+}
+
+/// The covariance of the estimate from the readings' noise, carried through both ways a
+/// reading enters the fit: as a compared sample, and through the motion of the anchor whose
+/// local fit it is in. Linearised at the minimum, in units of each signal's noise (taken as
+/// independent from reading to reading, with the noise estimated from the log): the estimate's
+/// error is `B⁻¹ G ε` with `B = JᵀJ`, `ε` the readings' standardised errors, and
+/// `G = JᵀS + JᵀD L`, where `S` picks the compared samples, `L` gives each anchor's motion as a
+/// weighted sum of readings ([`LocalFit`]) and `D` is what the residuals owe an anchor's motion
+/// (by central differences: every anchor's state moved at once, each residual put down to the
+/// anchor of its segment; the gas carried from one segment into the next is the part this
+/// leaves out). So the covariance is `B⁻¹ G Gᵀ B⁻¹`.
+///
+/// Through the anchors a reading's error moves a whole segment of predictions: a heave velocity
+/// a few millimetres a second off, carried by the unstable depth for 4 s, is indistinguishable
+/// from a change of buoyancy over that segment. Left out (taking every sample for an
+/// independent one, `(JᵀJ)⁻¹`), the estimate claims far more certainty than the log holds.
+/// Where the residuals are larger than the noise (a sea the model does not know), the
+/// covariance is scaled up by their mean square over the noise's.
+fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
     let (m, n) = (min.r.len(), min.x.len());
-    // Each residual's block: the segment it lies in, 4 s blocks before the first anchor.
-    let origin = p.anchors.first().map_or(f64::NEG_INFINITY, |a| a.t);
-    let times: Vec<f64> = p
-        .signals
-        .iter()
-        .flat_map(|s| s.t[p.inside(s)].iter().copied())
-        .collect();
-    let first = times.iter().copied().fold(f64::INFINITY, f64::min);
-    let origin = if origin.is_finite() { origin } else { first };
-    let block = |t: f64| ((t - origin) / SEGMENT).floor() as i64;
     let mut sigma = vec![f64::INFINITY; n];
     let mut corr = DMatrix::zeros(n, n);
     let mut full = DMatrix::zeros(n, n);
@@ -508,42 +562,128 @@ fn spread(p: &Problem, min: &Minimum) -> Spread {
     let live: Vec<usize> = (0..n)
         .filter(|&j| norms[j] > 1e-9 * biggest && norms[j] > 0.0)
         .collect();
-    let mut j = DMatrix::zeros(m, live.len());
-    for (c, &k) in live.iter().enumerate() {
-        j.set_column(c, &min.jac.column(k));
+    let k = live.len();
+    let mut j = DMatrix::zeros(m, k);
+    for (c, &col) in live.iter().enumerate() {
+        j.set_column(c, &min.jac.column(col));
     }
-    // The score of each block, Σ Jᵢ rᵢ over its residuals.
-    let mut scores: std::collections::BTreeMap<i64, DVector<f64>> = Default::default();
-    for (row, &t) in times.iter().enumerate() {
-        let sc = scores
-            .entry(block(t))
-            .or_insert_with(|| DVector::zeros(live.len()));
-        *sc += j.row(row).transpose() * min.r[row];
-    }
-    let g = scores.len();
-    // Neighbouring blocks are not independent either (an anchor's motion is fitted to the
-    // readings on both sides of it): their cross products enter with Bartlett's weights.
-    let mut meat = DMatrix::zeros(live.len(), live.len());
-    let blocks: Vec<(i64, &DVector<f64>)> = scores.iter().map(|(k, v)| (*k, v)).collect();
-    for (i, (ki, si)) in blocks.iter().enumerate() {
-        meat += *si * si.transpose();
-        for (kj, sj) in &blocks[i + 1..] {
-            let lag = kj - ki;
-            if lag > NEIGHBOURS {
-                break;
+    // D: the residuals' change per unit of each anchor state, all anchors moved at once.
+    let owed: Vec<Option<DVector<f64>>> = std::thread::scope(|sc| {
+        let handles: Vec<_> = (0..ANCHOR_STEP.len())
+            .map(|c| {
+                sc.spawn(move || {
+                    let h = ANCHOR_STEP[c];
+                    let (up, _) = p.eval_from(&min.x, &moved(&p.anchors, c, h))?;
+                    let (down, _) = p.eval_from(&min.x, &moved(&p.anchors, c, -h))?;
+                    Some((up - down) / (2.0 * h))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("an anchor state's thread"))
+            .collect()
+    });
+    let owed: Vec<DVector<f64>> = owed.into_iter().collect::<Option<_>>()?;
+    // Each residual's segment: the last anchor at or before the instant it is predicted at.
+    let starts: Vec<f64> = p.anchors.iter().map(|a| a.t).collect();
+    // JᵀD, per anchor and state; and G's columns, per reading of each measured signal.
+    let mut jd = vec![
+        [
+            DVector::<f64>::zeros(k),
+            DVector::zeros(k),
+            DVector::zeros(k),
+            DVector::zeros(k)
+        ];
+        starts.len()
+    ];
+    let mut g_depth = DMatrix::<f64>::zeros(k, p.obs.depth.len());
+    let mut g_pitch = DMatrix::<f64>::zeros(k, p.obs.pitch_deg.len());
+    // The anchors' readings enter in units of their signal's noise (pitch: degrees, its
+    // anchor states in radians).
+    let noise_of_signal = |which: Measured| {
+        p.signals
+            .iter()
+            .find(|s| s.source == which)
+            .map_or_else(|| noise_of(&which.of(p.obs).y), |s| s.noise)
+    };
+    let scales = [
+        noise_of_signal(Measured::Depth),
+        noise_of_signal(Measured::Pitch).to_radians(),
+    ];
+    // Each anchor's fits per measured signal, weighing standardised errors.
+    let fits: Vec<[Option<LocalFit>; 2]> = p
+        .anchor_fits
+        .iter()
+        .map(|a| {
+            [
+                Some(a.depth.scaled(scales[0])),
+                a.pitch.as_ref().map(|f| f.scaled(scales[1])),
+            ]
+        })
+        .collect();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut row = 0;
+    // The residuals' sum of squares, and what the noise alone would make it.
+    let (mut squares, mut expected) = (0.0, 0.0);
+    for s in &p.signals {
+        let which = s.source as usize;
+        for i in p.inside(s) {
+            let jr = j.row(row).transpose();
+            let g = if which == 0 {
+                &mut g_depth
+            } else {
+                &mut g_pitch
+            };
+            let mut col = g.column_mut(s.index[i]);
+            col += &jr;
+            squares += min.r[row] * min.r[row];
+            // Its own reading's error, and the anchor's: 1 + 2 (D L)ᵢ,ᵢ + |(D L)ᵢ|².
+            expected += 1.0;
+            let seg = starts.partition_point(|a| *a <= s.t[i] - s.latency);
+            if seg > 0 {
+                for (c, d) in owed.iter().enumerate() {
+                    jd[seg - 1][c] += &jr * d[row];
+                }
+                for (w, fit) in fits[seg - 1].iter().enumerate() {
+                    let Some(LocalFit { from, value, slope }) = fit else {
+                        continue;
+                    };
+                    let (dv, ds) = (owed[2 * w][row], owed[2 * w + 1][row]);
+                    expected += dv * dv * dot(value, value)
+                        + 2.0 * dv * ds * dot(value, slope)
+                        + ds * ds * dot(slope, slope);
+                    if w == which && (*from..from + value.len()).contains(&s.index[i]) {
+                        let at = s.index[i] - from;
+                        expected += 2.0 * (dv * value[at] + ds * slope[at]);
+                    }
+                }
             }
-            let w = 1.0 - lag as f64 / (NEIGHBOURS + 1) as f64;
-            meat += (*si * sj.transpose() + *sj * si.transpose()) * w;
+            row += 1;
         }
     }
-    // The usual small-sample factor of the clustered estimate.
-    let factor = if g > 1 && m > n {
-        (g as f64 / (g - 1) as f64) * ((m - 1) as f64 / (m - n) as f64)
+    for (fit, owes) in fits.iter().zip(&jd) {
+        for (w, f) in fit.iter().enumerate() {
+            let Some(LocalFit { from, value, slope }) = f else {
+                continue;
+            };
+            let g = if w == 0 { &mut g_depth } else { &mut g_pitch };
+            for (i, (wv, ws)) in value.iter().zip(slope).enumerate() {
+                let mut col = g.column_mut(from + i);
+                col += &owes[2 * w] * *wv + &owes[2 * w + 1] * *ws;
+            }
+        }
+    }
+    let meat = &g_depth * g_depth.transpose() + &g_pitch * g_pitch.transpose();
+    // Residuals larger than the noise makes them say the model leaves something out: the
+    // spread scales by how much (the fit itself takes about one square per parameter).
+    let excess = if expected > n as f64 {
+        (squares / (expected - n as f64)).max(1.0)
     } else {
-        f64::INFINITY
+        1.0
     };
     if let Some(bread) = (j.transpose() * &j).try_inverse() {
-        let cov = &bread * meat * &bread * factor;
+        let cov = &bread * meat * &bread * excess;
         for (a, &ka) in live.iter().enumerate() {
             if cov[(a, a)] >= 0.0 {
                 sigma[ka] = cov[(a, a)].sqrt() * p.scale[ka];
@@ -554,18 +694,25 @@ fn spread(p: &Problem, min: &Minimum) -> Spread {
             }
         }
     }
-    Spread {
+    Some(Spread {
         sigma,
         corr,
         cov: full,
-        blocks: g,
-    }
+        anchors: starts.len(),
+    })
 }
 
 /// The motion every [`SEGMENT`] from [`FIRST_SEGMENT`] after `from` (the breakout) to the
-/// end, where the log has it. None is fitted to readings in `bad` (a stuck or disagreeing
-/// depth sensor); one is placed just after each such interval instead, on the readings after it.
-fn anchors(obs: &Observations, from: f64, end: f64, bad: &[(f64, f64)]) -> Vec<Anchor> {
+/// end, where the log has it, each with the local fits it came from. None is fitted to readings
+/// in `bad` (a stuck or disagreeing depth sensor); one is placed just after each such interval
+/// instead, on the readings after it.
+fn anchors(
+    obs: &Observations,
+    from: f64,
+    end: f64,
+    bad: &[(f64, f64)],
+    (origin, step): (f64, f64),
+) -> (Vec<Anchor>, Vec<AnchorFit>) {
     let h = ANCHOR_HALF_WINDOW;
     let clean = |t: f64| !bad.iter().any(|(a, b)| t + h >= *a && t - h <= *b);
     let mut times = Vec::new();
@@ -579,42 +726,106 @@ fn anchors(obs: &Observations, from: f64, end: f64, bad: &[(f64, f64)]) -> Vec<A
             .map(|(_, b)| b + h + 1e-3)
             .filter(|t| *t > from && *t < end),
     );
+    // On the re-simulation's steps: the motion is set where it was measured.
+    for t in &mut times {
+        *t = origin + ((*t - origin) / step).round() * step;
+    }
     times.retain(|t| clean(*t));
     times.sort_by(f64::total_cmp);
     times
         .into_iter()
         .filter_map(|t| {
-            let (z, dz) = local_fit(&obs.depth, t, h)?;
-            let (p, dp) = local_fit(&obs.pitch_deg, t, h).unwrap_or((0.0, 0.0));
-            Some(Anchor {
+            let depth = LocalFit::new(&obs.depth, t, h)?;
+            let pitch = LocalFit::new(&obs.pitch_deg, t, h);
+            let (z, dz) = depth.apply(&obs.depth);
+            let (p, dp) = pitch
+                .as_ref()
+                .map_or((0.0, 0.0), |f| f.apply(&obs.pitch_deg));
+            let anchor = Anchor {
                 t,
                 depth: z,
                 heave_velocity: dz,
                 pitch: p.to_radians(),
                 pitch_rate: dp.to_radians(),
-            })
+            };
+            Some((anchor, AnchorFit { depth, pitch }))
         })
-        .collect()
+        .unzip()
+}
+
+/// The readings an anchor's motion was fitted to.
+struct AnchorFit {
+    /// Its depth and heave velocity (m, m/s) from the depth readings.
+    depth: LocalFit,
+    /// Its pitch and pitch rate (deg, deg/s) from the pitch readings, when there were enough.
+    pitch: Option<LocalFit>,
+}
+
+/// A quadratic fitted by least squares to the samples of a signal near an instant, as the
+/// weights its value and slope there give each sample: both are linear in the readings, which
+/// is what lets the uncertainty follow a reading's error through an anchor.
+struct LocalFit {
+    /// The samples it is fitted to (indices into the signal).
+    from: usize,
+    /// Each sample's weight in the value, then in the slope.
+    value: Vec<f64>,
+    slope: Vec<f64>,
+}
+
+impl LocalFit {
+    /// The fit to the samples of `s` within `half` of `t` (`None` with fewer than 5 there, or
+    /// samples on one side only).
+    fn new(s: &Signal, t: f64, half: f64) -> Option<LocalFit> {
+        let lo = s.t.partition_point(|x| *x < t - half);
+        let hi = s.t.partition_point(|x| *x <= t + half);
+        if hi < lo + 5 || s.t[lo] > t || s.t[hi - 1] < t {
+            return None;
+        }
+        let basis = |ti: f64| {
+            let d = ti - t;
+            nalgebra::Vector3::new(1.0, d, d * d)
+        };
+        let mut a = nalgebra::Matrix3::<f64>::zeros();
+        for &ti in &s.t[lo..hi] {
+            let v = basis(ti);
+            a += v * v.transpose();
+        }
+        let inv = a.cholesky()?.inverse();
+        let (mut value, mut slope) = (Vec::new(), Vec::new());
+        for &ti in &s.t[lo..hi] {
+            let w = inv * basis(ti);
+            value.push(w[0]);
+            slope.push(w[1]);
+        }
+        Some(LocalFit {
+            from: lo,
+            value,
+            slope,
+        })
+    }
+
+    /// The same with every weight times `k`.
+    fn scaled(&self, k: f64) -> LocalFit {
+        let times = |w: &[f64]| w.iter().map(|x| x * k).collect();
+        LocalFit {
+            from: self.from,
+            value: times(&self.value),
+            slope: times(&self.slope),
+        }
+    }
+
+    /// Its value and slope on the readings of `s`.
+    fn apply(&self, s: &Signal) -> (f64, f64) {
+        let y = &s.y[self.from..self.from + self.value.len()];
+        let dot = |w: &[f64]| w.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+        (dot(&self.value), dot(&self.slope))
+    }
 }
 
 /// The value and the slope at `t` of a quadratic fitted by least squares to the samples of `s`
 /// within `half` of it (`None` with fewer than 5 there, or samples on one side only).
 pub fn local_fit(s: &Signal, t: f64, half: f64) -> Option<(f64, f64)> {
-    let lo = s.t.partition_point(|x| *x < t - half);
-    let hi = s.t.partition_point(|x| *x <= t + half);
-    if hi < lo + 5 || s.t[lo] > t || s.t[hi - 1] < t {
-        return None;
-    }
-    let mut a = nalgebra::Matrix3::<f64>::zeros();
-    let mut b = nalgebra::Vector3::<f64>::zeros();
-    for (&ti, &yi) in s.t[lo..hi].iter().zip(&s.y[lo..hi]) {
-        let d = ti - t;
-        let v = nalgebra::Vector3::new(1.0, d, d * d);
-        a += v * v.transpose();
-        b += v * yi;
-    }
-    let c = a.cholesky()?.solve(&b);
-    Some((c[0], c[1]))
+    Some(LocalFit::new(s, t, half)?.apply(s))
 }
 
 /// Fits the parameters to the log, from `prior`'s values. `None` when the log cannot be
@@ -667,7 +878,8 @@ pub fn identify(
     let pitch_latency = latency(&obs.pitch_deg, "attitude", sensors.attitude.latency);
     let mut signals = vec![compared(
         "depth (m)",
-        &obs.depth,
+        Measured::Depth,
+        obs,
         span,
         &depth_out,
         depth_latency,
@@ -675,7 +887,8 @@ pub fn identify(
     )?];
     signals.extend(compared(
         "pitch (deg)",
-        &obs.pitch_deg,
+        Measured::Pitch,
+        obs,
         span,
         &pitch_out,
         pitch_latency,
@@ -699,13 +912,16 @@ pub fn identify(
         candidates.push(Param::ReleaseTime);
     }
     let whole = (f64::NEG_INFINITY, f64::INFINITY);
+    let grid = resim::grid(obs, &base)?;
+    let (anchors, anchor_fits) = anchors(obs, released.unwrap_or(span.0), span.1, &bad_depth, grid);
     let mut problem = Problem {
         obs,
         base: base.clone(),
         rest: analysis.breakout.rest_depth,
         ascent: &analysis.ascent,
         signals,
-        anchors: anchors(obs, released.unwrap_or(span.0), span.1, &bad_depth),
+        anchors,
+        anchor_fits,
         params: Vec::new(),
         scale: Vec::new(),
         window: whole,
@@ -717,16 +933,16 @@ pub fn identify(
         let min = minimise(problem, problem.x_of(start))?;
         iterations += min.iterations;
         evaluations += min.evaluations;
-        let spread = spread(problem, &min);
-        Some((problem.file(&min.x), min, spread))
+        Some((problem.file(&min.x), min))
     };
 
     let mut start = base.clone();
     if !problem.anchors.is_empty() {
         let after = (problem.anchors[0].t, f64::INFINITY);
-        (start, _, _) = fit(&mut problem, &[Param::Displacement], after, &start)?;
+        (start, _) = fit(&mut problem, &[Param::Displacement], after, &start)?;
     }
-    let (all, all_min, all_spread) = fit(&mut problem, &candidates, whole, &start)?;
+    let (all, all_min) = fit(&mut problem, &candidates, whole, &start)?;
+    let all_spread = spread(&problem, &all_min)?;
     // What the log does not determine is put back to the prior and the rest fitted again.
     let free: Vec<Param> = candidates
         .iter()
@@ -741,8 +957,12 @@ pub fn identify(
         for p in &free {
             p.set(&mut from, p.get(&all));
         }
-        fit(&mut problem, &free, whole, &from)?
+        let (fitted, last) = fit(&mut problem, &free, whole, &from)?;
+        let spread = spread(&problem, &last)?;
+        evaluations += 2 * ANCHOR_STEP.len();
+        (fitted, last, spread)
     };
+    evaluations += 2 * ANCHOR_STEP.len();
     let mut params: Vec<Fitted> = candidates
         .iter()
         .enumerate()
@@ -801,7 +1021,7 @@ pub fn identify(
         segments: problem.anchors.len() + 1,
         iterations,
         evaluations,
-        blocks: last_spread.blocks,
+        anchors: last_spread.anchors,
         resim: last.resim,
     })
 }

@@ -482,13 +482,13 @@ fn identification_table(id: &Identification) -> Table {
         ]);
     }
     let mut notes = vec![format!(
-        "Least squares on the re-simulation in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the residuals grouped in {} blocks of a segment.",
+        "Least squares on the re-simulation in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the readings' noise carried through the fit and through the measured motion of the {} anchors.",
         id.segments,
         super::identify::SEGMENT,
         super::identify::FIRST_SEGMENT,
         id.iterations,
         id.evaluations,
-        id.blocks
+        id.anchors
     )];
     for (a, b, c) in &id.correlated {
         notes.push(format!(

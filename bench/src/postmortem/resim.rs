@@ -126,6 +126,14 @@ pub struct Segmented<'a> {
     pub anchors: &'a [Anchor],
 }
 
+/// The instants a re-simulation of `obs` with `file` steps at: from the log's start (or 0),
+/// every plant step. An anchor is set at the end of a step, so one placed off these instants
+/// would start its segment from the measured motion of a moment before.
+pub fn grid(obs: &Observations, file: &ScenarioFile) -> Option<(f64, f64)> {
+    let step_ns = ((file.scenario.plant_step * 1e9).round() as u64).max(1);
+    Some((obs.span?.0.max(0.0), step_ns as f64 * 1e-9))
+}
+
 /// [`resimulate`] with the departures of `seg`.
 pub fn resimulate_until(
     obs: &Observations,
@@ -138,9 +146,8 @@ pub fn resimulate_until(
     if obs.commands.is_empty() || obs.depth.is_empty() {
         return None;
     }
-    let (start, end) = obs.span?;
-    let end = end.min(until);
-    let t0 = start.max(0.0);
+    let end = obs.span?.1.min(until);
+    let (t0, h) = grid(obs, file)?;
     let mut f = file.clone();
     let mut setup = Vec::new();
     // The recorded initial state: the resting depth and pitch the log starts with. A scenario
@@ -174,7 +181,7 @@ pub fn resimulate_until(
         obs.command_source
     ));
     let mut plant = Plant::with_faults(&f, plant_sim::FaultSchedule::default());
-    let h = plant.step_nanos() as f64 * 1e-9;
+    debug_assert_eq!(plant.step_nanos() as f64 * 1e-9, h);
     let mut out = Resim {
         setup,
         ..Resim::default()
