@@ -88,6 +88,8 @@ pub struct Analysis {
     pub target: Option<(f64, String)>,
     /// Breakout.
     pub breakout: Breakout,
+    /// When the depth first came within [`HOLD_TOLERANCE`] of the target after the breakout, s.
+    pub arrival: Option<f64>,
     /// The section 7 criteria.
     pub criteria: Vec<Criterion>,
     /// The verdict: `Some(pass)` when every criterion could be judged.
@@ -520,6 +522,7 @@ pub fn analyse(
             .zip(&depth.y)
             .find(|(t, y)| **t >= b && (**y - target).abs() <= HOLD_TOLERANCE)
             .map(|(t, _)| *t);
+        a.arrival = arrival;
         row(
             "breakout to within 0.5 m of target (s)",
             arrival.map_or("never".into(), |t| format!("{:.1} (at {t:.1} s)", t - b)),

@@ -52,6 +52,11 @@ pub const ANCHOR_HALF_WINDOW: f64 = 1.5;
 pub const MAX_ITERATIONS: usize = 30;
 /// The fit has converged when the cost falls by less than this fraction in a step.
 pub const COST_TOLERANCE: f64 = 1e-6;
+/// The identification compares the lift: the log up to this long after the depth first came
+/// within the hold tolerance of the target, s (or the whole log when it never did). The hold
+/// after it tells little more of the vessel than its first minutes, and every evaluation would
+/// re-simulate all of it: an hour's log costs what its lift costs.
+pub const AFTER_ARRIVAL: f64 = 120.0;
 /// At most this many samples of each signal are compared (evenly spread), to bound the work.
 pub const MAX_SAMPLES: usize = 6000;
 
@@ -208,6 +213,9 @@ pub struct Identification {
     pub evaluations: usize,
     /// The anchors whose measured motion's error the uncertainty carries.
     pub anchors: usize,
+    /// The part of the log compared (the lift: to [`AFTER_ARRIVAL`] after the depth reached
+    /// the target), s.
+    pub compared: (f64, f64),
     /// The field case with the fitted values, for `bench sim`.
     pub scenario: ScenarioFile,
     /// The re-simulation with the fitted values.
@@ -848,6 +856,13 @@ pub fn identify(
     prior: &ScenarioFile,
 ) -> Option<Identification> {
     let span = obs.span?;
+    // The lift, which is what is compared.
+    let lift = (
+        span.0,
+        analysis
+            .arrival
+            .map_or(span.1, |t| (t + AFTER_ARRIVAL).min(span.1)),
+    );
     let exclude = |kinds: &[&str]| -> Vec<(f64, f64)> {
         analysis
             .anomalies
@@ -880,7 +895,7 @@ pub fn identify(
         "depth (m)",
         Measured::Depth,
         obs,
-        span,
+        lift,
         &depth_out,
         depth_latency,
         predicted_depth,
@@ -889,7 +904,7 @@ pub fn identify(
         "pitch (deg)",
         Measured::Pitch,
         obs,
-        span,
+        lift,
         &pitch_out,
         pitch_latency,
         predicted_pitch,
@@ -911,9 +926,9 @@ pub fn identify(
         base.scenario.breakout_time = t;
         candidates.push(Param::ReleaseTime);
     }
-    let whole = (f64::NEG_INFINITY, f64::INFINITY);
+    let whole = (f64::NEG_INFINITY, lift.1);
     let grid = resim::grid(obs, &base)?;
-    let (anchors, anchor_fits) = anchors(obs, released.unwrap_or(span.0), span.1, &bad_depth, grid);
+    let (anchors, anchor_fits) = anchors(obs, released.unwrap_or(span.0), lift.1, &bad_depth, grid);
     let mut problem = Problem {
         obs,
         base: base.clone(),
@@ -938,7 +953,7 @@ pub fn identify(
 
     let mut start = base.clone();
     if !problem.anchors.is_empty() {
-        let after = (problem.anchors[0].t, f64::INFINITY);
+        let after = (problem.anchors[0].t, lift.1);
         (start, _) = fit(&mut problem, &[Param::Displacement], after, &start)?;
     }
     let (all, all_min) = fit(&mut problem, &candidates, whole, &start)?;
@@ -1022,6 +1037,7 @@ pub fn identify(
         iterations,
         evaluations,
         anchors: last_spread.anchors,
+        compared: lift,
         resim: last.resim,
     })
 }

@@ -482,7 +482,10 @@ fn identification_table(id: &Identification) -> Table {
         ]);
     }
     let mut notes = vec![format!(
-        "Least squares on the re-simulation in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the readings' noise carried through the fit and through the measured motion of the {} anchors.",
+        "Least squares on the re-simulation of the lift ({:.1} s to {:.1} s: the log to {} s after the depth reached the target) in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the readings' noise carried through the fit and through the measured motion of the {} anchors.",
+        id.compared.0,
+        id.compared.1,
+        super::identify::AFTER_ARRIVAL,
         id.segments,
         super::identify::SEGMENT,
         super::identify::FIRST_SEGMENT,
