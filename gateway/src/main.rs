@@ -198,14 +198,14 @@ struct WatchArgs {
     #[arg(long, default_value_t = 10_000)]
     wait_ms: u64,
     /// Serve the crew's page in a browser at this address (e.g. 127.0.0.1:8080) instead of the
-    /// table. Loopback unless TLS and a token are given.
+    /// table. Loopback unless TLS and authentication (a token, a client CA) are given.
     #[arg(long, value_name = "ADDR", conflicts_with = "once")]
     http: Option<std::net::SocketAddr>,
     /// The crew's token (a file only its owner may read): needed for commands, and for
     /// acknowledging alarms when given.
     #[arg(long, requires = "http")]
     token_file: Option<PathBuf>,
-    /// Take the salvage commands from a page holding the token.
+    /// Take the salvage commands from a page holding the token or a crew certificate.
     #[arg(long, requires = "http")]
     commands: bool,
     /// TLS certificate chain (PEM) of the page.
@@ -214,6 +214,11 @@ struct WatchArgs {
     /// TLS private key (PEM) of the page.
     #[arg(long, requires_all = ["http", "tls_cert"])]
     tls_key: Option<PathBuf>,
+    /// The crew's CA (PEM): the page asks for a client certificate, verified against it; one
+    /// signs the page in as its common name, for commands and acknowledgements without the
+    /// token. A page without a certificate still sees. Needs --tls-cert and --tls-key.
+    #[arg(long, value_name = "FILE", requires_all = ["http", "tls_cert", "tls_key"])]
+    tls_client_ca: Option<PathBuf>,
     /// The shortest time between two pushes to a page.
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(10..=1000))]
     push_ms: u64,
@@ -504,9 +509,15 @@ fn dashboard_options(
         (Some(c), Some(k)) => Some((c, k)),
         _ => None,
     };
-    access::check_listen(http, tls.is_some(), token.is_some())?;
-    access::check_commands(args.commands, token.is_some())?;
-    let tls = tls.map(|(c, k)| access::tls_config(c, k)).transpose()?;
+    let auth = access::Auth {
+        token: token.is_some(),
+        client_ca: args.tls_client_ca.is_some(),
+    };
+    access::check_listen(http, tls.is_some(), auth)?;
+    access::check_commands(args.commands, auth)?;
+    let tls = tls
+        .map(|(c, k)| access::tls_config(c, k, args.tls_client_ca.as_deref()))
+        .transpose()?;
     let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_owned())
         .unwrap_or_else(|_| "localhost".into());

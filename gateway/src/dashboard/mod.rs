@@ -1,27 +1,32 @@
 //! `gateway watch --http ADDR`: the browser dashboard, a thin tokio driver around the sans-IO
 //! [`crate::watch`] model, its alarms and its [`Page`].
 //!
-//! * `access`: the token, the authorisation of a request, where the page may listen, TLS.
+//! * `access`: the token, a client certificate's name, the authentication of a request and
+//!   what it allows, where the page may listen, TLS.
 //! * this module: the samples the binary's subscriptions deliver ([`Event`]) into the model,
 //!   the page's assets (built in with `include_str!`: no CDN, nothing fetched), one WebSocket
 //!   per open page pushing [`crate::watch::Snapshot`]s, the crew's acknowledgements put on
-//!   [`Keys::alarm_ack`], and commands sent as the Zenoh query on [`Keys::command`] that every
-//!   other client sends (the gateway's command path and its access control, unchanged).
+//!   [`Keys::alarm_ack`], commands sent as the Zenoh query on [`Keys::command`] that every
+//!   other client sends (the gateway's command path and its access control, unchanged), and
+//!   `GET /api/session`, who the page's connection is signed in as. Each connection's
+//!   [`Peer`] (its address, and the name of its verified client certificate over TLS with a
+//!   client CA) reaches the handlers through axum's `ConnectInfo`.
 //!
 //! Rules: a push goes out at most every `push_ms` and at least once a second; a WebSocket whose
 //! `Origin` is not the page's own is refused, as is a POST without the page's `Origin`; a
-//! command is refused unless commands are on and the request holds the token; the token
-//! appears in no response, error or log.
+//! command is refused unless commands are on and the request is authenticated (the token, or
+//! its connection's crew certificate); an acknowledgement made over a crew certificate is in
+//! that certificate's name; the token appears in no response, error or log.
 
 pub mod access;
 
-pub use access::{AccessError, Token};
+pub use access::{AccessError, ClientName, Tls, Token};
 
 use crate::command::{CommandKind, SalvageCommand};
 use crate::keys::{KeyKind, Keys};
 use crate::watch::{AlarmAck, Page, Watch};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path as UrlPath, State};
+use axum::extract::{ConnectInfo, Path as UrlPath, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -49,11 +54,11 @@ pub enum Event {
 pub struct Options {
     /// Where the page listens (checked by [`access::check_listen`]).
     pub listen: SocketAddr,
-    /// TLS, required outside loopback.
-    pub tls: Option<Arc<tokio_rustls::rustls::ServerConfig>>,
+    /// TLS, required outside loopback; with a client CA, crew certificates authenticate.
+    pub tls: Option<Tls>,
     /// The crew's token.
     pub token: Option<Token>,
-    /// Whether commands are taken (with the token).
+    /// Whether commands are taken (from an authenticated request).
     pub commands: bool,
     /// The shortest time between two pushes to a page.
     pub push: Duration,
@@ -61,6 +66,44 @@ pub struct Options {
     pub command_timeout: Duration,
     /// This dashboard's name in its acknowledgements.
     pub name: String,
+}
+
+impl Options {
+    /// The means of authentication configured.
+    pub fn auth(&self) -> access::Auth {
+        access::Auth {
+            token: self.token.is_some(),
+            client_ca: self.tls.as_ref().is_some_and(Tls::client_ca),
+        }
+    }
+}
+
+/// One connection to the page: the peer's address and, over TLS with a client CA, the name of
+/// the crew certificate it presented (verified in the handshake).
+#[derive(Debug, Clone)]
+pub struct Peer {
+    /// The peer's address.
+    pub addr: SocketAddr,
+    /// The verified client certificate's name, if it presented one.
+    pub client: Option<ClientName>,
+}
+
+impl
+    axum::extract::connect_info::Connected<axum::serve::IncomingStream<'_, tokio::net::TcpListener>>
+    for Peer
+{
+    fn connect_info(stream: axum::serve::IncomingStream<'_, tokio::net::TcpListener>) -> Peer {
+        Peer {
+            addr: *stream.remote_addr(),
+            client: None,
+        }
+    }
+}
+
+impl axum::extract::connect_info::Connected<axum::serve::IncomingStream<'_, TlsListener>> for Peer {
+    fn connect_info(stream: axum::serve::IncomingStream<'_, TlsListener>) -> Peer {
+        stream.remote_addr().clone()
+    }
 }
 
 /// Why the dashboard stopped.
@@ -129,8 +172,8 @@ pub async fn start(
     mut events: tokio::sync::mpsc::Receiver<Event>,
     mut cancel: crate::cancel::Cancel,
 ) -> Result<Dashboard, DashboardError> {
-    access::check_listen(opts.listen, opts.tls.is_some(), opts.token.is_some())?;
-    access::check_commands(opts.commands, opts.token.is_some())?;
+    access::check_listen(opts.listen, opts.tls.is_some(), opts.auth())?;
+    access::check_commands(opts.commands, opts.auth())?;
     let listener = tokio::net::TcpListener::bind(opts.listen)
         .await
         .map_err(|source| DashboardError::Bind {
@@ -159,6 +202,7 @@ pub async fn start(
         .route("/app.js", get(app_js))
         .route("/style.css", get(style_css))
         .route("/ws", get(socket))
+        .route("/api/session", get(signed_in))
         .route("/api/ack", post(acknowledge))
         .route("/api/command/{name}", post(command))
         .with_state(app);
@@ -202,15 +246,23 @@ pub async fn start(
         let shutdown = async move { stop.cancelled().await };
         match tls {
             None => {
-                let server = axum::serve(listener, router).with_graceful_shutdown(shutdown);
+                let server = axum::serve(
+                    listener,
+                    router.into_make_service_with_connect_info::<Peer>(),
+                )
+                .with_graceful_shutdown(shutdown);
                 tokio::select! {
                     r = server.into_future() => r.map_err(DashboardError::Serve),
                     _ = driver => Ok(()),
                 }
             }
-            Some(config) => {
-                let listener = TlsListener::new(listener, config);
-                let server = axum::serve(listener, router).with_graceful_shutdown(shutdown);
+            Some(tls) => {
+                let listener = TlsListener::new(listener, tls.config());
+                let server = axum::serve(
+                    listener,
+                    router.into_make_service_with_connect_info::<Peer>(),
+                )
+                .with_graceful_shutdown(shutdown);
                 tokio::select! {
                     r = server.into_future() => r.map_err(DashboardError::Serve),
                     _ = driver => Ok(()),
@@ -292,8 +344,45 @@ fn json_reply(status: StatusCode, v: serde_json::Value) -> Response {
         .into_response()
 }
 
+/// Why an unauthenticated request is refused, in the terms of what this dashboard takes.
+fn unauthenticated(app: &App) -> &'static str {
+    match (app.opts.token.is_some(), app.opts.auth().client_ca) {
+        (true, true) => "neither a crew certificate nor the right token",
+        (false, true) => "no crew certificate",
+        _ => "the token is missing or wrong",
+    }
+}
+
 fn refuse(status: StatusCode, why: &str) -> Response {
     json_reply(status, serde_json::json!({ "error": why }))
+}
+
+/// How the request is authenticated: its connection's certificate, else its token.
+fn authenticated(app: &App, peer: &Peer, headers: &HeaderMap) -> Option<access::Authenticated> {
+    access::authenticate(
+        app.opts.token.as_ref(),
+        headers
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok()),
+        peer.client.as_ref(),
+    )
+}
+
+/// `GET /api/session`: who this connection is signed in as (the name of its crew certificate,
+/// or `null`), and what the dashboard asks of a page (the token, a certificate, commands). The
+/// token itself is never in it.
+async fn signed_in(State(app): State<App>, ConnectInfo(peer): ConnectInfo<Peer>) -> Response {
+    let auth = app.opts.auth();
+    json_reply(
+        StatusCode::OK,
+        serde_json::json!({
+            "signed_in_as": peer.client.as_ref().map(ClientName::as_str),
+            "by": peer.client.as_ref().map(|_| "certificate"),
+            "token": auth.token,
+            "client_ca": auth.client_ca,
+            "commands": app.opts.commands,
+        }),
+    )
 }
 
 async fn socket(State(app): State<App>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
@@ -354,24 +443,21 @@ async fn follow(mut ws: WebSocket, app: App) {
 }
 
 /// `POST /api/ack` `{"who": NAME, "alarms": [ID, ...]}`: the acknowledgement put on Zenoh
-/// (with `Block`, never dropped) and taken at once. With a token, only from a page holding it.
+/// (with `Block`, never dropped) and taken at once. With a token or a client CA, only from an
+/// authenticated request ([`access::may_acknowledge`]); over a crew certificate `who` is the
+/// certificate's name, whatever the page sent.
 async fn acknowledge(
     State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<Peer>,
     headers: HeaderMap,
     body: axum::body::Bytes,
 ) -> Response {
     if !same_origin(&app, &headers) {
         return refuse(StatusCode::FORBIDDEN, "not this page's origin");
     }
-    if app.opts.token.is_some()
-        && !access::authorised(
-            app.opts.token.as_ref(),
-            headers
-                .get(header::AUTHORIZATION)
-                .and_then(|v| v.to_str().ok()),
-        )
-    {
-        return refuse(StatusCode::UNAUTHORIZED, "the token is missing or wrong");
+    let by = authenticated(&app, &peer, &headers);
+    if !access::may_acknowledge(app.opts.auth(), by.as_ref()) {
+        return refuse(StatusCode::UNAUTHORIZED, unauthenticated(&app));
     }
     #[derive(serde::Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -383,7 +469,11 @@ async fn acknowledge(
         Ok(a) => a,
         Err(e) => return refuse(StatusCode::BAD_REQUEST, &e.to_string()),
     };
-    let who = match AlarmAck::check_who(&ask.who) {
+    let who = match by.as_ref().and_then(access::Authenticated::who) {
+        Some(name) => Ok(name),
+        None => AlarmAck::check_who(&ask.who),
+    };
+    let who = match who {
         Ok(w) => w.to_owned(),
         Err(e) => return refuse(StatusCode::BAD_REQUEST, e),
     };
@@ -419,12 +509,13 @@ async fn acknowledge(
     json_reply(StatusCode::OK, serde_json::json!({ "ack": ack }))
 }
 
-/// `POST /api/command/NAME` `{"depth": 12.5, ...}` with `Authorization: Bearer TOKEN`: checked
-/// as the gateway checks a query ([`SalvageCommand::from_query`]), then sent as the query on
-/// [`Keys::command`]; the reply is the gateway's JSON (the board's `COMMAND_ACK`, a timeout,
-/// `not_written`), or why there was none.
+/// `POST /api/command/NAME` `{"depth": 12.5, ...}` with `Authorization: Bearer TOKEN` or over
+/// a crew certificate: checked as the gateway checks a query ([`SalvageCommand::from_query`]),
+/// then sent as the query on [`Keys::command`]; the reply is the gateway's JSON (the board's
+/// `COMMAND_ACK`, a timeout, `not_written`), or why there was none.
 async fn command(
     State(app): State<App>,
+    ConnectInfo(peer): ConnectInfo<Peer>,
     UrlPath(name): UrlPath<String>,
     headers: HeaderMap,
     body: axum::body::Bytes,
@@ -438,13 +529,9 @@ async fn command(
             "commands are off on this dashboard (gateway watch --commands)",
         );
     }
-    if !access::authorised(
-        app.opts.token.as_ref(),
-        headers
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok()),
-    ) {
-        return refuse(StatusCode::UNAUTHORIZED, "the token is missing or wrong");
+    let by = authenticated(&app, &peer, &headers);
+    if !access::may_command(app.opts.commands, by.as_ref()) {
+        return refuse(StatusCode::UNAUTHORIZED, unauthenticated(&app));
     }
     let Some(kind) = CommandKind::from_name(&name) else {
         return refuse(StatusCode::NOT_FOUND, "no such command");
@@ -516,12 +603,12 @@ async fn command(
 }
 
 /// TLS over a TCP listener for [`axum::serve`]: each handshake on a task of its own (bounded
-/// in time), so a slow client holds up nobody.
-struct TlsListener {
-    rx: tokio::sync::mpsc::Receiver<(
-        tokio_rustls::server::TlsStream<tokio::net::TcpStream>,
-        SocketAddr,
-    )>,
+/// in time), so a slow client holds up nobody. A client certificate the configuration's
+/// verifier refused has failed the handshake; one it accepted gives the connection's
+/// [`Peer::client`], or none when it names nobody usable (said on stderr, without the
+/// certificate).
+pub struct TlsListener {
+    rx: tokio::sync::mpsc::Receiver<(tokio_rustls::server::TlsStream<tokio::net::TcpStream>, Peer)>,
     addr: SocketAddr,
     _accept: tokio::task::JoinHandle<()>,
 }
@@ -547,7 +634,22 @@ impl TlsListener {
                 tokio::spawn(async move {
                     let hs = tokio::time::timeout(Duration::from_secs(10), acceptor.accept(tcp));
                     if let Ok(Ok(tls)) = hs.await {
-                        let _ = tx.send((tls, peer)).await;
+                        let client = tls
+                            .get_ref()
+                            .1
+                            .peer_certificates()
+                            .and_then(|chain| chain.first())
+                            .and_then(|leaf| match ClientName::from_der(leaf) {
+                                Ok(name) => Some(name),
+                                Err(why) => {
+                                    eprintln!(
+                                        "dashboard: the client certificate of {peer} verified \
+                                         but {why}: taken as no certificate"
+                                    );
+                                    None
+                                }
+                            });
+                        let _ = tx.send((tls, Peer { addr: peer, client })).await;
                     }
                 });
             }
@@ -562,7 +664,7 @@ impl TlsListener {
 
 impl axum::serve::Listener for TlsListener {
     type Io = tokio_rustls::server::TlsStream<tokio::net::TcpStream>;
-    type Addr = SocketAddr;
+    type Addr = Peer;
 
     async fn accept(&mut self) -> (Self::Io, Self::Addr) {
         match self.rx.recv().await {
@@ -572,8 +674,11 @@ impl axum::serve::Listener for TlsListener {
         }
     }
 
-    fn local_addr(&self) -> std::io::Result<SocketAddr> {
-        Ok(self.addr)
+    fn local_addr(&self) -> std::io::Result<Peer> {
+        Ok(Peer {
+            addr: self.addr,
+            client: None,
+        })
     }
 }
 

@@ -372,6 +372,32 @@ const who = $("who");
 who.value = localStorage.getItem("salvage.who") || "";
 who.addEventListener("change", () => localStorage.setItem("salvage.who", who.value.trim()));
 
+// Who this page is signed in as: the name of the crew certificate its connection presented
+// (the dashboard then takes commands and acknowledgements in that name, without the token).
+async function session() {
+  let s;
+  try {
+    const r = await fetch("/api/session");
+    if (!r.ok) return;
+    s = await r.json();
+  } catch (e) {
+    return;
+  }
+  const e = $("session");
+  if (s.signed_in_as) {
+    e.dataset.by = "certificate";
+    e.textContent = "Signed in as " + s.signed_in_as + " (certificate)";
+    who.value = s.signed_in_as;
+    who.readOnly = true;
+    $("token-row").hidden = true;
+  } else {
+    e.dataset.by = "none";
+    e.textContent = s.client_ca ? "No crew certificate" + (s.token ? ": the token is needed to act" : ": view only") : "";
+    who.readOnly = false;
+    $("token-row").hidden = false;
+  }
+}
+
 $("ack").addEventListener("click", async () => {
   const s = state.snap;
   if (!s) return;
@@ -450,4 +476,5 @@ for (const b of document.querySelectorAll("button[data-cmd]")) {
   });
 }
 
+session();
 connect();
