@@ -15,6 +15,7 @@ use serde_json::{Value, json};
 use std::io::BufRead;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use support::board::Board;
 use support::dashboard::{Dashboard, Guard, TOKEN, call, shots};
 use support::*;
 
