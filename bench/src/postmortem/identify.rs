@@ -729,9 +729,12 @@ fn anchors(
         times.push(t);
         t += SEGMENT;
     }
+    // After each, one whose local fit starts a half-window past it: the first readings after a
+    // stuck sensor comes back are a jump, not the motion (placed right after the interval, the
+    // fit took the jump for a heave velocity and moved the drag by 2 %).
     times.extend(
         bad.iter()
-            .map(|(_, b)| b + h + 1e-3)
+            .map(|(_, b)| b + 2.0 * h)
             .filter(|t| *t > from && *t < end),
     );
     // On the re-simulation's steps: the motion is set where it was measured.
@@ -871,11 +874,15 @@ pub fn identify(
             .map(|a| (a.t0, a.t1))
             .collect()
     };
-    let bad_depth = exclude(&[&analysis::stuck_kind("depth"), analysis::DEPTH_DISAGREE]);
+    // A stuck depth sensor's readings are left out; a disagreement between the depth sources
+    // is not: the bus's readings are dated by the plant's Sync, the board's telemetry when the
+    // radio delivered it, so in a fast lockstep run they part on every quick motion and which
+    // readings a disagreement took out changed from run to run.
+    let bad_depth = exclude(&[&analysis::stuck_kind("depth")]);
     // Up to the anchor after each: before it the re-simulation ran on without one.
     let depth_out: Vec<(f64, f64)> = bad_depth
         .iter()
-        .map(|(a, b)| (*a, b + 2.0 * ANCHOR_HALF_WINDOW))
+        .map(|(a, b)| (*a, b + 3.0 * ANCHOR_HALF_WINDOW))
         .collect();
     let pitch_out = exclude(&[&analysis::stuck_kind("attitude")]);
     // The bus's readings of the plant's own sensors are dated when they crossed it, the
