@@ -12,11 +12,10 @@
 use crate::support;
 
 use serde_json::{Value, json};
-use std::io::BufRead;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use support::board::Board;
-use support::dashboard::{Dashboard, Guard, TOKEN, call, shots};
+use support::dashboard::{self, Dashboard, TOKEN, call, shots, token_file};
 use support::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -359,33 +358,24 @@ async fn the_page_is_served_over_tls_to_who_trusts_its_certificate_only() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let rig = Rig::new("dash-tls").await;
     tls_files(rig.dir.path());
-    let token = rig.dir.path().join("token");
-    std::fs::write(&token, TOKEN).unwrap();
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o600)).unwrap();
-    }
+    let token = token_file(rig.dir.path());
     let http = format!("127.0.0.1:{}", free_port());
-    let mut watch = Guard(
-        Command::new(bin_dir().join("gateway"))
-            .args(["watch", "--connect"])
-            .arg(format!("tcp/127.0.0.1:{}", rig.port))
-            .args(["--http", &http, "--name", "watch@tls"])
-            .arg("--token-file")
-            .arg(&token)
-            .arg("--tls-cert")
-            .arg(rig.dir.path().join("server.pem"))
-            .arg("--tls-key")
-            .arg(rig.dir.path().join("server.key"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap(),
+    let dir = rig.dir.path();
+    let (_watch, _out) = dashboard::watch(
+        rig.port,
+        &http,
+        "https",
+        [
+            "--name".as_ref(),
+            "watch@tls".as_ref(),
+            "--token-file".as_ref(),
+            token.as_os_str(),
+            "--tls-cert".as_ref(),
+            dir.join("server.pem").as_os_str(),
+            "--tls-key".as_ref(),
+            dir.join("server.key").as_os_str(),
+        ],
     );
-    let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
-    let mut line = String::new();
-    tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
-    assert!(line.contains(&format!("https://{http}")), "{line:?}");
 
     let page = https_get(&http, &rig.dir.path().join("ca.pem"), "/")
         .await
@@ -547,26 +537,27 @@ async fn a_crew_certificate_signs_the_page_in_for_commands_and_acknowledgements_
     let dir = rig.dir.path();
     tls_files(dir);
     let http = format!("127.0.0.1:{}", free_port());
-    let mut watch = Guard(
-        Command::new(bin_dir().join("gateway"))
-            .args(["watch", "--connect"])
-            .arg(format!("tcp/127.0.0.1:{}", rig.port))
-            .args(["--http", &http, "--commands", "--name", "watch@cert"])
-            .arg("--tls-cert")
-            .arg(dir.join("server.pem"))
-            .arg("--tls-key")
-            .arg(dir.join("server.key"))
-            .arg("--tls-client-ca")
-            .arg(dir.join("ca.pem"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap(),
+    let (pem, key, ca) = (
+        dir.join("server.pem"),
+        dir.join("server.key"),
+        dir.join("ca.pem"),
     );
-    let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
-    let mut line = String::new();
-    tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
-    assert!(line.contains(&format!("https://{http}")), "{line:?}");
+    let (_watch, _out) = dashboard::watch(
+        rig.port,
+        &http,
+        "https",
+        [
+            "--commands".as_ref(),
+            "--name".as_ref(),
+            "watch@cert".as_ref(),
+            "--tls-cert".as_ref(),
+            pem.as_os_str(),
+            "--tls-key".as_ref(),
+            key.as_os_str(),
+            "--tls-client-ca".as_ref(),
+            ca.as_os_str(),
+        ],
+    );
     let call =
         |client: Option<&'static str>, method: &'static str, path: &'static str, body: String| {
             let http = http.clone();

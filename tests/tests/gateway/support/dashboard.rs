@@ -47,6 +47,48 @@ pub fn shots() -> PathBuf {
     dir
 }
 
+/// The crew's token in a file of `dir` only its owner may read, as `--token-file` wants.
+pub fn token_file(dir: &std::path::Path) -> PathBuf {
+    let token = dir.join("token");
+    std::fs::write(&token, TOKEN).unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    token
+}
+
+/// `gateway watch --connect` to the gateway listening on `port`, serving on `http` with `args`
+/// besides, once its first line says it serves `scheme://http`; its standard output is kept
+/// open while it runs.
+pub fn watch<I, S>(
+    port: u16,
+    http: &str,
+    scheme: &str,
+    args: I,
+) -> (Guard, std::io::BufReader<ChildStdout>)
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let mut watch = Guard(
+        Command::new(bin_dir().join("gateway"))
+            .args(["watch", "--connect"])
+            .arg(format!("tcp/127.0.0.1:{port}"))
+            .args(["--http", http])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    );
+    let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
+    let mut line = String::new();
+    tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
+    assert!(line.contains(&format!("{scheme}://{http}")), "{line:?}");
+    (watch, out)
+}
+
 /// The page's processes and what the tests look at beside the page. Dropped in field order:
 /// the dashboard, the gateway, the board, then the Zenoh peer and the directory.
 pub struct Dashboard {
@@ -95,29 +137,20 @@ impl Dashboard {
         wait_alive(&rig.session, &rig.name).await;
         let heartbeats = rig.heard().await;
 
-        let token = rig.dir.path().join("token");
-        std::fs::write(&token, TOKEN).unwrap();
-        {
-            use std::os::unix::fs::PermissionsExt;
-            std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o600)).unwrap();
-        }
+        let token = token_file(rig.dir.path());
         let http = format!("127.0.0.1:{}", free_port());
-        let mut watch = Guard(
-            Command::new(&gateway_bin)
-                .args(["watch", "--connect"])
-                .arg(format!("tcp/127.0.0.1:{}", rig.port))
-                .args(["--http", &http, "--commands", "--name", "watch@test"])
-                .arg("--token-file")
-                .arg(&token)
-                .stdout(Stdio::piped())
-                .stderr(Stdio::inherit())
-                .spawn()
-                .unwrap(),
+        let (watch, out) = watch(
+            rig.port,
+            &http,
+            "http",
+            [
+                "--commands".as_ref(),
+                "--name".as_ref(),
+                "watch@test".as_ref(),
+                "--token-file".as_ref(),
+                token.as_os_str(),
+            ],
         );
-        let mut out = std::io::BufReader::new(watch.0.stdout.take().unwrap());
-        let mut line = String::new();
-        tokio::task::block_in_place(|| out.read_line(&mut line)).unwrap();
-        assert!(line.contains(&format!("http://{http}")), "{line:?}");
         Dashboard {
             watch,
             _watch_out: out,
