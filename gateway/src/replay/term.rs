@@ -74,10 +74,17 @@ impl Progress {
         Progress { bar }
     }
 
-    /// Shows `s`.
+    /// Shows `s`. The bar's draws are rate-limited (bursts of 20, then 20 a second), and one
+    /// left out is made up only by the next: while playing the next status comes within
+    /// [`STATUS_PERIOD`](super::STATUS_PERIOD), but paused or ended none comes until a command,
+    /// so a quick run of keys (`.` held down) would leave the bar showing an older count and
+    /// position than the replay's. Those statuses are drawn whatever the limit.
     pub fn show(&self, s: &Status) {
         self.bar.set_position((s.offset_s * 1000.0) as u64);
         self.bar.set_message(line(s));
+        if s.state != State::Playing {
+            self.bar.force_draw();
+        }
     }
 
     /// Leaves the last line on the screen.
