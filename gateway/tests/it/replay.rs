@@ -1,9 +1,10 @@
 //! `gateway replay` as a process: a recording played at 10x reaches an eclipse-zenoh subscriber
 //! whole, in order, on the live keys under `replay/`, with the recorded gaps scaled; a seek
 //! while paused delivers the latest value of every topic before the seek point and nothing
-//! after it, and the queryables drive the replay; a `.tlog` replays to a MAVLink UDP peer and
-//! CAN frames to a virtual bus, every frame in order; bad input is refused with exit status 2
-//! before anything plays.
+//! after it, and the queryables drive the replay; in a terminal (a pty) its keys drive it and
+//! its progress bar shows them; a `.tlog` replays to a MAVLink UDP peer and CAN frames to a
+//! virtual bus, every frame in order; bad input is refused with exit status 2 before anything
+//! plays.
 
 use crate::listening_session;
 use logbook::JsonLog;
@@ -90,6 +91,25 @@ fn keys_of(r: &Rec) -> Vec<&'static str> {
 }
 
 const DATA_KEYS: &str = "replay/can_raw/**,replay/can/**,replay/mavlink/**,replay/hil/**";
+
+/// The samples `recs` go out as, in order: key, payload, recorded time.
+fn samples_of<'r>(recs: impl IntoIterator<Item = &'r Rec>) -> Vec<(&'static str, &'r [u8], u64)> {
+    recs.into_iter()
+        .flat_map(|r| keys_of(r).into_iter().map(|k| (k, r.data.as_slice(), r.t)))
+        .collect()
+}
+
+/// What a seek to `at` sends first: the latest message of each topic before it, in recorded
+/// order (a forward read of what was written, not the replay's index).
+fn latest_before(recs: &[Rec], at: u64) -> Vec<&Rec> {
+    let mut latest: BTreeMap<&str, &Rec> = BTreeMap::new();
+    for r in recs.iter().filter(|r| r.t < at) {
+        latest.insert(r.topic, r);
+    }
+    let mut want: Vec<&Rec> = latest.into_values().collect();
+    want.sort_by_key(|r| r.t);
+    want
+}
 
 fn replay(args: &[&str]) -> Child {
     Command::new(BIN)
@@ -327,16 +347,7 @@ async fn a_seek_while_paused_delivers_the_latest_values_then_step_and_rate_drive
     // Seek to 7 s after the first message: the latest of each topic before it, checked against
     // a forward read of what was written.
     let at = recs[0].t + 7_000 * MS;
-    let mut latest: BTreeMap<&str, &Rec> = BTreeMap::new();
-    for r in recs.iter().filter(|r| r.t < at) {
-        latest.insert(r.topic, r);
-    }
-    let mut want: Vec<&Rec> = latest.into_values().collect();
-    want.sort_by_key(|r| r.t);
-    let want_samples: Vec<(&str, &[u8], u64)> = want
-        .iter()
-        .flat_map(|r| keys_of(r).into_iter().map(|k| (k, r.data.as_slice(), r.t)))
-        .collect();
+    let want_samples = samples_of(latest_before(&recs, at));
     let status = control(&peer, "replay/seeker/seek?t=7").await.unwrap();
     assert_eq!(status["state"], "paused");
     assert_eq!(status["position_ns"].as_u64(), Some(at));
@@ -392,14 +403,355 @@ async fn a_seek_while_paused_delivers_the_latest_values_then_step_and_rate_drive
     peer.close().await.unwrap();
 }
 
-async fn wait_for<T>(mut f: impl FnMut() -> Option<T>) -> T {
+async fn wait_for<T>(f: impl FnMut() -> Option<T>) -> T {
+    wait_for_or(f, || "timed out".into()).await
+}
+
+/// Polls `f` every 25 ms until it gives a value; after 10 s, panics with `why()` (what was
+/// awaited, and what came instead).
+async fn wait_for_or<T>(mut f: impl FnMut() -> Option<T>, why: impl FnOnce() -> String) -> T {
     for _ in 0..400 {
         if let Some(v) = f() {
             return v;
         }
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
-    panic!("timed out");
+    panic!("timed out: {}", why());
+}
+
+/// A terminal for the replay under test, as a user's is when the replay starts: a pty in line
+/// mode with echo, 24 rows of 120 columns. The replay has its slave end as standard input and
+/// error; the test types on the master and reads what is drawn there (a thread reads it, so
+/// the replay never waits on a full terminal).
+struct Terminal {
+    master: std::fs::File,
+    slave: std::os::fd::OwnedFd,
+    screen: Arc<Mutex<Vec<u8>>>,
+}
+
+impl Terminal {
+    fn open() -> Terminal {
+        use rustix::fs::{Mode, OFlags};
+        use rustix::pty::OpenptFlags;
+        let master =
+            rustix::pty::openpt(OpenptFlags::RDWR | OpenptFlags::NOCTTY | OpenptFlags::CLOEXEC)
+                .unwrap();
+        rustix::pty::grantpt(&master).unwrap();
+        rustix::pty::unlockpt(&master).unwrap();
+        let name = rustix::pty::ptsname(&master, Vec::new()).unwrap();
+        let slave = rustix::fs::open(
+            name.as_c_str(),
+            OFlags::RDWR | OFlags::NOCTTY | OFlags::CLOEXEC,
+            Mode::empty(),
+        )
+        .unwrap();
+        let size = rustix::termios::Winsize {
+            ws_row: 24,
+            ws_col: 120,
+            ws_xpixel: 0,
+            ws_ypixel: 0,
+        };
+        rustix::termios::tcsetwinsize(&slave, size).unwrap();
+        let screen = Arc::new(Mutex::new(Vec::new()));
+        let mut reader = std::fs::File::from(master.try_clone().unwrap());
+        let drawn = screen.clone();
+        // Until the last descriptor of the slave end closes (EIO).
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n @ 1..) = std::io::Read::read(&mut reader, &mut buf) {
+                drawn.lock().unwrap().extend_from_slice(&buf[..n]);
+            }
+        });
+        Terminal {
+            master: std::fs::File::from(master),
+            slave,
+            screen,
+        }
+    }
+
+    /// The slave end, for a standard stream of the process under test.
+    fn stdio(&self) -> Stdio {
+        Stdio::from(self.slave.try_clone().unwrap())
+    }
+
+    /// Whether the terminal is in line mode with echo (as the replay must leave it).
+    fn line_mode(&self) -> bool {
+        use rustix::termios::LocalModes;
+        let t = rustix::termios::tcgetattr(&self.slave).unwrap();
+        t.local_modes
+            .contains(LocalModes::ICANON | LocalModes::ECHO)
+    }
+
+    /// Whether the terminal is out of line mode and echo (keys reach the replay as pressed).
+    fn raw_keys(&self) -> bool {
+        use rustix::termios::LocalModes;
+        let t = rustix::termios::tcgetattr(&self.slave).unwrap();
+        !t.local_modes
+            .intersects(LocalModes::ICANON | LocalModes::ECHO)
+    }
+
+    /// What was drawn from byte `from` of the screen on.
+    fn drawn(&self, from: usize) -> String {
+        String::from_utf8_lossy(&self.screen.lock().unwrap()[from..]).into_owned()
+    }
+
+    /// Presses `key`: where the statuses and the screen were before it.
+    fn press(&mut self, key: &[u8], statuses: &Collected) -> Pressed {
+        let before = Pressed {
+            statuses: statuses.0.lock().unwrap().len(),
+            screen: self.screen.lock().unwrap().len(),
+        };
+        std::io::Write::write_all(&mut self.master, key).unwrap();
+        before
+    }
+
+    /// Waits for the progress bar to show `line` in what was drawn since `p`.
+    async fn shows(&self, p: &Pressed, line: &str) {
+        wait_for_or(
+            || self.drawn(p.screen).contains(line).then_some(()),
+            || {
+                format!(
+                    "the bar showing {line:?}; drawn since the key: {:?}",
+                    self.drawn(p.screen)
+                )
+            },
+        )
+        .await
+    }
+}
+
+/// Where the statuses and the screen were when a key was pressed.
+struct Pressed {
+    statuses: usize,
+    screen: usize,
+}
+
+/// The replay's statuses, parsed, in the order they were published.
+fn statuses(c: &Collected) -> Vec<serde_json::Value> {
+    c.0.lock()
+        .unwrap()
+        .iter()
+        .map(|(_, d, _)| serde_json::from_slice(d).unwrap())
+        .collect()
+}
+
+/// The first status published after the key `p` for which `new` holds (what the key changes:
+/// a status published before the key came in, still on its way, is not taken for its answer).
+async fn status_after(
+    c: &Collected,
+    p: &Pressed,
+    new: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    wait_for_or(
+        || statuses(c).into_iter().skip(p.statuses).find(|s| new(s)),
+        || {
+            format!(
+                "a new status after the key; published since: {:?}",
+                &statuses(c)[p.statuses..]
+            )
+        },
+    )
+    .await
+}
+
+/// Waits for the samples `want` (key, payload, recorded time), then checks that they came in
+/// that order, and nothing else.
+async fn received(got: &Collected, want: &[(&str, &[u8], u64)]) {
+    let seen = wait_for_or(
+        || Some(got.0.lock().unwrap().clone()).filter(|s| s.len() >= want.len()),
+        || {
+            format!(
+                "{} samples; got {}",
+                want.len(),
+                got.0.lock().unwrap().len()
+            )
+        },
+    )
+    .await;
+    assert_eq!(seen.len(), want.len(), "these samples and no more");
+    for (i, ((k, d, t), (wk, wd, wt))) in seen.iter().zip(want).enumerate() {
+        assert_eq!((k.as_str(), d.as_slice()), (*wk, *wd), "sample {i}");
+        // The sample's timestamp is the recorded time (to NTP64's 2^-32 s).
+        assert!(
+            t.abs_diff(*wt) <= 1,
+            "sample {i}: timestamp {t}, recorded {wt}"
+        );
+    }
+}
+
+/// The progress bar's words for a status (`0.6 / 18.0 s  2x  paused  15664 sent`).
+fn bar(offset_s: f64, length_s: f64, rate: f64, state: &str, sent: u64) -> String {
+    format!("{offset_s:.1} / {length_s:.1} s  {rate}x  {state}  {sent} sent")
+}
+
+/// A replay killed if the test ends before it does: driven from a terminal, it waits at the
+/// end for keys.
+struct Replaying(Option<Child>);
+
+impl Replaying {
+    /// Waits (20 s at most) for the process to end by itself.
+    fn exited(mut self) -> Output {
+        let mut child = self.0.take().unwrap();
+        for _ in 0..800 {
+            if child.try_wait().unwrap().is_some() {
+                return child.wait_with_output().unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        let _ = child.kill();
+        let out = child.wait_with_output().unwrap();
+        panic!("the replay did not end\n{}", text(&out));
+    }
+}
+
+impl Drop for Replaying {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The keys through a pty, as a user presses them, checked on the replay's published status
+/// and on the progress bar it draws: `+` `+` `-` step the rate 1x, 2x, 5x, 2x; the right arrow,
+/// paused, seeks 10 s on and sends the latest value of every topic before that point at once,
+/// and nothing after it; the left arrow goes back to the start; `.` sends one message; space
+/// plays and pauses; `q` stops it ("stopped before the end") with the terminal as it was.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_a_terminal_the_keys_drive_the_replay_and_its_bar_shows_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec_path = dir.path().join("trial.mcap");
+    let recs = make_recording(&rec_path);
+    let start = recs[0].t;
+    let length_s = (recs.last().unwrap().t + 1 - start) as f64 * 1e-9;
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let peer = listening_session(port).await;
+    let (got, _subs) = collect(&peer, DATA_KEYS);
+    let (published, _ssub) = collect(&peer, "replay/keys/status");
+    let mut term = Terminal::open();
+    assert!(term.line_mode(), "a fresh pty is in line mode with echo");
+    let child = Replaying(Some(
+        Command::new(BIN)
+            .arg("replay")
+            .args([rec_path.to_str().unwrap(), "--to", "zenoh", "--connect"])
+            .args([endpoint.as_str(), "--paused", "--name", "keys"])
+            .stdin(term.stdio())
+            .stdout(Stdio::piped())
+            .stderr(term.stdio())
+            .spawn()
+            .unwrap(),
+    ));
+    wait_alive(&peer, "replay/keys/alive").await;
+    // A key pressed before the replay takes the terminal out of line mode would wait there for
+    // a line end (and be echoed).
+    wait_for_or(
+        || term.raw_keys().then_some(()),
+        || "the terminal out of line mode".into(),
+    )
+    .await;
+    let field = |s: &serde_json::Value, k: &str| s[k].as_u64().unwrap();
+
+    // `+` `+` `-`: the rates the keys step through from 1x.
+    let mut rate = 1.0;
+    for (key, want) in [(b"+", 2.0), (b"+", 5.0), (b"-", 2.0)] {
+        let p = term.press(key, &published);
+        let s = status_after(&published, &p, |s| s["rate"] != rate).await;
+        assert_eq!(
+            s["rate"].as_f64(),
+            Some(want),
+            "{} at {rate}x: {s}",
+            key[0] as char
+        );
+        assert_eq!(s["state"], "paused", "{s}");
+        term.shows(&p, &bar(0.0, length_s, want, "paused", 0)).await;
+        rate = want;
+    }
+
+    // The right arrow, paused: 10 s on, the latest value of each topic before it sent at once
+    // (the status says so once they have gone), nothing from the seek point on.
+    let at = start + 10_000 * MS;
+    let latest = latest_before(&recs, at);
+    assert_eq!(latest.len(), 4, "every topic spoke in the first 10 s");
+    let p = term.press(b"\x1b[C", &published);
+    let s = status_after(&published, &p, |s| s["position_ns"] != start).await;
+    assert_eq!(s["position_ns"].as_u64(), Some(at), "{s}");
+    assert_eq!(s["state"], "paused", "{s}");
+    let s = status_after(&published, &p, |s| s["sent"] != 0).await;
+    assert_eq!(field(&s, "sent"), latest.len() as u64, "{s}");
+    assert_eq!(s["position_ns"].as_u64(), Some(at), "{s}");
+    term.shows(&p, &bar(10.0, length_s, 2.0, "paused", latest.len() as u64))
+        .await;
+    let mut want = samples_of(latest.iter().copied());
+    received(&got, &want).await;
+
+    // The left arrow: back to the start (nothing is before it to send).
+    let p = term.press(b"\x1b[D", &published);
+    let s = status_after(&published, &p, |s| s["position_ns"] != at).await;
+    assert_eq!(s["position_ns"].as_u64(), Some(start), "{s}");
+    assert_eq!(field(&s, "sent"), latest.len() as u64, "{s}");
+    term.shows(&p, &bar(0.0, length_s, 2.0, "paused", latest.len() as u64))
+        .await;
+
+    // `.`: one message, the first, and paused still.
+    let p = term.press(b".", &published);
+    let sent = latest.len() as u64;
+    let s = status_after(&published, &p, |s| field(s, "sent") != sent).await;
+    assert_eq!(field(&s, "sent"), sent + 1, "one message: {s}");
+    assert_eq!(s["state"], "paused", "{s}");
+    assert_eq!(s["position_ns"].as_u64(), Some(start), "{s}");
+    term.shows(&p, &bar(0.0, length_s, 2.0, "paused", sent + 1))
+        .await;
+    want.extend(samples_of(&recs[..1]));
+    received(&got, &want).await;
+
+    // Space plays on at 2x (two more messages on the schedule), space pauses.
+    let p = term.press(b" ", &published);
+    let s = status_after(&published, &p, |s| s["state"] != "paused").await;
+    assert_eq!(s["state"], "playing", "{s}");
+    assert_eq!(s["rate"].as_f64(), Some(2.0), "{s}");
+    status_after(&published, &p, |s| field(s, "sent") >= sent + 3).await;
+    term.shows(&p, "2x  playing").await;
+    let p = term.press(b" ", &published);
+    let s = status_after(&published, &p, |s| s["state"] != "playing").await;
+    assert_eq!(s["state"], "paused", "{s}");
+    let paused_at = field(&s, "sent");
+    let played = (paused_at - sent) as usize;
+    assert!(played >= 3, "{s}");
+    let last = &recs[played - 1];
+    assert_eq!(
+        s["position_ns"].as_u64(),
+        Some(last.t),
+        "the last sent: {s}"
+    );
+    let offset_s = (last.t - start) as f64 * 1e-9;
+    term.shows(&p, &bar(offset_s, length_s, 2.0, "paused", paused_at))
+        .await;
+    want.extend(samples_of(&recs[1..played]));
+    received(&got, &want).await;
+
+    // `q`: stopped, nothing sent after the pause, the terminal as it was.
+    term.press(b"q", &published);
+    let out = tokio::task::spawn_blocking(move || child.exited())
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!(
+            "{paused_at} messages sent (stopped before the end)"
+        )),
+        "{}",
+        text(&out)
+    );
+    let last = statuses(&published).pop().unwrap();
+    assert_eq!(field(&last, "sent"), paused_at, "{last}");
+    assert_eq!(last["state"], "paused", "{last}");
+    assert!(
+        term.line_mode(),
+        "the terminal is back in line mode with echo"
+    );
+    peer.close().await.unwrap();
 }
 
 #[test]
