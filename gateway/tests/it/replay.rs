@@ -2,9 +2,9 @@
 //! whole, in order, on the live keys under `replay/`, with the recorded gaps scaled; a seek
 //! while paused delivers the latest value of every topic before the seek point and nothing
 //! after it, and the queryables drive the replay; in a terminal (a pty) its keys drive it and
-//! its progress bar shows them; a `.tlog` replays to a MAVLink UDP peer and CAN frames to a
-//! virtual bus, every frame in order; bad input is refused with exit status 2 before anything
-//! plays.
+//! its progress bar shows them; a `.tlog` replays to a MAVLink UDP peer, CAN frames to a
+//! virtual bus and an NMEA capture to Zenoh and to a serial port, every frame in order; bad
+//! input is refused with exit status 2 before anything plays.
 
 use crate::listening_session;
 use logbook::JsonLog;
@@ -884,4 +884,162 @@ async fn bad_input_is_refused_by_name_with_status_2_before_anything_plays() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(got.0.lock().unwrap().is_empty());
     peer.close().await.unwrap();
+}
+
+/// A raw NMEA 0183 capture as a GPS receiver and the hull's transducers send it, CRLF line
+/// ends: a pressure reading before the first fix, then three bursts, each a fix (RMC with its
+/// date, or GGA) and the readings that follow it (GSA, XDR, MTW). Each line (without its end)
+/// with the time it is paced at: its burst's UTC, the reading before the first fix at the
+/// first. The times are Unix seconds from `date -u -d 2026-07-04T20:15:30Z +%s`, not from the
+/// gateway's arithmetic.
+fn make_nmea_capture(path: &Path) -> Vec<(String, u64)> {
+    let t0 = 1_783_196_130 * 1000 * MS;
+    let bursts: [(u64, &[&str]); 4] = [
+        (t0, &["YXXDR,P,1.01325,B,BARO"]),
+        (
+            t0,
+            &[
+                "GPRMC,201530.00,A,4807.038,N,01131.000,E,022.4,084.4,040726,003.1,W",
+                "GPGSA,A,3,04,05,,09,12,,,24,,,,,2.5,1.3,2.1",
+                "YXMTW,12.5,C",
+                "YXXDR,C,12.5,C,WATER",
+            ],
+        ),
+        (
+            t0 + 1000 * MS,
+            &[
+                "GPGGA,201531.00,4807.040,N,01131.002,E,1,08,0.9,545.4,M,46.9,M,,",
+                "YXXDR,P,1.01320,B,BARO",
+                "YXMTW,12.6,C",
+            ],
+        ),
+        (
+            t0 + 2500 * MS,
+            &[
+                "GPRMC,201532.50,A,4807.042,N,01131.004,E,022.4,084.4,040726,003.1,W",
+                "YXXDR,P,1.01318,B,BARO",
+                "YXMTW,12.7,C",
+            ],
+        ),
+    ];
+    let lines: Vec<(String, u64)> = bursts
+        .iter()
+        .flat_map(|(t, bodies)| {
+            bodies.iter().map(move |b| {
+                let sum = protocols::nmea::checksum(b.as_bytes());
+                (format!("${b}*{sum:02X}"), *t)
+            })
+        })
+        .collect();
+    let text: String = lines.iter().map(|(l, _)| format!("{l}\r\n")).collect();
+    std::fs::write(path, text).unwrap();
+    lines
+}
+
+/// An NMEA capture (named like a candump log: its content says what it is) replayed to Zenoh:
+/// every line, in order, on the capture's raw key under `replay/`, stamped with the UTC time
+/// its burst gave; nothing on the decoded sentences' keys.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_nmea_capture_replays_to_zenoh_every_sentence_in_order_at_its_own_utc_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("capture.log");
+    let lines = make_nmea_capture(&cap);
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let peer = listening_session(port).await;
+    let (got, _subs) = collect(&peer, "replay/nmea_raw/**,replay/nmea/**");
+    let child = Replaying(Some(replay(&[
+        cap.to_str().unwrap(),
+        "--to",
+        "zenoh",
+        "--connect",
+        &endpoint,
+        "--rate",
+        "10",
+        "--paused",
+        "--name",
+        "gps",
+    ])));
+    wait_alive(&peer, "replay/gps/alive").await;
+    let status = control(&peer, "replay/gps/play").await.unwrap();
+    assert_eq!(status["state"], "playing", "{status}");
+    let out = tokio::task::spawn_blocking(move || child.exited())
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("{} messages sent;", lines.len())),
+        "{}",
+        text(&out)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr)
+            .contains("paced by the UTC times of its 3 RMC, GGA, GLL and ZDA sentences"),
+        "{}",
+        text(&out)
+    );
+    let want: Vec<(&str, &[u8], u64)> = lines
+        .iter()
+        .map(|(l, t)| ("replay/nmea_raw/capture", l.as_bytes(), *t))
+        .collect();
+    received(&got, &want).await;
+    peer.close().await.unwrap();
+}
+
+/// The same capture to a serial port (a pty's far end): the bytes on the line are the
+/// capture's, every sentence with its CRLF, in order, and nothing more.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_nmea_capture_replays_to_a_serial_port_byte_for_byte() {
+    use tokio::io::AsyncReadExt;
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("capture.log");
+    let lines = make_nmea_capture(&cap);
+    let want = std::fs::read(&cap).unwrap();
+    let mut line = transport::Pty::open().unwrap();
+    let to = format!("nmea:{}@38400", line.path().display());
+    let child = Replaying(Some(replay(&[
+        cap.to_str().unwrap(),
+        "--to",
+        &to,
+        "--rate",
+        "10",
+    ])));
+    let mut got = Vec::new();
+    let mut buf = [0u8; 1024];
+    while got.len() < want.len() {
+        let n = tokio::time::timeout(Duration::from_secs(20), line.read(&mut buf))
+            .await
+            .unwrap_or_else(|_| {
+                panic!(
+                    "{} of {} bytes came: {:?}",
+                    got.len(),
+                    want.len(),
+                    String::from_utf8_lossy(&got)
+                )
+            })
+            .unwrap();
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(
+        String::from_utf8_lossy(&got),
+        String::from_utf8_lossy(&want),
+        "the capture's bytes"
+    );
+    assert_eq!(got, want);
+    let out = tokio::task::spawn_blocking(move || child.exited())
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("{to}: {} written", lines.len())),
+        "{}",
+        text(&out)
+    );
+    // The replay has ended: anything more it wrote is in the pty already.
+    let more = tokio::time::timeout(Duration::from_millis(200), line.read(&mut buf)).await;
+    assert!(
+        more.is_err(),
+        "bytes after the capture: {:?}",
+        more.map(|r| String::from_utf8_lossy(&buf[..r.unwrap()]).into_owned())
+    );
 }
