@@ -179,6 +179,11 @@ pub async fn play(
         }
         // Without a next message the driver waits for the feed; with one, for its time.
         let fill = p.pending.is_none() && !p.at_end;
+        if fill && let Some(item) = feed.ready() {
+            // Already read (most of the time): taken without waiting on the channels.
+            p.take(item, &mut damage)?;
+            continue;
+        }
         let wake = if fill {
             None
         } else {
@@ -237,16 +242,7 @@ pub async fn play(
                 status_sink(&engine.status());
             }
             item = feed.next(), if fill => match item {
-                Some(Fed::Message(m)) => p.pending = Some(m),
-                Some(Fed::End(d)) => {
-                    p.at_end = true;
-                    for d in d {
-                        if !damage.contains(&d) {
-                            damage.push(d);
-                        }
-                    }
-                }
-                Some(Fed::Error(e)) => return Err(e),
+                Some(item) => p.take(item, &mut damage)?,
                 None => return Err("the recording's reader stopped".into()),
             },
             _ = sleep, if !fill => {}
@@ -278,6 +274,26 @@ pub async fn play(
 struct Position {
     pending: Option<Message>,
     at_end: bool,
+}
+
+impl Position {
+    /// Takes what the feed gave: the next message, or the end with its damage (added to
+    /// `damage` once each), or the reader's error.
+    fn take(&mut self, item: Fed, damage: &mut Vec<String>) -> Result<(), String> {
+        match item {
+            Fed::Message(m) => self.pending = Some(m),
+            Fed::End(d) => {
+                self.at_end = true;
+                for d in d {
+                    if !damage.contains(&d) {
+                        damage.push(d);
+                    }
+                }
+            }
+            Fed::Error(e) => return Err(e),
+        }
+        Ok(())
+    }
 }
 
 /// Applies a command; a seek repositions the feed.

@@ -15,6 +15,11 @@ use std::path::PathBuf;
 /// Messages read ahead of the schedule.
 const AHEAD: usize = 1024;
 
+/// Messages the reader hands over at once. One at a time, the driver's every receive woke the
+/// reader blocked on a full queue, a context switch per message that held `--max` to Zenoh
+/// near 0.3 M messages/s; in batches the two threads meet once per batch.
+const BATCH: usize = 128;
+
 /// Which topics to play.
 #[derive(Debug, Clone, Default)]
 pub struct TopicFilter {
@@ -326,7 +331,7 @@ impl Source {
 
     /// Starts the reading thread at the start of the range.
     pub fn spawn(self) -> Feed {
-        let (tx, rx) = tokio::sync::mpsc::channel(AHEAD);
+        let (tx, rx) = tokio::sync::mpsc::channel(AHEAD / BATCH);
         let (cmd_tx, cmd_rx) = std::sync::mpsc::channel();
         let at = self.start;
         std::thread::Builder::new()
@@ -337,16 +342,21 @@ impl Source {
             rx,
             cmd: cmd_tx,
             generation: 0,
+            ready: std::collections::VecDeque::new(),
         }
     }
 
     fn read(
         self,
         mut at: u64,
-        tx: tokio::sync::mpsc::Sender<(u64, Fed)>,
+        tx: tokio::sync::mpsc::Sender<(u64, Vec<Fed>)>,
         cmd: std::sync::mpsc::Receiver<(u64, u64)>,
     ) {
         let mut generation = 0;
+        let mut out = Out {
+            tx,
+            batch: Vec::with_capacity(BATCH),
+        };
         'position: loop {
             // The state at `at`: what each topic said last before it (nothing is before the
             // recording's first message).
@@ -354,13 +364,13 @@ impl Source {
                 match self.rec.latest_before(at, Some(&self.topics)) {
                     Ok(latest) => {
                         for m in latest.into_iter().filter(|m| self.can_drop.keeps(m)) {
-                            if tx.blocking_send((generation, Fed::Message(m))).is_err() {
+                            if out.push(generation, Fed::Message(m)).is_err() {
                                 return;
                             }
                         }
                     }
                     Err(e) => {
-                        let _ = tx.blocking_send((generation, Fed::Error(e.to_string())));
+                        let _ = out.last(generation, Fed::Error(e.to_string()));
                         return;
                     }
                 }
@@ -373,24 +383,26 @@ impl Source {
             let mut messages = match self.rec.messages(&opts) {
                 Ok(m) => m,
                 Err(e) => {
-                    let _ = tx.blocking_send((generation, Fed::Error(e.to_string())));
+                    let _ = out.last(generation, Fed::Error(e.to_string()));
                     return;
                 }
             };
             loop {
                 if let Ok((g, t)) = cmd.try_recv() {
+                    // What was batched for the old position is dropped by the feed anyway.
+                    out.batch.clear();
                     (generation, at) = (g, t);
                     continue 'position;
                 }
                 match messages.next() {
                     Some(Ok(m)) if !self.can_drop.keeps(&m) => {}
                     Some(Ok(m)) => {
-                        if tx.blocking_send((generation, Fed::Message(m))).is_err() {
+                        if out.push(generation, Fed::Message(m)).is_err() {
                             return;
                         }
                     }
                     Some(Err(e)) => {
-                        let _ = tx.blocking_send((generation, Fed::Error(e.to_string())));
+                        let _ = out.last(generation, Fed::Error(e.to_string()));
                         return;
                     }
                     None => break,
@@ -401,7 +413,7 @@ impl Source {
                 .iter()
                 .map(|(path, d)| format!("{}: {d}", path.display()))
                 .collect();
-            if tx.blocking_send((generation, Fed::End(damage))).is_err() {
+            if out.last(generation, Fed::End(damage)).is_err() {
                 return;
             }
             // At the end: wait for a seek (a loop, a play after the end) or the driver's exit.
@@ -410,6 +422,34 @@ impl Source {
                 Err(_) => return,
             }
         }
+    }
+}
+
+/// The reader's end of the queue: items are sent in batches of [`BATCH`].
+struct Out {
+    tx: tokio::sync::mpsc::Sender<(u64, Vec<Fed>)>,
+    batch: Vec<Fed>,
+}
+
+impl Out {
+    /// Adds `item` to the batch, sent once full. `Err` once the driver has gone.
+    fn push(&mut self, generation: u64, item: Fed) -> Result<(), ()> {
+        self.batch.push(item);
+        if self.batch.len() < BATCH {
+            return Ok(());
+        }
+        self.send(generation)
+    }
+
+    /// Adds `item`, after which the reader waits (the end, an error), and sends the batch.
+    fn last(&mut self, generation: u64, item: Fed) -> Result<(), ()> {
+        self.batch.push(item);
+        self.send(generation)
+    }
+
+    fn send(&mut self, generation: u64) -> Result<(), ()> {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+        self.tx.blocking_send((generation, batch)).map_err(|_| ())
     }
 }
 
@@ -427,9 +467,11 @@ pub enum Fed {
 
 /// The driver's end of the reading thread.
 pub struct Feed {
-    rx: tokio::sync::mpsc::Receiver<(u64, Fed)>,
+    rx: tokio::sync::mpsc::Receiver<(u64, Vec<Fed>)>,
     cmd: std::sync::mpsc::Sender<(u64, u64)>,
     generation: u64,
+    /// The rest of the last batch of the current position.
+    ready: std::collections::VecDeque<Fed>,
 }
 
 impl Feed {
@@ -437,16 +479,25 @@ impl Feed {
     /// latest value of each topic before `at`, then the recording from `at`.
     pub fn seek(&mut self, at: u64) {
         self.generation += 1;
+        self.ready.clear();
         let _ = self.cmd.send((self.generation, at));
+    }
+
+    /// The next item of the current position if it has already been received.
+    pub fn ready(&mut self) -> Option<Fed> {
+        self.ready.pop_front()
     }
 
     /// The next item of the current position (anything read before the last seek is dropped
     /// here); `None` once the thread has gone.
     pub async fn next(&mut self) -> Option<Fed> {
         loop {
-            let (g, item) = self.rx.recv().await?;
-            if g == self.generation {
+            if let Some(item) = self.ready.pop_front() {
                 return Some(item);
+            }
+            let (g, batch) = self.rx.recv().await?;
+            if g == self.generation {
+                self.ready = batch.into();
             }
         }
     }
