@@ -160,6 +160,28 @@ impl Reconnecting {
     }
 }
 
+impl Reconnecting {
+    /// Sends several frames in order, on the socketcand backend in one write (see
+    /// [`CanBus::send_batch`]); retried once on a new link as [`send`](CanInterface::send) is
+    /// (a batch cut by a lost link may then have reached the bus in part twice).
+    pub async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), TransportError> {
+        let mut retried = false;
+        loop {
+            let bus = self.link().await?;
+            match bus.send_batch(frames).await {
+                Err(e) if e.is_link_lost() => {
+                    self.lost(&bus).await;
+                    if retried {
+                        return Err(e);
+                    }
+                    retried = true;
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
 impl CanInterface for Reconnecting {
     async fn send(&self, frame: &CanFrame) -> Result<(), TransportError> {
         let mut retried = false;

@@ -165,10 +165,15 @@ pub async fn run(
     let can_writer = {
         let (can, shared) = (can.clone(), shared.clone());
         tokio::spawn(async move {
-            while let Some(f) = can_rx.recv().await {
-                if can.send(&f).await.is_err() {
+            // What the board queued at once (a lockstep answer: status, heartbeat, NextSync,
+            // ValveCommand) goes out in one write: one system call, and one wake-up of the
+            // plant instead of one per frame.
+            let mut batch = Vec::with_capacity(16);
+            while can_rx.recv_many(&mut batch, 64).await > 0 {
+                if can.send_batch(&batch).await.is_err() {
                     shared.can_errors.fetch_add(1, Ordering::Relaxed);
                 }
+                batch.clear();
             }
         })
     };

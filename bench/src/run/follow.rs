@@ -131,9 +131,13 @@ impl Follow {
                 }
                 f = Monitor::recv_opt(&self.monitor), if self.bus_open => match f {
                     Ok(f) => {
-                        // The hub's forwarding to the plant and the board runs on this thread too:
-                        // let it go first, so logging stays off the lockstep's critical path.
-                        tokio::task::yield_now().await;
+                        // A hub the bench hosts (real time) forwards to the plant and the board on
+                        // this thread too: let it go first, so logging stays off their path. A
+                        // member of another bus has nothing to let go first, and each yield costs
+                        // the runtime a turn of its I/O driver (an epoll_wait per frame).
+                        if matches!(self.monitor, Some(Monitor::Local(_))) {
+                            tokio::task::yield_now().await;
+                        }
                         self.view.on_frame(&f, &mut self.judge, sink);
                         self.judge.release(false);
                     }
