@@ -158,6 +158,37 @@ impl SocketcandBus {
         self.server_errors.load(Ordering::Relaxed)
     }
 
+    /// Wakes the receiver only once `bytes` have arrived (`SO_RCVLOWAT`), or the connection
+    /// has ended: for a member that logs the bus and need not see each frame as it comes (a
+    /// lockstep bench's, which dates frames by the Sync before them), one wake-up per batch of
+    /// frames instead of one per write of the hub. Frames are still received in order and none
+    /// is held back past the end of the connection; a receive returns what has arrived.
+    pub async fn set_recv_low_water(&self, bytes: usize) -> Result<(), TransportError> {
+        use std::os::fd::AsRawFd;
+        let guard = self.reader.lock().await;
+        let fd = guard.0.as_ref().as_raw_fd();
+        let value = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+        // SAFETY: setsockopt reads `size_of::<c_int>()` bytes from a live local c_int, on a
+        // socket this value owns (the guard keeps the read half, and with it the fd, alive).
+        let r = unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_RCVLOWAT,
+                (&raw const value).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(TransportError::io(
+                "setting SO_RCVLOWAT",
+                io::Error::last_os_error(),
+            ))
+        }
+    }
+
     /// What the decoder delivered and dropped.
     pub async fn decoder_stats(&self) -> Stats {
         *self.reader.lock().await.1.stats()

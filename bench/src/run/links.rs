@@ -159,14 +159,30 @@ impl Links {
     pub(super) async fn join(&self) -> anyhow::Result<Monitor> {
         Ok(match &self.hub {
             Some(h) => Monitor::Local(h.join("can0", false).context("joining the virtual bus")?),
-            None => Monitor::Bus(
-                CanBus::open(&self.can_address)
+            None => {
+                let bus = CanBus::open(&self.can_address)
                     .await
-                    .with_context(|| format!("opening {}", self.can_address))?,
-            ),
+                    .with_context(|| format!("opening {}", self.can_address))?;
+                // On the bus the plant hosts in lockstep the bench only logs and judges what it
+                // reads, dated by the Sync before it, so it need not wake for each of the hub's
+                // writes (two a round trip): woken once per MONITOR_LOW_WATER bytes, it leaves
+                // the CPU to the plant and the board. The end of the bus still wakes it.
+                if self.plant_hosts
+                    && let CanBus::Socketcand(b) = &bus
+                {
+                    b.set_recv_low_water(MONITOR_LOW_WATER)
+                        .await
+                        .context("setting the bench's bus member's low-water mark")?;
+                }
+                Monitor::Bus(bus)
+            }
         })
     }
 }
+
+/// The bytes the bench's member of a bus the plant hosts waits for before it is woken (about
+/// 180 frames, 45 lockstep round trips).
+const MONITOR_LOW_WATER: usize = 16 * 1024;
 
 /// Kernel vcan where there is one, else `None` (then the userspace hub serves).
 fn kernel_vcan() -> Option<String> {
