@@ -481,26 +481,34 @@ pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
+    // The board's loop runs as a task, not as the `block_on` future: its CAN reader then wakes
+    // it with a push onto the run queue, where waking the `block_on` future makes the
+    // scheduler poll its I/O driver once more (an epoll_wait with no timeout) before it runs,
+    // on every Sync.
     let stats = rt.block_on(async move {
-        let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async {
-                    match term.as_mut() {
-                        Some(t) => { t.recv().await; }
-                        None => std::future::pending::<()>().await,
-                    }
-                } => {}
-            }
-        };
-        eprintln!(
-            "bench controller: {} ({:?}) on {}",
-            file.scenario.name, timing, args.can
-        );
-        run(board, links, shutdown).await
+        tokio::spawn(async move {
+            let shutdown = async {
+                let mut term =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = async {
+                        match term.as_mut() {
+                            Some(t) => { t.recv().await; }
+                            None => std::future::pending::<()>().await,
+                        }
+                    } => {}
+                }
+            };
+            eprintln!(
+                "bench controller: {} ({:?}) on {}",
+                file.scenario.name, timing, args.can
+            );
+            run(board, links, shutdown).await
+        })
+        .await
     });
+    let stats = stats.context("the board's loop panicked")?;
     eprintln!("{stats}");
     Ok(true)
 }

@@ -181,7 +181,12 @@ fn main() -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    rt.block_on(run(cli))
+    // The loop runs as a task, not as the `block_on` future: the hub's tasks that bring it the
+    // board's answer then wake it with a push onto the run queue, where waking the `block_on`
+    // future makes the scheduler poll its I/O driver once more (an epoll_wait with no
+    // timeout) before it runs, on every round trip.
+    rt.block_on(async { tokio::spawn(run(cli)).await })
+        .context("the plant's loop panicked")?
 }
 
 /// Where the truth records go.
