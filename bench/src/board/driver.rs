@@ -165,10 +165,15 @@ pub async fn run(
     let can_writer = {
         let (can, shared) = (can.clone(), shared.clone());
         tokio::spawn(async move {
-            while let Some(f) = can_rx.recv().await {
-                if can.send(&f).await.is_err() {
+            // What the board queued at once (a lockstep answer: status, heartbeat, NextSync,
+            // ValveCommand) goes out in one write: one system call, and one wake-up of the
+            // plant instead of one per frame.
+            let mut batch = Vec::with_capacity(16);
+            while can_rx.recv_many(&mut batch, 64).await > 0 {
+                if can.send_batch(&batch).await.is_err() {
                     shared.can_errors.fetch_add(1, Ordering::Relaxed);
                 }
+                batch.clear();
             }
         })
     };
@@ -476,26 +481,34 @@ pub fn main(args: ControllerArgs) -> anyhow::Result<bool> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
+    // The board's loop runs as a task, not as the `block_on` future: its CAN reader then wakes
+    // it with a push onto the run queue, where waking the `block_on` future makes the
+    // scheduler poll its I/O driver once more (an epoll_wait with no timeout) before it runs,
+    // on every Sync.
     let stats = rt.block_on(async move {
-        let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async {
-                    match term.as_mut() {
-                        Some(t) => { t.recv().await; }
-                        None => std::future::pending::<()>().await,
-                    }
-                } => {}
-            }
-        };
-        eprintln!(
-            "bench controller: {} ({:?}) on {}",
-            file.scenario.name, timing, args.can
-        );
-        run(board, links, shutdown).await
+        tokio::spawn(async move {
+            let shutdown = async {
+                let mut term =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = async {
+                        match term.as_mut() {
+                            Some(t) => { t.recv().await; }
+                            None => std::future::pending::<()>().await,
+                        }
+                    } => {}
+                }
+            };
+            eprintln!(
+                "bench controller: {} ({:?}) on {}",
+                file.scenario.name, timing, args.can
+            );
+            run(board, links, shutdown).await
+        })
+        .await
     });
+    let stats = stats.context("the board's loop panicked")?;
     eprintln!("{stats}");
     Ok(true)
 }
