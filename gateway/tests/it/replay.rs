@@ -122,6 +122,35 @@ fn replay(args: &[&str]) -> Child {
         .unwrap()
 }
 
+/// Starts `gateway replay LOG --to zenoh --connect ENDPOINT --paused --name NAME EXTRA...` and
+/// waits for its liveliness token on `peer`.
+async fn paused_replay(
+    peer: &zenoh::Session,
+    log: &Path,
+    endpoint: &str,
+    name: &str,
+    extra: &[&str],
+) -> Child {
+    let mut args = vec![
+        log.to_str().unwrap(),
+        "--to",
+        "zenoh",
+        "--connect",
+        endpoint,
+    ];
+    args.extend(["--paused", "--name", name]);
+    args.extend_from_slice(extra);
+    let child = replay(&args);
+    wait_alive(peer, &format!("replay/{name}/alive")).await;
+    child
+}
+
+/// Plays the replay `name` through its queryable; it must say it is playing.
+async fn play(peer: &zenoh::Session, name: &str) {
+    let status = control(peer, &format!("replay/{name}/play")).await.unwrap();
+    assert_eq!(status["state"], "playing", "{status}");
+}
+
 fn finished(child: Child) -> Output {
     child.wait_with_output().unwrap()
 }
@@ -243,21 +272,8 @@ async fn at_10x_a_python_subscriber_gets_every_message_in_order_on_the_replay_ke
     let ready: serde_json::Value = serde_json::from_str(&ready.expect("the subscriber")).unwrap();
     assert_eq!(ready["event"], "ready");
 
-    let child = replay(&[
-        rec_path.to_str().unwrap(),
-        "--to",
-        "zenoh",
-        "--connect",
-        &endpoint,
-        "--rate",
-        "10",
-        "--paused",
-        "--name",
-        "trial",
-    ]);
-    wait_alive(&peer, "replay/trial/alive").await;
-    let status = control(&peer, "replay/trial/play").await.unwrap();
-    assert_eq!(status["state"], "playing", "{status}");
+    let child = paused_replay(&peer, &rec_path, &endpoint, "trial", &["--rate", "10"]).await;
+    play(&peer, "trial").await;
 
     let done: serde_json::Value =
         serde_json::from_str(&rx.recv_timeout(Duration::from_secs(90)).unwrap()).unwrap();
@@ -332,17 +348,7 @@ async fn a_seek_while_paused_delivers_the_latest_values_then_step_and_rate_drive
     let peer = listening_session(port).await;
     let (got, _subs) = collect(&peer, DATA_KEYS);
     let (statuses, _ssub) = collect(&peer, "replay/seeker/status");
-    let child = replay(&[
-        rec_path.to_str().unwrap(),
-        "--to",
-        "zenoh",
-        "--connect",
-        &endpoint,
-        "--paused",
-        "--name",
-        "seeker",
-    ]);
-    wait_alive(&peer, "replay/seeker/alive").await;
+    let child = paused_replay(&peer, &rec_path, &endpoint, "seeker", &[]).await;
 
     // Seek to 7 s after the first message: the latest of each topic before it, checked against
     // a forward read of what was written.
@@ -948,21 +954,10 @@ async fn an_nmea_capture_replays_to_zenoh_every_sentence_in_order_at_its_own_utc
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let peer = listening_session(port).await;
     let (got, _subs) = collect(&peer, "replay/nmea_raw/**,replay/nmea/**");
-    let child = Replaying(Some(replay(&[
-        cap.to_str().unwrap(),
-        "--to",
-        "zenoh",
-        "--connect",
-        &endpoint,
-        "--rate",
-        "10",
-        "--paused",
-        "--name",
-        "gps",
-    ])));
-    wait_alive(&peer, "replay/gps/alive").await;
-    let status = control(&peer, "replay/gps/play").await.unwrap();
-    assert_eq!(status["state"], "playing", "{status}");
+    let child = Replaying(Some(
+        paused_replay(&peer, &cap, &endpoint, "gps", &["--rate", "10"]).await,
+    ));
+    play(&peer, "gps").await;
     let out = tokio::task::spawn_blocking(move || child.exited())
         .await
         .unwrap();
