@@ -6,7 +6,9 @@
 //! * the read rate of the whole file in log-time order (target: 5 M messages/s);
 //! * the peak memory of the process (VmHWM) around the read.
 //!
-//! `cargo bench -p gateway --bench replay` prints the figures (harness = false).
+//! `cargo bench -p gateway --bench replay` prints the figures (harness = false);
+//! `REPLAY_BENCH_HOURS` sets the recording's length (default 1; 19 make a file of about 1 GiB,
+//! for the memory on a large file).
 
 use logbook::{JsonLog, McapFile, ReadOptions};
 use std::collections::BTreeMap;
@@ -78,12 +80,17 @@ fn make(path: &std::path::Path, seconds: u64) -> u64 {
 
 fn main() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("hour.mcap");
+    let path = dir.path().join("hours.mcap");
+    let hours: u64 = std::env::var("REPLAY_BENCH_HOURS")
+        .ok()
+        .and_then(|h| h.parse().ok())
+        .filter(|h| *h > 0)
+        .unwrap_or(1);
     let t = Instant::now();
-    let n = make(&path, 3600);
+    let n = make(&path, hours * 3600);
     let bytes = std::fs::metadata(&path).unwrap().len();
     println!(
-        "made a one-hour recording: {n} messages, {:.1} MiB, in {:.1} s",
+        "made a {hours}-hour recording: {n} messages, {:.1} MiB, in {:.1} s",
         bytes as f64 / (1u64 << 20) as f64,
         t.elapsed().as_secs_f64()
     );
