@@ -2,7 +2,8 @@
 //! readings raw and decoded, MAVLink telemetry raw and as JSON), then
 //!
 //! * the seek: a fresh open of the file, the latest value of every channel before minute 50,
-//!   and the first message after it (target: under 100 ms);
+//!   and the first message after it (target: under 100 ms); and the same from a fresh
+//!   `gateway replay --start 50m` process, from its spawn to its first datagram at a UDP peer;
 //! * the read rate of the whole file in log-time order (target: 5 M messages/s);
 //! * the peak memory of the process (VmHWM) around the read.
 //!
@@ -12,7 +13,9 @@
 
 use logbook::{JsonLog, McapFile, ReadOptions};
 use std::collections::BTreeMap;
-use std::time::Instant;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 const S: u64 = 1_000_000_000;
 const T0: u64 = 1_765_000_000 * S;
@@ -78,6 +81,38 @@ fn make(path: &std::path::Path, seconds: u64) -> u64 {
     n
 }
 
+/// From the spawn of `gateway replay PATH --start 50m --to mavlink:udp:...` to the first
+/// datagram at the UDP peer (the raw MAVLink channel's latest frame before minute 50, which a
+/// seek sends first), ms: the seek as an engineer starting a replay there sees it.
+fn fresh_process_seek(path: &Path) -> f64 {
+    let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let to = format!("mavlink:udp:{}", peer.local_addr().unwrap());
+    let gateway = test_support::bin_dir().join("gateway");
+    let t = Instant::now();
+    let mut child = Command::new(&gateway)
+        .arg("replay")
+        .arg(path)
+        .args(["--start", "50m", "--to", &to])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 512];
+    let got = peer.recv(&mut buf);
+    let dt = t.elapsed().as_secs_f64() * 1e3;
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(
+        got.expect("a datagram from the replay"),
+        40,
+        "the recorded frame"
+    );
+    dt
+}
+
 fn main() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("hours.mcap");
@@ -120,6 +155,12 @@ fn main() {
         );
     }
     println!("seek to minute 50: best {best:.2} ms (target < 100 ms)");
+    let mut fresh: Vec<f64> = (0..5).map(|_| fresh_process_seek(&path)).collect();
+    fresh.sort_by(f64::total_cmp);
+    println!(
+        "seek to minute 50 from a fresh `gateway replay --start 50m --to mavlink:udp:...` process, spawn to first datagram: best {:.1} ms, median {:.1} ms of 5 (target < 100 ms)",
+        fresh[0], fresh[2]
+    );
 
     // The whole file, in log-time order.
     let before = vm_hwm_kib();
