@@ -5,7 +5,8 @@
 //!   and the first message after it (target: under 100 ms); and the same from a fresh
 //!   `gateway replay --start 50m` process, from its spawn to its first datagram at a UDP peer;
 //! * the read rate of the whole file in log-time order (target: 5 M messages/s);
-//! * the peak memory of the process (VmHWM) around the read.
+//! * the peak memory of the process (VmHWM) around the read, and of a fresh `gateway replay
+//!   --max` process playing the whole file to a UDP port (`/usr/bin/time`'s maximum RSS).
 //!
 //! `cargo bench -p gateway --bench replay` prints the figures (harness = false);
 //! `REPLAY_BENCH_HOURS` sets the recording's length (default 1; 19 make a file of about 1 GiB,
@@ -113,6 +114,37 @@ fn fresh_process_seek(path: &Path) -> f64 {
     dt
 }
 
+/// The whole of `path` played at `--max` to a UDP port nobody reads by a fresh `gateway
+/// replay` under `/usr/bin/time`: its wall time, s, and maximum resident set, KiB.
+fn fresh_process_replay(path: &Path) -> Option<(f64, u64)> {
+    let time = Path::new("/usr/bin/time");
+    if !time.exists() {
+        return None;
+    }
+    let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let to = format!("mavlink:udp:{}", sink.local_addr().unwrap());
+    let t = Instant::now();
+    let out = Command::new(time)
+        .args(["-f", "max-rss-kib %M"])
+        .arg(test_support::bin_dir().join("gateway"))
+        .arg("replay")
+        .arg(path)
+        .args(["--max", "--to", &to])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    let secs = t.elapsed().as_secs_f64();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "gateway replay: {err}");
+    let kib = err
+        .lines()
+        .find_map(|l| l.strip_prefix("max-rss-kib "))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("/usr/bin/time's line");
+    Some((secs, kib))
+}
+
 fn main() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("hours.mcap");
@@ -182,6 +214,13 @@ fn main() {
             count as f64 / dt / 1e6,
             bytes as f64 / dt / (1u64 << 20) as f64
         );
+    }
+    match fresh_process_replay(&path) {
+        Some((secs, kib)) => println!(
+            "the whole file from a fresh `gateway replay --max --to mavlink:udp:...` process: {secs:.1} s, peak RSS {} MiB (target < 100 MB on a 1 GB file)",
+            kib >> 10
+        ),
+        None => println!("the whole file from a fresh process: not measured (no /usr/bin/time)"),
     }
     if let (Some(a), Some(b)) = (before, vm_hwm_kib()) {
         println!(
