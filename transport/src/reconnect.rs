@@ -165,10 +165,21 @@ impl Reconnecting {
     /// [`CanBus::send_batch`]); retried once on a new link as [`send`](CanInterface::send) is
     /// (a batch cut by a lost link may then have reached the bus in part twice).
     pub async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), TransportError> {
+        self.sent_once_more(|bus| async move { bus.send_batch(frames).await })
+            .await
+    }
+
+    /// Sends with `send` on the link, and once more on a new link if that one was lost (what
+    /// the lost link had taken may then reach the bus twice); a second loss is the error.
+    async fn sent_once_more<F, Fut>(&self, send: F) -> Result<(), TransportError>
+    where
+        F: Fn(Arc<CanBus>) -> Fut,
+        Fut: Future<Output = Result<(), TransportError>>,
+    {
         let mut retried = false;
         loop {
             let bus = self.link().await?;
-            match bus.send_batch(frames).await {
+            match send(bus.clone()).await {
                 Err(e) if e.is_link_lost() => {
                     self.lost(&bus).await;
                     if retried {
@@ -184,20 +195,8 @@ impl Reconnecting {
 
 impl CanInterface for Reconnecting {
     async fn send(&self, frame: &CanFrame) -> Result<(), TransportError> {
-        let mut retried = false;
-        loop {
-            let bus = self.link().await?;
-            match bus.send(frame).await {
-                Err(e) if e.is_link_lost() => {
-                    self.lost(&bus).await;
-                    if retried {
-                        return Err(e);
-                    }
-                    retried = true;
-                }
-                other => return other,
-            }
-        }
+        self.sent_once_more(|bus| async move { bus.send(frame).await })
+            .await
     }
 
     async fn recv(&self) -> Result<CanFrame, TransportError> {
