@@ -935,7 +935,7 @@ async fn prepare_replay(args: &ReplayArgs) -> anyhow::Result<PreparedReplay> {
         let Some(cap) = w.serial_bytes_per_s() else {
             continue;
         };
-        let bytes = source.bytes_of(|t| w.wants(t))? as f64;
+        let bytes = source.bytes_of(|t| w.wants(t), |d| w.bytes_on_wire(d))? as f64;
         if bytes == 0.0 {
             anyhow::bail!("--to {w}: the recording has nothing for it in the range");
         }

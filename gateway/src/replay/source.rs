@@ -307,9 +307,13 @@ impl Source {
         Ok(())
     }
 
-    /// The bytes of the chosen topics in the range that `wanted` keeps, read through once (for
-    /// a serial link's budget).
-    pub fn bytes_of(&self, wanted: impl Fn(&str) -> bool) -> Result<u64, LogsError> {
+    /// The bytes the messages of the chosen topics in the range that `wanted` keeps take, each
+    /// as `size` counts it, read through once (for a serial link's budget).
+    pub fn bytes_of(
+        &self,
+        wanted: impl Fn(&str) -> bool,
+        size: impl Fn(&[u8]) -> u64,
+    ) -> Result<u64, LogsError> {
         let topics: BTreeSet<String> = self.topics.iter().filter(|t| wanted(t)).cloned().collect();
         if topics.is_empty() {
             return Ok(0);
@@ -323,7 +327,7 @@ impl Source {
         for m in self.rec.messages(&opts)? {
             let m = m?;
             if self.can_drop.keeps(&m) {
-                n += m.data.len() as u64;
+                n += size(&m.data);
             }
         }
         Ok(n)

@@ -98,6 +98,20 @@ impl WireTarget {
         )
     }
 
+    /// What this wire writes after a message's bytes: the line end a raw NMEA message is
+    /// recorded without (the sentence alone), nothing otherwise.
+    pub fn line_end(&self, data: &[u8]) -> &'static [u8] {
+        match self {
+            WireTarget::Nmea(_) if !data.ends_with(b"\n") => b"\r\n",
+            _ => b"",
+        }
+    }
+
+    /// The bytes this wire writes for a message of `data`.
+    pub fn bytes_on_wire(&self, data: &[u8]) -> u64 {
+        (data.len() + self.line_end(data).len()) as u64
+    }
+
     /// A serial link's capacity in bytes per second (10 bits a byte), if this is one.
     pub fn serial_bytes_per_s(&self) -> Option<f64> {
         match self {
@@ -199,12 +213,10 @@ impl Wire {
             },
             Link::Stream(w) => {
                 let r = w.write_all(&m.data).await;
-                // Raw NMEA messages are the sentence without its line end.
-                let r = match (&r, &self.target) {
-                    (Ok(()), WireTarget::Nmea(_)) if !m.data.ends_with(b"\n") => {
-                        w.write_all(b"\r\n").await
-                    }
-                    _ => r,
+                let end = self.target.line_end(&m.data);
+                let r = match r {
+                    Ok(()) if !end.is_empty() => w.write_all(end).await,
+                    r => r,
                 };
                 r.map_err(|e| e.to_string())
             }
@@ -282,5 +294,16 @@ mod tests {
         assert!(e("radio").contains("one of zenoh"));
         assert!(e("can:vcan0").starts_with("--to can:vcan0: "));
         assert!(e("nmea:/dev/ttyS1@fast").contains("baud"));
+    }
+
+    #[test]
+    fn a_serial_budget_counts_the_line_end_an_nmea_wire_adds() {
+        let nmea: WireTarget = "nmea:/dev/ttyS1@4800".parse().unwrap();
+        let sentence = b"$YXXDR,P,1.02,B,BARO*5A";
+        assert_eq!(nmea.line_end(sentence), b"\r\n");
+        assert_eq!(nmea.bytes_on_wire(sentence), sentence.len() as u64 + 2);
+        assert_eq!(nmea.bytes_on_wire(b"$YXXDR,P,1.02,B,BARO*5A\r\n"), 25);
+        let mav: WireTarget = "mavlink:serial:/dev/ttyS1@57600".parse().unwrap();
+        assert_eq!(mav.bytes_on_wire(&[0xfd; 40]), 40);
     }
 }
