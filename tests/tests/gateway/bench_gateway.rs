@@ -457,11 +457,18 @@ fn post_mortem_finds_the_truth(logs: &[std::path::PathBuf], truth: &Truth) {
         .iter()
         .find(|(e, _)| e.kind == "breakout_detected")
         .unwrap_or_else(|| panic!("{form}: {:?}", same.events));
-    // The board announced it on its telemetry, a radio's latency after.
-    let announced = detected.1.unwrap();
+    // The replayed controller sees the breakout at the first readings after the release, and
+    // the recording holds the board's own announcement of it. Its date is not compared: a radio
+    // frame is dated by the last Sync the gateway had read from the bus when the frame came,
+    // and how far the gateway's bus reading lags its radio in a fast lockstep run depends on
+    // the machine (in one full run of the suite it was dated 1.6 s before the detection).
     assert!(
-        (0.0..0.1).contains(&(announced - detected.0.t)),
-        "{form}: {detected:?}"
+        (0.0..0.1).contains(&(detected.0.t - released)),
+        "{form}: {detected:?} against the release at {released}"
+    );
+    assert!(
+        detected.1.is_some(),
+        "{form}: no recorded announcement: {detected:?}"
     );
     let other = pm.controller.as_ref().unwrap();
     assert!(!other.identical, "{form}: {}", other.verdict());
