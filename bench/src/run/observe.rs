@@ -222,7 +222,7 @@ impl BusView {
         let record = FrameRecord {
             time: self.time,
             id: f.id().raw(),
-            data: hex(f.data()),
+            data: hex::encode(f.data()),
             decoded: text,
         };
         match decoded {
@@ -300,18 +300,6 @@ impl BusView {
     }
 }
 
-/// `data` as lower-case hex digits, two a byte, in one allocation (a frame's record is written
-/// for every frame on the bus).
-fn hex(data: &[u8]) -> String {
-    const DIGITS: &[u8; 16] = b"0123456789abcdef";
-    let mut s = String::with_capacity(2 * data.len());
-    for &b in data {
-        s.push(char::from(DIGITS[usize::from(b >> 4)]));
-        s.push(char::from(DIGITS[usize::from(b & 0xf)]));
-    }
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -359,14 +347,6 @@ mod tests {
             i += 1;
         }
         feed.finish(&plant_sim::Plant::new(&file).truth())
-    }
-
-    #[test]
-    fn a_frames_bytes_are_two_lower_case_hex_digits_each() {
-        let data = [0x00, 0x0f, 0xa5, 0xff, 0x10];
-        let want: String = data.iter().map(|b| format!("{b:02x}")).collect();
-        assert_eq!(hex(&data), want);
-        assert_eq!(hex(&[]), "");
     }
 
     #[test]
