@@ -1,37 +1,39 @@
 //! Streaming reads of MCAP files, whatever their size: memory stays bounded by a few chunks.
 //!
 //! [`McapFile::open`] reads only the summary of a complete file (its chunk indexes, channels,
-//! statistics, attachment and metadata indexes). A file without a usable summary (a writer
-//! killed by a power loss, a disk that filled, a writer that keeps no index) is read once by a
-//! forward scan that rebuilds the same summary in memory: every chunk is decompressed and
-//! checked, a chunk that fails its check is left out and said so, and the scan stops at the
-//! first record it cannot frame (a truncated file), saying at which byte offset and how many
-//! messages it kept. From then on both kinds of file read alike.
+//! statistics, attachment and metadata indexes), record by record, into an [`Index`] that keeps
+//! of each chunk only what reading needs: its place, its time span and which channels it holds,
+//! as a set shared by every chunk with the same channels (about 40 bytes a chunk, where
+//! `mcap::Summary` keeps a map of message index offsets in each: a 1 GB recording of 137 000
+//! chunks would hold 130 MB of index). A file without a usable summary (a writer killed by a
+//! power loss, a disk that filled, a writer that keeps no index) is read once by a forward scan
+//! that builds the same index: every chunk is decompressed and checked, a chunk that fails its
+//! check is left out and said so, and the scan stops at the first record it cannot frame (a
+//! truncated file), saying at which byte offset and how many messages it kept. From then on both
+//! kinds of file read alike.
 //!
-//! [`McapFile::messages`] streams in log-time order through the `mcap` crate's sans-IO
-//! [`IndexedReader`]: a start time skips every chunk that ends before it without reading it.
-//! [`McapFile::latest_before`] finds the latest message of each channel before a time from the
-//! chunk indexes (which chunks hold which channel), decompressing only the chunks that can hold
-//! an answer. [`Recording`] merges several files (a gateway's rotated files, or a folder) into
-//! one recording in log-time order.
+//! [`McapFile::messages`] streams in log-time order from that index: chunks in order of their
+//! first message, each decompressed (by `mcap`'s sans-IO reader) only when the stream reaches
+//! its start, chunks that overlap in time merged message by message, ties in file order. A time
+//! range or a topic filter skips every chunk that cannot hold a message it wants without reading
+//! it. [`McapFile::latest_before`] finds the latest message of each channel before a time from
+//! the same index, decompressing only the chunks that can hold an answer. [`Recording`] merges
+//! several files (a gateway's rotated files, or a folder) into one recording in log-time order.
 //!
 //! No record reaches `mcap`'s parser before its length prefixes (strings, maps, byte arrays) are
-//! checked against the record's own length (module `lengths`): the summary section before the
-//! summary reader reads it, every record of the forward scan, and every record inside a chunk,
-//! whose records this module walks itself (`chunk_records`). A record that fails is damage like
-//! any other (a summary that fails is not used: the file is scanned).
+//! checked against the record's own length (module `lengths`): every record of the summary
+//! section, of the forward scan, and inside a chunk, whose records this module walks itself
+//! (`ChunkDecoder`). A record that fails is damage like any other (a summary that fails is not
+//! used: the file is scanned).
 
 mod lengths;
 
 use crate::error::LogError;
 use crate::logfile::TopicSchema;
 use mcap::records::{self, Record, op};
-use mcap::sans_io::indexed_reader::ReadOrder;
-use mcap::sans_io::{
-    IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReadEvent, LinearReader,
-    LinearReaderOptions, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
-};
-use std::cmp::Reverse;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use std::cmp::{Ordering, Reverse};
+use std::collections::binary_heap::PeekMut;
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap, HashMap, VecDeque};
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
@@ -134,13 +136,195 @@ pub enum Layout {
     Linear,
 }
 
-/// An MCAP file open for reading (only its summary in memory).
+/// A chunk as the index keeps it: what reading it needs and what choosing it needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct ChunkEntry {
+    /// Log time of its first and its last message, ns.
+    start_time: u64,
+    end_time: u64,
+    /// Where its record starts in the file, and its length (opcode and length included).
+    offset: u64,
+    length: u64,
+    /// Which channels it holds: an index into [`Chunks::sets`], or [`ANY_CHANNEL`].
+    set: u32,
+}
+
+/// The set of a chunk whose index does not say which channels it holds (a summary's chunk index
+/// without message index offsets): it may hold any.
+const ANY_CHANNEL: u32 = u32::MAX;
+
+/// A file's chunks, in order of their first message (ties in file order), and the distinct
+/// channel sets they hold.
+#[derive(Debug, Default)]
+struct Chunks {
+    entries: Vec<ChunkEntry>,
+    sets: Vec<Box<[u16]>>,
+}
+
+impl Chunks {
+    /// Whether `chunk` may hold a message of a channel for which `wanted` says yes.
+    fn may_hold(&self, chunk: &ChunkEntry, mut wanted: impl FnMut(u16) -> bool) -> bool {
+        match self.sets.get(chunk.set as usize) {
+            Some(ids) => ids.iter().any(|id| wanted(*id)),
+            None => true,
+        }
+    }
+}
+
+/// What a file's messages are found by, built from its summary's records or by the forward
+/// scan: channels, statistics, the chunks and the attachment and metadata indexes.
+#[derive(Default)]
+struct Index {
+    schemas: HashMap<u16, Arc<TopicSchema>>,
+    channels: BTreeMap<u16, Arc<ChannelInfo>>,
+    stats: Option<records::Statistics>,
+    chunks: Chunks,
+    /// Each distinct channel set of `chunks.sets`, to its index there.
+    set_ids: HashMap<Box<[u16]>, u32>,
+    attachments: Vec<records::AttachmentIndex>,
+    metadata: Vec<records::MetadataIndex>,
+}
+
+impl Index {
+    fn add_schema(&mut self, header: records::SchemaHeader, data: &[u8]) {
+        if header.id == 0 {
+            return;
+        }
+        self.schemas.entry(header.id).or_insert_with(|| {
+            Arc::new(TopicSchema {
+                name: header.name,
+                encoding: header.encoding,
+                data: data.to_vec(),
+            })
+        });
+    }
+
+    /// Adds a channel; `false` if it names a schema not seen.
+    fn add_channel(&mut self, c: records::Channel) -> bool {
+        let schema = match c.schema_id {
+            0 => None,
+            id => match self.schemas.get(&id) {
+                Some(s) => Some(s.clone()),
+                None => return false,
+            },
+        };
+        self.channels.entry(c.id).or_insert_with(|| {
+            Arc::new(ChannelInfo {
+                id: c.id,
+                topic: c.topic,
+                message_encoding: c.message_encoding,
+                metadata: c.metadata,
+                schema,
+            })
+        });
+        true
+    }
+
+    /// Adds a chunk holding the channels `ids` (sorted, each once), or any channel (`None`).
+    fn add_chunk(&mut self, mut chunk: ChunkEntry, ids: Option<Vec<u16>>) {
+        chunk.set = match ids {
+            None => ANY_CHANNEL,
+            Some(ids) => {
+                let ids = ids.into_boxed_slice();
+                match self.set_ids.get(&ids) {
+                    Some(set) => *set,
+                    None => {
+                        let set = self.chunks.sets.len() as u32;
+                        self.chunks.sets.push(ids.clone());
+                        self.set_ids.insert(ids, set);
+                        set
+                    }
+                }
+            }
+        };
+        self.chunks.entries.push(chunk);
+    }
+
+    /// Takes one record of a summary section; `false` if the summary cannot be used (a record
+    /// that fails its length check or does not parse, a chunk, a channel whose schema is not
+    /// before it).
+    fn add_summary_record(&mut self, opcode: u8, body: &[u8]) -> bool {
+        if opcode == op::CHUNK || lengths::check(opcode, body).is_err() {
+            return false;
+        }
+        match mcap::parse_record(opcode, body) {
+            Ok(Record::ChunkIndex(c)) => {
+                let ids = (!c.message_index_offsets.is_empty())
+                    .then(|| c.message_index_offsets.keys().copied().collect());
+                self.add_chunk(
+                    ChunkEntry {
+                        start_time: c.message_start_time,
+                        end_time: c.message_end_time,
+                        offset: c.chunk_start_offset,
+                        length: c.chunk_length,
+                        set: ANY_CHANNEL,
+                    },
+                    ids,
+                );
+            }
+            Ok(Record::Schema { header, data }) => self.add_schema(header, &data),
+            Ok(Record::Channel(c)) => return self.add_channel(c),
+            Ok(Record::Statistics(s)) => self.stats = Some(s),
+            Ok(Record::AttachmentIndex(a)) => self.attachments.push(a),
+            Ok(Record::MetadataIndex(m)) => self.metadata.push(m),
+            Ok(_) => {}
+            Err(_) => return false,
+        }
+        true
+    }
+
+    fn message_count(&self) -> u64 {
+        self.stats.as_ref().map_or(0, |s| s.message_count)
+    }
+
+    /// Whether every index points inside a file of `len` bytes, and statistics come with
+    /// chunks.
+    fn fits(&self, len: u64) -> bool {
+        let fits = |off: u64, l: u64| off.checked_add(l).is_some_and(|end| end <= len);
+        self.chunks.entries.iter().all(|c| fits(c.offset, c.length))
+            && self.attachments.iter().all(|a| fits(a.offset, a.length))
+            && self.metadata.iter().all(|m| fits(m.offset, m.length))
+            && (self.stats.is_some() || self.chunks.entries.is_empty())
+    }
+
+    fn into_file(
+        mut self,
+        path: &Path,
+        len: u64,
+        layout: Layout,
+        damage: Vec<Damage>,
+        linear_end: Option<u64>,
+    ) -> McapFile {
+        self.chunks
+            .entries
+            .sort_by_key(|c| (c.start_time, c.offset));
+        self.chunks.entries.shrink_to_fit();
+        McapFile {
+            path: path.to_owned(),
+            len,
+            layout,
+            messages: self.message_count(),
+            stats: self.stats,
+            channels: self.channels,
+            chunks: Arc::new(self.chunks),
+            attachments: self.attachments,
+            metadata: self.metadata,
+            damage,
+            linear_end,
+        }
+    }
+}
+
+/// An MCAP file open for reading (only its index in memory).
 pub struct McapFile {
     path: PathBuf,
     len: u64,
-    summary: mcap::Summary,
     layout: Layout,
+    stats: Option<records::Statistics>,
     channels: BTreeMap<u16, Arc<ChannelInfo>>,
+    chunks: Arc<Chunks>,
+    attachments: Vec<records::AttachmentIndex>,
+    metadata: Vec<records::MetadataIndex>,
     damage: Vec<Damage>,
     messages: u64,
     /// For `Linear` files: where reading stops (the first damage), so later reads do not
@@ -190,34 +374,14 @@ impl McapFile {
                 path: path.to_owned(),
             });
         }
-        let summary = match read_summary(&mut file, len) {
-            Ok(Some(s)) if summary_fits(&s, len) => Some(s),
-            // No summary, a summary that does not parse or points outside the file: scan.
-            _ => None,
-        };
-        let mut f = match summary {
-            Some(s) if !s.chunk_indexes.is_empty() || total_messages(&s) == 0 => {
-                let messages = total_messages(&s);
-                McapFile {
-                    path: path.to_owned(),
-                    len,
-                    summary: s,
-                    layout: Layout::Indexed,
-                    channels: BTreeMap::new(),
-                    damage: Vec::new(),
-                    messages,
-                    linear_end: None,
-                }
+        // No summary, or one that does not parse or points outside the file: scan. So is a
+        // summary without chunk indexes that counts messages (they lie outside chunks).
+        match read_summary(&mut file, len).map_err(io_err(path))? {
+            Some(index) if !index.chunks.entries.is_empty() || index.message_count() == 0 => {
+                Ok(index.into_file(path, len, Layout::Indexed, Vec::new(), None))
             }
-            _ => scan(path, file, len)?,
-        };
-        f.channels = f
-            .summary
-            .channels
-            .iter()
-            .map(|(id, c)| (*id, Arc::new(channel_info(c))))
-            .collect();
-        Ok(f)
+            _ => scan(path, file, len),
+        }
     }
 
     /// The file.
@@ -252,7 +416,7 @@ impl McapFile {
 
     /// Log time of the first and the last message, ns (`None` without messages).
     pub fn time_range(&self) -> Option<(u64, u64)> {
-        match &self.summary.stats {
+        match &self.stats {
             Some(s) if self.messages > 0 => Some((s.message_start_time, s.message_end_time)),
             _ => None,
         }
@@ -260,8 +424,7 @@ impl McapFile {
 
     /// Messages per channel id, when known (from the statistics or the scan).
     pub fn channel_message_counts(&self) -> BTreeMap<u16, u64> {
-        self.summary
-            .stats
+        self.stats
             .as_ref()
             .map(|s| s.channel_message_counts.clone())
             .unwrap_or_default()
@@ -274,14 +437,14 @@ impl McapFile {
 
     /// Number of chunks indexed.
     pub fn chunk_count(&self) -> usize {
-        self.summary.chunk_indexes.len()
+        self.chunks.entries.len()
     }
 
     /// The attachments (name, media type, data), read from the file one at a time.
     pub fn attachments(&self) -> Result<Vec<(String, String, Vec<u8>)>, LogError> {
         let mut file = File::open(&self.path).map_err(io_err(&self.path))?;
         let mut out = Vec::new();
-        for a in &self.summary.attachment_indexes {
+        for a in &self.attachments {
             match read_record(&mut file, a.offset, a.length, &self.path)? {
                 Record::Attachment { header, data, .. } => {
                     out.push((header.name, header.media_type, data.into_owned()))
@@ -301,7 +464,7 @@ impl McapFile {
     pub fn metadata(&self) -> Result<BTreeMap<String, BTreeMap<String, String>>, LogError> {
         let mut file = File::open(&self.path).map_err(io_err(&self.path))?;
         let mut out = BTreeMap::new();
-        for m in &self.summary.metadata_indexes {
+        for m in &self.metadata {
             match read_record(&mut file, m.offset, m.length, &self.path)? {
                 Record::Metadata(m) => {
                     out.insert(m.name, m.metadata);
@@ -317,28 +480,32 @@ impl McapFile {
         Ok(out)
     }
 
-    /// Streams the messages chosen by `opts` in log-time order (file order for a
-    /// [`Layout::Linear`] file). Chunks outside the time range are not read.
+    /// Streams the messages chosen by `opts` in log-time order, ties in file order (file order
+    /// for a [`Layout::Linear`] file). Chunks outside the time range, or holding none of the
+    /// topics, are not read.
     pub fn messages(&self, opts: &ReadOptions) -> Result<Messages, LogError> {
         let file = File::open(&self.path).map_err(io_err(&self.path))?;
         let mode = match self.layout {
-            Layout::Indexed | Layout::Scanned => {
-                let mut o = IndexedReaderOptions::new()
-                    .with_order(ReadOrder::LogTime)
-                    .with_record_length_limit(MAX_RECORD_BYTES);
-                if let Some(s) = opts.start {
-                    o = o.starting_at(s);
-                }
-                if let Some(e) = opts.end {
-                    o = o.ending_before(e);
-                }
-                if let Some(t) = &opts.topics {
-                    o = o.include_topics(t.iter().cloned());
-                }
-                let reader = IndexedReader::new_with_options(&self.summary, o)
-                    .map_err(mcap_err(&self.path))?;
-                Mode::Indexed { reader, file }
-            }
+            Layout::Indexed | Layout::Scanned => Mode::Indexed(Box::new(Indexed {
+                file,
+                chunks: self.chunks.clone(),
+                next: 0,
+                wanted: opts.topics.as_ref().map(|topics| {
+                    let mut wanted = self
+                        .channels
+                        .keys()
+                        .next_back()
+                        .map_or(Vec::new(), |id| vec![false; usize::from(*id) + 1]);
+                    for c in self.channels.values() {
+                        wanted[usize::from(c.id)] = topics.contains(&c.topic);
+                    }
+                    wanted
+                }),
+                start: opts.start.unwrap_or(0),
+                end: opts.end,
+                loaded: BinaryHeap::new(),
+                spare: Vec::new(),
+            })),
             Layout::Linear => Mode::Linear {
                 reader: Box::new(LinearReader::new_with_options(
                     LinearReaderOptions::default()
@@ -365,6 +532,7 @@ impl McapFile {
             channels: ChannelTable::new(&self.channels),
             mode,
             buf: Vec::new(),
+            decoder: ChunkDecoder::default(),
             bytes_read: 0,
             damage: None,
             last_chunk: 0,
@@ -399,62 +567,62 @@ impl McapFile {
             }
             return Ok(sorted(best));
         }
-        let mut chunks: Vec<&records::ChunkIndex> = self
-            .summary
-            .chunk_indexes
+        let mut chunks: Vec<&ChunkEntry> = self
+            .chunks
+            .entries
             .iter()
-            .filter(|c| c.message_start_time < t)
+            .filter(|c| c.start_time < t)
             .collect();
         // Newest end first: once a channel's best is at or after the end of every chunk left,
         // nothing left can beat it.
-        chunks.sort_by_key(|c| Reverse((c.message_end_time, c.chunk_start_offset)));
+        chunks.sort_by_key(|c| Reverse((c.end_time, c.offset)));
         let mut pending = wanted.clone();
         let mut file = File::open(&self.path).map_err(io_err(&self.path))?;
         let mut buf = Vec::new();
+        let mut decoder = ChunkDecoder::default();
         for chunk in chunks {
             pending.retain(|id| {
                 best.get(id)
-                    .is_none_or(|m| m.log_time < chunk.message_end_time.min(t))
+                    .is_none_or(|m| m.log_time < chunk.end_time.min(t))
             });
             if pending.is_empty() {
                 break;
             }
-            let may_hold = chunk.message_index_offsets.is_empty()
-                || pending
-                    .iter()
-                    .any(|id| chunk.message_index_offsets.contains_key(id));
-            if !may_hold {
+            if !self.chunks.may_hold(chunk, |id| pending.contains(&id)) {
                 continue;
             }
             let body = read_chunk(&mut file, chunk, &mut buf, &self.path)?;
-            chunk_records(body, |opcode, data| {
-                if let Record::Message { header, data } =
-                    mcap::parse_record(opcode, data).map_err(|e| e.to_string())?
-                    && header.log_time < t
-                    && pending.contains(&header.channel_id)
-                    && best
-                        .get(&header.channel_id)
-                        .is_none_or(|m| m.log_time <= header.log_time)
-                    && let Some(channel) = self.channels.get(&header.channel_id)
-                {
-                    best.insert(
-                        header.channel_id,
-                        Message {
-                            channel: channel.clone(),
-                            sequence: header.sequence,
-                            log_time: header.log_time,
-                            publish_time: header.publish_time,
-                            data: data.into_owned(),
-                        },
-                    );
-                }
-                Ok(())
-            })
-            .map_err(|reason| LogError::Damaged {
-                path: self.path.clone(),
-                offset: chunk.chunk_start_offset,
-                reason,
-            })?;
+            decoder
+                .records(body, |opcode, data| {
+                    if opcode != op::MESSAGE {
+                        return Ok(());
+                    }
+                    let (header, data) = message(data)?;
+                    if header.log_time < t
+                        && pending.contains(&header.channel_id)
+                        && best
+                            .get(&header.channel_id)
+                            .is_none_or(|m| m.log_time <= header.log_time)
+                        && let Some(channel) = self.channels.get(&header.channel_id)
+                    {
+                        best.insert(
+                            header.channel_id,
+                            Message {
+                                channel: channel.clone(),
+                                sequence: header.sequence,
+                                log_time: header.log_time,
+                                publish_time: header.publish_time,
+                                data: data.to_vec(),
+                            },
+                        );
+                    }
+                    Ok(())
+                })
+                .map_err(|reason| LogError::Damaged {
+                    path: self.path.clone(),
+                    offset: chunk.offset,
+                    reason,
+                })?;
         }
         Ok(sorted(best))
     }
@@ -464,38 +632,6 @@ fn sorted(best: BTreeMap<u16, Message>) -> Vec<Message> {
     let mut v: Vec<Message> = best.into_values().collect();
     v.sort_by_key(|m| m.log_time);
     v
-}
-
-fn total_messages(s: &mcap::Summary) -> u64 {
-    s.stats.as_ref().map(|s| s.message_count).unwrap_or(0)
-}
-
-fn summary_fits(s: &mcap::Summary, len: u64) -> bool {
-    let fits = |off: u64, l: u64| off.checked_add(l).is_some_and(|end| end <= len);
-    s.chunk_indexes
-        .iter()
-        .all(|c| fits(c.chunk_start_offset, c.chunk_length))
-        && s.attachment_indexes
-            .iter()
-            .all(|a| fits(a.offset, a.length))
-        && s.metadata_indexes.iter().all(|m| fits(m.offset, m.length))
-        && (s.stats.is_some() || s.chunk_indexes.is_empty())
-}
-
-fn channel_info(c: &mcap::Channel<'static>) -> ChannelInfo {
-    ChannelInfo {
-        id: c.id,
-        topic: c.topic.clone(),
-        message_encoding: c.message_encoding.clone(),
-        metadata: c.metadata.clone(),
-        schema: c.schema.as_ref().map(|s| {
-            Arc::new(TopicSchema {
-                name: s.name.clone(),
-                encoding: s.encoding.clone(),
-                data: s.data.to_vec(),
-            })
-        }),
-    }
 }
 
 fn read_up_to(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -509,78 +645,51 @@ fn read_up_to(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
-fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
-    if !summary_lengths_fit(file, len)? {
-        return Ok(None);
-    }
-    let mut reader = SummaryReader::new_with_options(
-        SummaryReaderOptions::default()
-            .with_file_size(len)
-            .with_record_length_limit(MAX_RECORD_BYTES),
-    );
-    while let Some(event) = reader.next_event() {
-        match event? {
-            SummaryReadEvent::ReadRequest(n) => {
-                let got = file.read(reader.insert(n))?;
-                reader.notify_read(got);
-            }
-            SummaryReadEvent::SeekRequest(to) => {
-                let pos = file.seek(to)?;
-                reader.notify_seeked(pos);
-            }
-        }
-    }
-    Ok(reader.finish())
-}
-
-/// Whether every record of the summary section passes [`lengths::check`], so that `mcap`'s
-/// summary reader can parse them: the records are framed from the footer's summary start as that
-/// reader frames them, up to the footer. A file too short for a footer, without a summary, or
-/// with a record that cannot be framed (too long, past the end) passes: the summary reader
-/// refuses those itself without parsing them.
-fn summary_lengths_fit(file: &mut File, len: u64) -> std::io::Result<bool> {
+/// Reads the summary section of a complete file, record by record, into an [`Index`]. `None`
+/// when the file has no footer or no summary, or a summary that cannot be used: a record that
+/// cannot be framed between the summary start and the footer, or that [`Index::add_summary_record`]
+/// refuses, or an index pointing outside the file. Such a file is scanned instead.
+fn read_summary(file: &mut File, len: u64) -> std::io::Result<Option<Index>> {
     // Footer record (opcode, length, summary start, summary offset start, CRC), end magic.
     const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
     if len < FOOTER_AND_MAGIC + MAGIC.len() as u64 {
-        return Ok(true);
+        return Ok(None);
     }
-    let mut footer = [0u8; 17];
-    file.seek(SeekFrom::Start(len - FOOTER_AND_MAGIC))?;
+    let footer_at = len - FOOTER_AND_MAGIC;
+    let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+    file.seek(SeekFrom::Start(footer_at))?;
     file.read_exact(&mut footer)?;
     let summary_start = u64::from_le_bytes(footer[9..17].try_into().expect("eight bytes"));
-    if footer[0] != op::FOOTER || summary_start == 0 || summary_start > len {
-        return Ok(true);
+    if footer[0] != op::FOOTER
+        || footer[29..] != MAGIC[..]
+        || summary_start < MAGIC.len() as u64
+        || summary_start > footer_at
+    {
+        return Ok(None);
     }
-    let mut pos = summary_start;
-    file.seek(SeekFrom::Start(pos))?;
-    let mut file = BufReader::with_capacity(READ_BUFFER, file);
+    file.seek(SeekFrom::Start(summary_start))?;
+    let mut reader = BufReader::with_capacity(READ_BUFFER, &mut *file);
+    let mut index = Index::default();
     let mut body = Vec::new();
-    loop {
+    let mut pos = summary_start;
+    while pos < footer_at {
         let mut head = [0u8; 9];
-        if pos.checked_add(9).is_none_or(|end| end > len) {
-            return Ok(true);
+        if footer_at - pos < 9 {
+            return Ok(None);
         }
-        file.read_exact(&mut head)?;
-        let opcode = head[0];
+        reader.read_exact(&mut head)?;
         let body_len = u64::from_le_bytes(head[1..].try_into().expect("eight bytes"));
-        let fits = pos
-            .checked_add(9)
-            .and_then(|p| p.checked_add(body_len))
-            .is_some_and(|end| end <= len);
-        if opcode == op::FOOTER || !fits || body_len > MAX_RECORD_BYTES as u64 {
-            return Ok(true);
-        }
-        if opcode == op::CHUNK {
-            // The summary reader would parse the records inside; a summary holds no chunks.
-            return Ok(false);
+        if body_len > MAX_RECORD_BYTES as u64 || body_len > footer_at - pos - 9 {
+            return Ok(None);
         }
         body.resize(body_len as usize, 0);
-        file.read_exact(&mut body)?;
-        if lengths::check(opcode, &body).is_err() {
-            return Ok(false);
-        }
+        reader.read_exact(&mut body)?;
         pos += 9 + body_len;
+        if !index.add_summary_record(head[0], &body) {
+            return Ok(None);
+        }
     }
+    Ok(index.fits(len).then_some(index))
 }
 
 /// Reads the record (opcode, length, body) at `offset`, `length` bytes in all.
@@ -613,72 +722,143 @@ fn read_record(
     Ok(into_owned(record))
 }
 
-/// Reads the chunk record `index` points at; returns its body.
+/// Reads the chunk record `chunk` points at; returns its body.
 fn read_chunk<'b>(
     file: &mut File,
-    index: &records::ChunkIndex,
+    chunk: &ChunkEntry,
     buf: &'b mut Vec<u8>,
     path: &Path,
 ) -> Result<&'b [u8], LogError> {
-    let Some(len) = usize::try_from(index.chunk_length)
+    let Some(len) = usize::try_from(chunk.length)
         .ok()
         .filter(|l| *l >= 9 && *l <= MAX_RECORD_BYTES + 9)
     else {
         return Err(LogError::Mcap {
             path: path.to_owned(),
-            source: mcap::McapError::ChunkTooLarge(index.chunk_length),
+            source: mcap::McapError::ChunkTooLarge(chunk.length),
         });
     };
     buf.resize(len, 0);
-    file.seek(SeekFrom::Start(index.chunk_start_offset))
+    file.seek(SeekFrom::Start(chunk.offset))
         .map_err(io_err(path))?;
     file.read_exact(buf).map_err(io_err(path))?;
     Ok(&buf[9..])
 }
 
-/// Walks the records of a chunk (`body`, the chunk record's body as in the file): decompressed
-/// and checked against its CRC by `mcap`'s sans-IO reader, each record's length prefixes
-/// checked ([`lengths::check`]) before `f` gets it (opcode, body) to parse. The first error, of
-/// the chunk or of `f`, ends the walk. Returns the chunk's header.
-fn chunk_records(
-    body: &[u8],
-    mut f: impl FnMut(u8, &[u8]) -> Result<(), String>,
-) -> Result<records::ChunkHeader, String> {
-    lengths::check(op::CHUNK, body)?;
-    let (header, compressed) = match mcap::parse_record(op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => (header, data.len()),
-        Ok(_) => return Err("not a chunk".into()),
-        Err(e) => return Err(e.to_string()),
+/// A Message record's body: its header (channel id u16, sequence u32, log and publish times
+/// u64, little-endian: 22 bytes), then the payload to the end. Read here rather than by
+/// `mcap::parse_record`, whose parser costs as much as the rest of reading a message.
+fn message(body: &[u8]) -> Result<(records::MessageHeader, &[u8]), String> {
+    let Some((head, data)) = body.split_first_chunk::<22>() else {
+        return Err(format!(
+            "message record: {} bytes, shorter than its 22-byte header",
+            body.len()
+        ));
     };
-    // The header and the compressed records, without what pads the record after them: a
-    // record inside the chunk that claims more than the chunk holds meets the end of the input.
-    let used = 8 + 8 + 8 + 4 + 4 + header.compression.len() + 8 + compressed;
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_start_magic(true)
-            .with_skip_end_magic(true)
-            .with_validate_chunk_crcs(true)
-            .with_record_length_limit(MAX_RECORD_BYTES),
-    );
-    let input = reader.insert(9 + used);
-    input[0] = op::CHUNK;
-    input[1..9].copy_from_slice(&(used as u64).to_le_bytes());
-    input[9..].copy_from_slice(&body[..used]);
-    reader.notify_read(9 + used);
-    loop {
-        let mut at_end = false;
-        match reader.next_event() {
-            None => return Ok(header),
-            Some(Err(e)) => return Err(e.to_string()),
-            Some(Ok(LinearReadEvent::ReadRequest(_))) => at_end = true,
-            Some(Ok(LinearReadEvent::Record { opcode, data })) => {
-                lengths::check(opcode, data)?;
-                f(opcode, data)?;
+    let u64_at = |i: usize| u64::from_le_bytes(head[i..i + 8].try_into().expect("eight bytes"));
+    let header = records::MessageHeader {
+        channel_id: u16::from_le_bytes([head[0], head[1]]),
+        sequence: u32::from_le_bytes(head[2..6].try_into().expect("four bytes")),
+        log_time: u64_at(6),
+        publish_time: u64_at(14),
+    };
+    Ok((header, data))
+}
+
+/// Decodes chunks held whole in memory, keeping one decompression context across chunks (a
+/// zstd context costs more to create than a recorder's 500 ms chunk costs to decompress) and
+/// one buffer for what a chunk decompresses to.
+#[derive(Default)]
+struct ChunkDecoder {
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    records: Vec<u8>,
+}
+
+impl ChunkDecoder {
+    /// Walks the records of a chunk (`body`, the chunk record's body as in the file): the whole
+    /// chunk is decompressed and checked against its size and CRC before the first record, each
+    /// record framed inside what the chunk holds and its length prefixes checked
+    /// ([`lengths::check`]) before `f` gets it (opcode, body) to parse. The first error, of the
+    /// chunk or of `f`, ends the walk. Returns the chunk's header.
+    fn records(
+        &mut self,
+        body: &[u8],
+        mut f: impl FnMut(u8, &[u8]) -> Result<(), String>,
+    ) -> Result<records::ChunkHeader, String> {
+        lengths::check(op::CHUNK, body)?;
+        let (header, data) = match mcap::parse_record(op::CHUNK, body) {
+            Ok(Record::Chunk { header, data }) => (header, data),
+            Ok(_) => return Err("not a chunk".into()),
+            Err(e) => return Err(e.to_string()),
+        };
+        let size = usize::try_from(header.uncompressed_size)
+            .ok()
+            .filter(|n| *n <= MAX_RECORD_BYTES)
+            .ok_or_else(|| {
+                format!(
+                    "chunk: its records claim {} bytes uncompressed, more than {MAX_RECORD_BYTES}",
+                    header.uncompressed_size
+                )
+            })?;
+        let records: &[u8] = match header.compression.as_str() {
+            "" => &data,
+            "zstd" => {
+                let zstd = match &mut self.zstd {
+                    Some(z) => z,
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| e.to_string())?),
+                };
+                self.records.clear();
+                self.records.reserve(size);
+                zstd.decompress_to_buffer(&data, &mut self.records)
+                    .map_err(|e| format!("chunk: zstd: {e}"))?;
+                &self.records
+            }
+            "lz4" => {
+                self.records.clear();
+                lz4::Decoder::new(&data[..])
+                    .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut self.records))
+                    .map_err(|e| format!("chunk: lz4: {e}"))?;
+                &self.records
+            }
+            other => return Err(format!("chunk: compression {other:?} is not supported")),
+        };
+        if records.len() != size {
+            return Err(format!(
+                "chunk: its records are {} bytes uncompressed, its header says {size}",
+                records.len()
+            ));
+        }
+        if header.uncompressed_crc != 0 {
+            let calculated = crc32fast::hash(records);
+            if calculated != header.uncompressed_crc {
+                return Err(format!(
+                    "chunk: CRC {calculated:#010x} of its records, its header says {:#010x}",
+                    header.uncompressed_crc
+                ));
             }
         }
-        if at_end {
-            reader.notify_read(0);
+        let mut rest = records;
+        while let Some((head, after)) = rest.split_first_chunk::<9>() {
+            let len = u64::from_le_bytes(head[1..].try_into().expect("eight bytes"));
+            let Some(record) = usize::try_from(len).ok().and_then(|l| after.get(..l)) else {
+                return Err(format!(
+                    "chunk: a record inside claims {len} bytes, {} are left in the chunk",
+                    after.len()
+                ));
+            };
+            lengths::check(head[0], record)?;
+            f(head[0], record)?;
+            rest = &after[record.len()..];
         }
+        if !rest.is_empty() {
+            return Err(format!(
+                "chunk: {} bytes after its last record are not a record",
+                rest.len()
+            ));
+        }
+        Ok(header)
     }
 }
 
@@ -705,12 +885,8 @@ fn into_owned(r: Record<'_>) -> Record<'static> {
 /// What the forward scan collects.
 #[derive(Default)]
 struct Scan {
-    schemas: HashMap<u16, Arc<mcap::Schema<'static>>>,
-    channels: HashMap<u16, Arc<mcap::Channel<'static>>>,
-    stats: records::Statistics,
-    chunks: Vec<records::ChunkIndex>,
-    attachments: Vec<records::AttachmentIndex>,
-    metadata: Vec<records::MetadataIndex>,
+    index: Index,
+    decoder: ChunkDecoder,
     damage: Vec<Damage>,
     messages_outside_chunks: bool,
     time: Option<(u64, u64)>,
@@ -719,48 +895,10 @@ struct Scan {
 }
 
 impl Scan {
-    fn add_schema(&mut self, header: records::SchemaHeader, data: &[u8]) {
-        if header.id == 0 {
-            return;
-        }
-        self.schemas.entry(header.id).or_insert_with(|| {
-            Arc::new(mcap::Schema {
-                id: header.id,
-                name: header.name,
-                encoding: header.encoding,
-                data: std::borrow::Cow::Owned(data.to_vec()),
-            })
-        });
-    }
-
-    /// Adds a channel; `false` if it names a schema not seen.
-    fn add_channel(&mut self, c: records::Channel) -> bool {
-        let schema = match c.schema_id {
-            0 => None,
-            id => match self.schemas.get(&id) {
-                Some(s) => Some(s.clone()),
-                None => return false,
-            },
-        };
-        self.channels.entry(c.id).or_insert_with(|| {
-            Arc::new(mcap::Channel {
-                id: c.id,
-                topic: c.topic,
-                schema,
-                message_encoding: c.message_encoding,
-                metadata: c.metadata,
-            })
-        });
-        true
-    }
-
     fn count(&mut self, channel: u16, t: u64) {
-        self.stats.message_count += 1;
-        *self
-            .stats
-            .channel_message_counts
-            .entry(channel)
-            .or_insert(0) += 1;
+        let stats = self.index.stats.get_or_insert_default();
+        stats.message_count += 1;
+        *stats.channel_message_counts.entry(channel).or_insert(0) += 1;
         self.time = Some(match self.time {
             None => (t, t),
             Some((a, b)) => (a.min(t), b.max(t)),
@@ -773,7 +911,7 @@ impl Scan {
         let mut schemas = Vec::new();
         let mut channels = Vec::new();
         let mut messages: Vec<(u16, u64)> = Vec::new();
-        let header = chunk_records(body, |opcode, data| {
+        let header = self.decoder.records(body, |opcode, data| {
             match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
                 Record::Schema { header, data } => schemas.push((header, data.into_owned())),
                 Record::Channel(c) => channels.push(c),
@@ -785,55 +923,52 @@ impl Scan {
             Ok(())
         })?;
         for (h, d) in schemas {
-            self.add_schema(h, &d);
+            self.index.add_schema(h, &d);
         }
         for c in channels {
             let id = c.id;
-            if !self.add_channel(c) {
+            if !self.index.add_channel(c) {
                 return Err(format!("channel {id} names a schema not in the file"));
             }
         }
         if let Some((id, _)) = messages
             .iter()
-            .find(|(id, _)| !self.channels.contains_key(id))
+            .find(|(id, _)| !self.index.channels.contains_key(id))
         {
             return Err(format!(
                 "a message of channel {id}, which is not in the file"
             ));
         }
-        let mut offsets = BTreeMap::new();
         for (id, t) in &messages {
             self.count(*id, *t);
-            // Keys only: which channels the chunk holds (the offsets of its message index
-            // records are not needed to read it).
-            offsets.insert(*id, 0);
         }
         if !messages.is_empty() {
-            self.chunks.push(records::ChunkIndex {
-                message_start_time: header.message_start_time,
-                message_end_time: header.message_end_time,
-                chunk_start_offset: offset,
-                chunk_length: length,
-                message_index_offsets: offsets,
-                message_index_length: 0,
-                compression: header.compression,
-                compressed_size: header.compressed_size,
-                uncompressed_size: header.uncompressed_size,
-            });
+            let mut ids: Vec<u16> = messages.iter().map(|(id, _)| *id).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            self.index.add_chunk(
+                ChunkEntry {
+                    start_time: header.message_start_time,
+                    end_time: header.message_end_time,
+                    offset,
+                    length,
+                    set: ANY_CHANNEL,
+                },
+                Some(ids),
+            );
         }
         Ok(())
     }
 
-    fn into_file(self, path: &Path, len: u64) -> McapFile {
-        let mut stats = self.stats;
+    fn into_file(mut self, path: &Path, len: u64) -> McapFile {
+        let stats = self.index.stats.get_or_insert_default();
         if let Some((a, b)) = self.time {
             stats.message_start_time = a;
             stats.message_end_time = b;
         }
-        stats.chunk_count = self.chunks.len() as u32;
-        stats.channel_count = self.channels.len() as u32;
-        stats.schema_count = self.schemas.len() as u16;
-        let messages = stats.message_count;
+        stats.chunk_count = self.index.chunks.entries.len() as u32;
+        stats.channel_count = self.index.channels.len() as u32;
+        stats.schema_count = self.index.schemas.len() as u16;
         let layout = if self.messages_outside_chunks {
             Layout::Linear
         } else {
@@ -845,23 +980,8 @@ impl Scan {
             .find(|d| d.stopped)
             .map(|d| d.offset)
             .or(self.end);
-        McapFile {
-            path: path.to_owned(),
-            len,
-            summary: mcap::Summary {
-                stats: Some(stats),
-                channels: self.channels,
-                schemas: self.schemas,
-                chunk_indexes: self.chunks,
-                attachment_indexes: self.attachments,
-                metadata_indexes: self.metadata,
-            },
-            layout,
-            channels: BTreeMap::new(),
-            damage: self.damage,
-            messages,
-            linear_end,
-        }
+        self.index
+            .into_file(path, len, layout, self.damage, linear_end)
     }
 }
 
@@ -936,10 +1056,10 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                     }
                 };
                 match record {
-                    Record::Schema { header, data } => scan.add_schema(header, &data),
+                    Record::Schema { header, data } => scan.index.add_schema(header, &data),
                     Record::Channel(c) => {
                         let id = c.id;
-                        if !scan.add_channel(c) {
+                        if !scan.index.add_channel(c) {
                             scan.damage.push(Damage {
                                 offset: at,
                                 reason: format!("channel {id} names a schema not in the file"),
@@ -949,7 +1069,7 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                         }
                     }
                     Record::Message { header, .. } => {
-                        if !scan.channels.contains_key(&header.channel_id) {
+                        if !scan.index.channels.contains_key(&header.channel_id) {
                             scan.damage.push(Damage {
                                 offset: at,
                                 reason: format!(
@@ -964,7 +1084,7 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                         scan.count(header.channel_id, header.log_time);
                     }
                     Record::Attachment { header, data, .. } => {
-                        scan.attachments.push(records::AttachmentIndex {
+                        scan.index.attachments.push(records::AttachmentIndex {
                             offset: at,
                             length,
                             log_time: header.log_time,
@@ -973,15 +1093,15 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
                             name: header.name,
                             media_type: header.media_type,
                         });
-                        scan.stats.attachment_count += 1;
+                        scan.index.stats.get_or_insert_default().attachment_count += 1;
                     }
                     Record::Metadata(m) => {
-                        scan.metadata.push(records::MetadataIndex {
+                        scan.index.metadata.push(records::MetadataIndex {
                             offset: at,
                             length,
                             name: m.name,
                         });
-                        scan.stats.metadata_count += 1;
+                        scan.index.stats.get_or_insert_default().metadata_count += 1;
                     }
                     Record::Footer(_) => {
                         finished = true;
@@ -1004,12 +1124,88 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
     Ok(scan.into_file(path, len))
 }
 
+/// A read in log-time order from a file's index (see [`McapFile::messages`]).
+struct Indexed {
+    file: File,
+    chunks: Arc<Chunks>,
+    /// The next chunk of `chunks.entries` not yet read or passed over.
+    next: usize,
+    /// By channel id, whether its messages are wanted (all are when `None`).
+    wanted: Option<Vec<bool>>,
+    start: u64,
+    end: Option<u64>,
+    /// The chunks read whose messages are not all delivered, the earliest next message on top.
+    loaded: BinaryHeap<Loaded>,
+    /// The emptied list of the chunk delivered last, kept for the next chunk's messages.
+    spare: Vec<Message>,
+}
+
+impl Indexed {
+    fn wants(&self, channel: u16) -> bool {
+        self.wanted
+            .as_ref()
+            .is_none_or(|w| w.get(usize::from(channel)).is_some_and(|w| *w))
+    }
+
+    fn in_range(&self, t: u64) -> bool {
+        t >= self.start && self.end.is_none_or(|e| t < e)
+    }
+
+    /// The next chunk that can hold a wanted message, passing over those that cannot.
+    fn next_chunk(&mut self) -> Option<ChunkEntry> {
+        while let Some(c) = self.chunks.entries.get(self.next).copied() {
+            if self.end.is_some_and(|e| c.start_time >= e) {
+                // Chunks are in order of their first message: none after can be in range.
+                self.next = self.chunks.entries.len();
+                return None;
+            }
+            if c.end_time >= self.start && self.chunks.may_hold(&c, |id| self.wants(id)) {
+                return Some(c);
+            }
+            self.next += 1;
+        }
+        None
+    }
+}
+
+/// The messages of a chunk still to deliver, the next one last.
+struct Loaded {
+    /// Where the chunk lies in the file: ties in log time go to the first.
+    offset: u64,
+    rest: Vec<Message>,
+}
+
+impl Loaded {
+    fn head(&self) -> (u64, u64) {
+        let t = self.rest.last().map_or(u64::MAX, |m| m.log_time);
+        (t, self.offset)
+    }
+}
+
+impl PartialEq for Loaded {
+    fn eq(&self, other: &Self) -> bool {
+        self.head() == other.head()
+    }
+}
+
+impl Eq for Loaded {}
+
+impl PartialOrd for Loaded {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Loaded {
+    /// Reversed: the heap's top is the chunk with the earliest next message.
+    fn cmp(&self, other: &Self) -> Ordering {
+        other.head().cmp(&self.head())
+    }
+}
+
 enum Mode {
-    Indexed {
-        reader: IndexedReader,
-        file: File,
-    },
-    /// Top-level records in file order: messages, and chunks walked by [`chunk_records`] (the
+    Indexed(Box<Indexed>),
+    /// Top-level records in file order: messages, and chunks walked by [`ChunkDecoder`] (the
     /// scan at open checked every record before `end`; nothing but messages is parsed again).
     Linear {
         reader: Box<LinearReader>,
@@ -1057,6 +1253,7 @@ pub struct Messages {
     channels: ChannelTable,
     mode: Mode,
     buf: Vec<u8>,
+    decoder: ChunkDecoder,
     bytes_read: u64,
     damage: Option<Damage>,
     /// Offset of the chunk data read last (where damage met while reading lies).
@@ -1069,8 +1266,8 @@ impl Messages {
         self.bytes_read
     }
 
-    /// Damage met while reading (a chunk that the index points at but that does not read);
-    /// reading stops there.
+    /// Damage met while reading (a chunk that the index points at but that does not read, at
+    /// the chunk's offset): no chunk after it is read; what was read before it is delivered.
     pub fn damage(&self) -> Option<&Damage> {
         self.damage.as_ref()
     }
@@ -1079,50 +1276,71 @@ impl Messages {
         loop {
             match &mut self.mode {
                 Mode::Done => return Ok(None),
-                Mode::Indexed { reader, file } => {
-                    let request = match reader.next_event() {
-                        None => return Ok(None),
-                        Some(Err(e)) => {
-                            self.damage = Some(Damage {
-                                offset: self.last_chunk,
-                                reason: e.to_string(),
-                                stopped: true,
-                            });
-                            self.mode = Mode::Done;
-                            return Ok(None);
-                        }
-                        Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                            let Some(channel) = self.channels.get(header.channel_id) else {
-                                continue;
-                            };
-                            return Ok(Some(Message {
-                                channel: channel.clone(),
-                                sequence: header.sequence,
-                                log_time: header.log_time,
-                                publish_time: header.publish_time,
-                                data: data.to_vec(),
-                            }));
-                        }
-                        Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
-                            (offset, length)
-                        }
-                    };
-                    let (offset, length) = request;
-                    self.last_chunk = offset;
-                    self.buf.resize(length, 0);
-                    file.seek(SeekFrom::Start(offset))
-                        .map_err(io_err(&self.path))?;
-                    file.read_exact(&mut self.buf).map_err(io_err(&self.path))?;
-                    self.bytes_read += length as u64;
-                    if let Err(e) = reader.insert_chunk_record_data(offset, &self.buf) {
-                        self.damage = Some(Damage {
-                            offset,
-                            reason: e.to_string(),
-                            stopped: true,
+                Mode::Indexed(ix) => {
+                    let next = ix.next_chunk();
+                    let head = ix.loaded.peek().map(|l| l.head().0);
+                    // A chunk is read once the stream reaches its first message, so that one
+                    // that overlaps the chunks before it merges with them in log-time order.
+                    if let Some(chunk) = next.filter(|c| head.is_none_or(|t| c.start_time <= t)) {
+                        ix.next += 1;
+                        self.last_chunk = chunk.offset;
+                        let body = read_chunk(&mut ix.file, &chunk, &mut self.buf, &self.path)?;
+                        self.bytes_read += chunk.length;
+                        let channels = &self.channels;
+                        let mut rest = std::mem::take(&mut ix.spare);
+                        let read = self.decoder.records(body, |opcode, data| {
+                            if opcode != op::MESSAGE {
+                                return Ok(());
+                            }
+                            let (header, data) = message(data)?;
+                            if ix.in_range(header.log_time)
+                                && ix.wants(header.channel_id)
+                                && let Some(channel) = channels.get(header.channel_id)
+                            {
+                                rest.push(Message {
+                                    channel: channel.clone(),
+                                    sequence: header.sequence,
+                                    log_time: header.log_time,
+                                    publish_time: header.publish_time,
+                                    data: data.to_vec(),
+                                });
+                            }
+                            Ok(())
                         });
+                        match read {
+                            Ok(_) if !rest.is_empty() => {
+                                // Stable: messages logged at the same time stay in file order.
+                                if !rest.is_sorted_by_key(|m| m.log_time) {
+                                    rest.sort_by_key(|m| m.log_time);
+                                }
+                                rest.reverse();
+                                ix.loaded.push(Loaded {
+                                    offset: chunk.offset,
+                                    rest,
+                                });
+                            }
+                            Ok(_) => {}
+                            Err(reason) => {
+                                // What was read before it is still delivered; no chunk after.
+                                self.damage = Some(Damage {
+                                    offset: chunk.offset,
+                                    reason,
+                                    stopped: true,
+                                });
+                                ix.next = ix.chunks.entries.len();
+                            }
+                        }
+                        continue;
+                    }
+                    let Some(mut top) = ix.loaded.peek_mut() else {
                         self.mode = Mode::Done;
                         return Ok(None);
+                    };
+                    let m = top.rest.pop();
+                    if top.rest.is_empty() {
+                        ix.spare = PeekMut::pop(top).rest;
                     }
+                    return Ok(m);
                 }
                 Mode::Linear {
                     reader,
@@ -1158,6 +1376,7 @@ impl Messages {
                             let at = *record;
                             *record += 9 + data.len() as u64;
                             let channels = &self.channels;
+                            let decoder = &mut self.decoder;
                             let mut take = |header: records::MessageHeader, data: &[u8]| {
                                 if let Some(channel) = channels.get(header.channel_id)
                                     && opts.wants(&channel.topic, header.log_time)
@@ -1180,20 +1399,16 @@ impl Messages {
                                     Ok(_) => None,
                                     Err(e) => Some((at, e.to_string())),
                                 },
-                                op::CHUNK if !skipped.contains(&at) => {
-                                    chunk_records(data, |opcode, data| {
-                                        if opcode == op::MESSAGE
-                                            && let Record::Message { header, data } =
-                                                mcap::parse_record(opcode, data)
-                                                    .map_err(|e| e.to_string())?
-                                        {
-                                            take(header, &data);
+                                op::CHUNK if !skipped.contains(&at) => decoder
+                                    .records(data, |opcode, data| {
+                                        if opcode == op::MESSAGE {
+                                            let (header, data) = message(data)?;
+                                            take(header, data);
                                         }
                                         Ok(())
                                     })
                                     .err()
-                                    .map(|reason| (at, reason))
-                                }
+                                    .map(|reason| (at, reason)),
                                 _ => None,
                             }
                         }
@@ -1554,4 +1769,47 @@ pub fn copy(rec: &Recording, opts: &ReadOptions, out: &Path) -> Result<Copied, L
     }
     w.finish().map_err(out_err)?;
     Ok(got)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::JsonLog;
+
+    /// The index costs one entry a chunk whatever its channels: chunks with the same channels
+    /// share one set, from a summary as from the scan of a file without one.
+    #[test]
+    fn chunks_with_the_same_channels_share_one_set() {
+        assert_eq!(std::mem::size_of::<ChunkEntry>(), 40);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("many.mcap");
+        let mut log = JsonLog::create(&path).unwrap();
+        let ids: Vec<_> = (0..14)
+            .map(|k| {
+                log.raw_channel(&format!("/c{k}"), "bytes", BTreeMap::new())
+                    .unwrap()
+            })
+            .collect();
+        for chunk in 0..500u64 {
+            // Every chunk holds all 14 channels but every tenth, which holds the first only.
+            let on = if chunk % 10 == 9 { &ids[..1] } else { &ids[..] };
+            for (k, ch) in on.iter().enumerate() {
+                let t = chunk * 1_000_000 + k as u64;
+                log.write_bytes(*ch, t, t, b"x").unwrap();
+            }
+            log.flush().unwrap();
+        }
+        log.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() - 64]).unwrap();
+        for (file, layout) in [(&path, Layout::Indexed), (&cut, Layout::Scanned)] {
+            let f = McapFile::open(file).unwrap();
+            assert_eq!(f.layout(), layout);
+            assert_eq!(f.chunks.entries.len(), 500, "{layout:?}");
+            let mut sets: Vec<usize> = f.chunks.sets.iter().map(|s| s.len()).collect();
+            sets.sort();
+            assert_eq!(sets, [1, 14], "{layout:?}");
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! The streaming reader: truncation at every offset, damaged chunks, seeks that read only what
 //! they need, the latest values before a time, several files merged in time order.
 
-use logbook::{JsonLog, Layout, McapFile, Message, ReadOptions, Recording};
+use logbook::{Channel, JsonLog, Layout, McapFile, Message, ReadOptions, Recording};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -262,6 +262,87 @@ fn latest_before_a_time_matches_a_forward_read() {
     }
 }
 
+#[test]
+fn chunks_that_overlap_in_time_and_unsorted_chunks_read_in_log_time_order_ties_in_file_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("overlap.mcap");
+    // Two writers' worth of chunks interleaved in time, a chunk written backwards, many messages
+    // logged at the same time, and a chunk that starts before chunks earlier in the file:
+    // (time, value, channel) in file order.
+    let mut log = JsonLog::create(&path).unwrap();
+    let a = log.raw_channel("/a", "bytes", BTreeMap::new()).unwrap();
+    let b = log.raw_channel("/b", "bytes", BTreeMap::new()).unwrap();
+    let mut written = Vec::new();
+    let mut next = 0u64;
+    let mut put = |log: &mut JsonLog, ch: Channel, t: u64, written: &mut Vec<_>| {
+        log.write_bytes(ch, t, t, &next.to_le_bytes()).unwrap();
+        written.push((t, next, ch));
+        next += 1;
+    };
+    for round in 0..20u64 {
+        let base = 10_000 + round * 100_000;
+        for k in 0..30 {
+            put(&mut log, a, base + k * 3_000, &mut written);
+        }
+        log.flush().unwrap();
+        for k in (0..30).rev() {
+            put(&mut log, b, base + 1_000 + k * 3_000, &mut written);
+        }
+        log.flush().unwrap();
+        for _ in 0..5 {
+            put(&mut log, a, base + 30_000, &mut written);
+            put(&mut log, b, base + 30_000, &mut written);
+        }
+        log.flush().unwrap();
+        // Later in the file but starting before the three above: its tie still comes last.
+        put(&mut log, b, base + 30_000, &mut written);
+        put(&mut log, a, base - 500, &mut written);
+        log.flush().unwrap();
+    }
+    log.finish().unwrap();
+    // What a reader must give: by log time, ties in file order (a stable sort of file order).
+    let mut expected = written.clone();
+    expected.sort_by_key(|(t, _, _)| *t);
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("no-summary.mcap");
+    // Without the summary, the data end and what follows: the scan's own index.
+    std::fs::write(
+        &cut,
+        &bytes[..chunk_layout(&bytes).last().map(|(o, l, _)| o + l).unwrap() as usize],
+    )
+    .unwrap();
+    for (file, layout) in [(&path, Layout::Indexed), (&cut, Layout::Scanned)] {
+        let f = McapFile::open(file).unwrap();
+        assert_eq!(f.layout(), layout);
+        let got: Vec<(u64, u64)> = all(&f, &ReadOptions::default())
+            .iter()
+            .map(|m| (m.log_time, value(m)))
+            .collect();
+        let want: Vec<(u64, u64)> = expected.iter().map(|(t, v, _)| (*t, *v)).collect();
+        assert_eq!(got, want, "{layout:?}");
+        // A time range and one topic: the same messages a filter of the whole gives.
+        let (start, end) = (450_000, 1_230_000);
+        let got: Vec<u64> = all(
+            &f,
+            &ReadOptions {
+                start: Some(start),
+                end: Some(end),
+                topics: Some(BTreeSet::from(["/b".to_string()])),
+            },
+        )
+        .iter()
+        .map(value)
+        .collect();
+        let want: Vec<u64> = expected
+            .iter()
+            .filter(|(t, _, ch)| *t >= start && *t < end && *ch == b)
+            .map(|(_, v, _)| *v)
+            .collect();
+        assert!(!want.is_empty());
+        assert_eq!(got, want, "{layout:?}");
+    }
+}
+
 /// Writes messages `range` (every `step`th) on `/a`, message `i` at `i * 1000` ns.
 fn write_part(path: &Path, range: std::ops::Range<u64>, step: usize) {
     let mut log = JsonLog::create(path).unwrap();
@@ -410,7 +491,7 @@ fn a_damaged_chunk_in_an_indexed_file_ends_the_read_there_and_says_where() {
     let values: Vec<u64> = s.by_ref().map(|m| value(&m.unwrap())).collect();
     assert_eq!(values, (0..30).collect::<Vec<_>>());
     let d = s.damage().expect("damage said");
-    assert!(d.stopped && d.offset > off && d.offset < off + len, "{d:?}");
+    assert!(d.stopped && d.offset == off, "{d:?}");
 }
 
 /// A record as in a file: opcode, body length, body.
