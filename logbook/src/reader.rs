@@ -1774,7 +1774,7 @@ pub fn copy(rec: &Recording, opts: &ReadOptions, out: &Path) -> Result<Copied, L
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::JsonLog;
+    use crate::writer::JsonLog;
 
     /// The index costs one entry a chunk whatever its channels: chunks with the same channels
     /// share one set, from a summary as from the scan of a file without one.
