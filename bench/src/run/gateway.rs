@@ -214,7 +214,7 @@ impl Gateway {
         let err = out
             .try_clone()
             .with_context(|| format!("opening {}", log.display()))?;
-        let child = Command::new(&setup.exe)
+        let child = super::child::ends_with_the_bench(&mut Command::new(&setup.exe))
             .arg("run")
             .arg("--config")
             .arg(&config)

@@ -31,6 +31,7 @@ use follow::Follow;
 use links::Links;
 use procs::Procs;
 
+mod child;
 mod finish;
 mod follow;
 pub mod gateway;

@@ -12,6 +12,7 @@ use tokio::net::TcpListener;
 use tokio::process::{Child, Command};
 
 use super::Setup;
+use super::child;
 use super::gateway::{self, Gateway};
 use super::lines::{drain_reader, pipe};
 use super::links::{Links, TruthLink};
@@ -36,7 +37,7 @@ pub fn sibling_exe(name: &str) -> anyhow::Result<PathBuf> {
 }
 
 fn spawn(exe: &Path, args: &[String], what: &str) -> anyhow::Result<Child> {
-    Command::new(exe)
+    child::ends_with_the_bench(&mut Command::new(exe))
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())

@@ -342,6 +342,62 @@ async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() 
     assert_eq!(timing_record(&out)["device"]["steps"], 70_000);
 }
 
+/// Whether process `pid` has ended (gone, or a zombie nobody has reaped yet).
+fn ended(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| {
+        s.rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z'))
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bench_killed_during_the_run_takes_its_plant_board_and_gateway_with_it() {
+    tokio::task::spawn_blocking(bin_dir).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed");
+    let port = free_port();
+    let mut run = bench_run(
+        &out,
+        &[
+            "--gateway".into(),
+            "--zenoh-listen".into(),
+            format!("tcp/127.0.0.1:{port}"),
+        ],
+    );
+    let session = connect_while(port, &mut run).await;
+    let (syncs, _sub) = collect(&session, "can/can0/Sync");
+    support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
+    let bench = run.id().unwrap();
+    let children: Vec<i32> = ["plant-sim", "bench", "gateway"]
+        .iter()
+        .flat_map(|name| {
+            let found = children_named(bench, name);
+            assert_eq!(found.len(), 1, "{name}: {found:?}");
+            found
+        })
+        .collect();
+    // SIGKILL: the bench runs no destructor, so no `kill_on_drop` ends its children.
+    let st = std::process::Command::new("kill")
+        .args(["-KILL", &bench.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let res = finish(run, 30).await;
+    assert!(res.status.code().is_none(), "{}", text(&res));
+    support::wait_until(10, "the run's children to end", || {
+        children.iter().all(|c| ended(*c))
+    })
+    .await;
+    // SIGTERM let the gateway finish its recording: complete, with its summary.
+    let files = mcap_files(&out.join("gateway"));
+    assert_eq!(files.len(), 1, "{files:?}");
+    let f = logbook::McapFile::open(&files[0]).unwrap();
+    assert_eq!(f.layout(), logbook::Layout::Indexed, "{:?}", f.damage());
+    assert!(f.message_count() > 0);
+    session.close().await.unwrap();
+}
+
 /// A field log made the honest way (`tests/fixtures/hil/field-30.toml`: a vessel that is not
 /// the defaults, a stuck depth sensor), then the post-mortem of the gateway's recording alone,
 /// and of its `.tlog` + candump form (`gateway convert`), from the default vessel: the breakout
