@@ -12,7 +12,8 @@
 //!
 //! The uncertainty is the covariance of the estimate from the readings' noise, carried both
 //! ways a reading enters the fit: as a compared sample, and through the measured motion of the
-//! anchor whose local fit it is in, which moves a whole segment of predictions ([`spread`]).
+//! anchor whose local fit it is in, which moves a whole segment of predictions, and the bias of
+//! that local fit where the motion is not a quadratic over its window ([`spread`]).
 //! Taking every sample for an independent one instead (`s² (JᵀJ)⁻¹`) would claim far more
 //! certainty than the log holds. A parameter
 //! whose standard uncertainty is more than [`OBSERVABLE`] of its value is not observable from
@@ -557,6 +558,10 @@ fn moved(anchors: &[Anchor], c: usize, by: f64) -> Vec<Anchor> {
 /// a few millimetres a second off, carried by the unstable depth for 4 s, is indistinguishable
 /// from a change of buoyancy over that segment. Left out (taking every sample for an
 /// independent one, `(JᵀJ)⁻¹`), the estimate claims far more certainty than the log holds.
+/// A motion that is not a quadratic over an anchor's window (just after the breakout) biases
+/// the anchor's state beyond that noise; each anchor's bias, as its fits' cubic difference
+/// measures it ([`LocalFit::bias`]), is one more error of that size in `G Gᵀ`. Without it the
+/// drag came out 5 sigmas off the truth on a HIL log.
 /// Where the residuals are larger than the noise (a sea the model does not know), the
 /// covariance is scaled up by their mean square over the noise's.
 fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
@@ -654,7 +659,10 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
                     jd[seg - 1][c] += &jr * d[row];
                 }
                 for (w, fit) in fits[seg - 1].iter().enumerate() {
-                    let Some(LocalFit { from, value, slope }) = fit else {
+                    let Some(LocalFit {
+                        from, value, slope, ..
+                    }) = fit
+                    else {
                         continue;
                     };
                     let (dv, ds) = (owed[2 * w][row], owed[2 * w + 1][row]);
@@ -672,7 +680,10 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
     }
     for (fit, owes) in fits.iter().zip(&jd) {
         for (w, f) in fit.iter().enumerate() {
-            let Some(LocalFit { from, value, slope }) = f else {
+            let Some(LocalFit {
+                from, value, slope, ..
+            }) = f
+            else {
                 continue;
             };
             let g = if w == 0 { &mut g_depth } else { &mut g_pitch };
@@ -682,7 +693,26 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
             }
         }
     }
-    let meat = &g_depth * g_depth.transpose() + &g_pitch * g_pitch.transpose();
+    let mut meat = &g_depth * g_depth.transpose() + &g_pitch * g_pitch.transpose();
+    // A motion that is not a quadratic over an anchor's window biases its measured state
+    // beyond the readings' noise (just after the breakout, up to five times): each anchor's
+    // bias, as its fits' cubic difference shows it, is one more error of that size.
+    for (fit, owes) in p.anchor_fits.iter().zip(&jd) {
+        let by_signal = [
+            Some((&fit.depth, &p.obs.depth, 1.0)),
+            fit.pitch
+                .as_ref()
+                .map(|f| (f, &p.obs.pitch_deg, 1f64.to_radians())),
+        ];
+        for (w, of) in by_signal.iter().enumerate() {
+            let Some((f, signal, unit)) = of else {
+                continue;
+            };
+            let (bv, bs) = f.bias(signal, scales[w] / unit);
+            let column = &owes[2 * w] * (bv * unit) + &owes[2 * w + 1] * (bs * unit);
+            meat += &column * column.transpose();
+        }
+    }
     // Residuals larger than the noise makes them say the model leaves something out: the
     // spread scales by how much (the fit itself takes about one square per parameter).
     let excess = if expected > n as f64 {
@@ -781,6 +811,11 @@ struct LocalFit {
     /// Each sample's weight in the value, then in the slope.
     value: Vec<f64>,
     slope: Vec<f64>,
+    /// The same weights of a cubic fitted to the same samples (empty when it cannot be): how
+    /// far it and the quadratic disagree is the measure of a motion that is not a quadratic
+    /// over the window, which biases the quadratic's value and slope.
+    cubic_value: Vec<f64>,
+    cubic_slope: Vec<f64>,
 }
 
 impl LocalFit {
@@ -808,10 +843,30 @@ impl LocalFit {
             value.push(w[0]);
             slope.push(w[1]);
         }
+        let cubic = |ti: f64| {
+            let d = ti - t;
+            nalgebra::Vector4::new(1.0, d, d * d, d * d * d)
+        };
+        let mut a4 = nalgebra::Matrix4::<f64>::zeros();
+        for &ti in &s.t[lo..hi] {
+            let v = cubic(ti);
+            a4 += v * v.transpose();
+        }
+        let (mut cubic_value, mut cubic_slope) = (Vec::new(), Vec::new());
+        if let Some(c) = a4.cholesky().filter(|_| hi >= lo + 6) {
+            let inv4 = c.inverse();
+            for &ti in &s.t[lo..hi] {
+                let w = inv4 * cubic(ti);
+                cubic_value.push(w[0]);
+                cubic_slope.push(w[1]);
+            }
+        }
         Some(LocalFit {
             from: lo,
             value,
             slope,
+            cubic_value,
+            cubic_slope,
         })
     }
 
@@ -822,7 +877,34 @@ impl LocalFit {
             from: self.from,
             value: times(&self.value),
             slope: times(&self.slope),
+            cubic_value: times(&self.cubic_value),
+            cubic_slope: times(&self.cubic_slope),
         }
+    }
+
+    /// The bias of its value and slope on the readings of `s` that the cubic's difference
+    /// shows, beyond what the readings' noise (`noise`) alone makes that difference (whose
+    /// variance is the cubic's less the quadratic's, the two being nested fits): the difference
+    /// shrunk by that share, `(0, 0)` when there is no cubic.
+    fn bias(&self, s: &Signal, noise: f64) -> (f64, f64) {
+        if self.cubic_value.is_empty() {
+            return (0.0, 0.0);
+        }
+        let y = &s.y[self.from..self.from + self.value.len()];
+        let shrunk = |q: &[f64], c: &[f64]| {
+            let d: f64 = q.iter().zip(c).zip(y).map(|((q, c), y)| (q - c) * y).sum();
+            let var: f64 =
+                q.iter().zip(c).map(|(q, c)| (q - c) * (q - c)).sum::<f64>() * noise * noise;
+            if d * d > var {
+                d * (1.0 - var / (d * d)).sqrt()
+            } else {
+                0.0
+            }
+        };
+        (
+            shrunk(&self.value, &self.cubic_value),
+            shrunk(&self.slope, &self.cubic_slope),
+        )
     }
 
     /// Its value and slope on the readings of `s`.
@@ -1137,6 +1219,61 @@ mod tests {
         assert!((v - 2.0).abs() < 1e-9 && (d - 0.5).abs() < 1e-9, "{v} {d}");
         // Samples on one side only: no estimate.
         assert_eq!(local_fit(&s, 9.9, 0.6), None);
+    }
+
+    #[test]
+    fn a_local_fit_sees_its_bias_on_a_cubic_and_none_on_a_quadratic_or_noise_alone() {
+        let samples = |f: &dyn Fn(f64) -> f64| {
+            let mut s = Signal::default();
+            for i in 0..=60 {
+                let t = 10.0 + i as f64 * 0.05;
+                s.push("q", t, f(t - 11.5));
+            }
+            s
+        };
+        let fit = |s: &Signal| LocalFit::new(s, 11.5, 1.5).unwrap();
+        // A cubic c d³: the quadratic's slope takes in about 3/5 c h² of it, its value nothing.
+        let cubic = samples(&|d| 2.0 + 0.5 * d + 0.4 * d * d * d);
+        let (bv, bs) = fit(&cubic).bias(&cubic, 1e-6);
+        let (_, slope) = fit(&cubic).apply(&cubic);
+        assert!(bv.abs() < 1e-9, "{bv}");
+        assert!(
+            (bs - (slope - 0.5)).abs() < 1e-6 && bs > 0.3,
+            "{bs} {slope}"
+        );
+        let quadratic = samples(&|d| 2.0 + 0.5 * d - 0.3 * d * d);
+        let (bv, bs) = fit(&quadratic).bias(&quadratic, 1e-6);
+        assert!(bv.abs() < 1e-12 && bs.abs() < 1e-12, "{bv} {bs}");
+        // Uniform noise (fixed seed) of the size the fit is told of: the difference is
+        // the noise's, shrunk to nothing or to a small part of its spread.
+        let sd = 0.02 / 12f64.sqrt();
+        let mut rng = 12345u64;
+        let mut noisy = Signal::default();
+        for i in 0..=60 {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            noisy.push("q", 10.0 + i as f64 * 0.05, 2.0 + 0.02 * u);
+        }
+        let f = fit(&noisy);
+        let spread = |q: &[f64], c: &[f64]| {
+            sd * q
+                .iter()
+                .zip(c)
+                .map(|(q, c)| (q - c) * (q - c))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let (bv, bs) = f.bias(&noisy, sd);
+        let (sv, ss) = (
+            spread(&f.value, &f.cubic_value),
+            spread(&f.slope, &f.cubic_slope),
+        );
+        assert!(
+            bv.abs() < 3.0 * sv && bs.abs() < 3.0 * ss,
+            "{bv} {sv} {bs} {ss}"
+        );
     }
 
     #[test]

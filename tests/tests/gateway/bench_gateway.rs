@@ -485,11 +485,14 @@ fn post_mortem_finds_the_truth(logs: &[std::path::PathBuf], truth: &Truth) {
             ((f.value - truth) / truth).abs() < 0.05,
             "{form}: {f:?} against {truth}"
         );
-        // Not held within three of its sigmas: on this log the drag comes out 1.4878 ± 0.0023,
-        // 5 sigmas low (README, "How well it covers": the anchors' local fits err more than the
-        // noise says). It passed before only where spurious depth disagreements with the late
-        // telemetry happened to leave out the readings just after the stuck sensor.
+        // The uncertainty covers the truth: within three sigmas. (Before the anchors' bias
+        // was counted, the drag came out 1.4878 ± 0.0023 on this log, 5 sigmas low.)
         assert!(f.sigma.is_finite() && f.sigma > 0.0, "{form}: {f:?}");
+        assert!(
+            (f.value - truth).abs() <= 3.0 * f.sigma,
+            "{form}: {f:?} against {truth}: {:.1} sigmas",
+            (f.value - truth) / f.sigma
+        );
     };
     fitted(Param::DragCoefficient, 1.5);
     fitted(Param::Displacement, 6.10);
