@@ -80,6 +80,19 @@ pub struct Message {
     pub data: Vec<u8>,
 }
 
+impl Message {
+    /// The message a record of `channel` holds (its header and payload), owned.
+    fn of(channel: &Arc<ChannelInfo>, header: &records::MessageHeader, data: &[u8]) -> Message {
+        Message {
+            channel: channel.clone(),
+            sequence: header.sequence,
+            log_time: header.log_time,
+            publish_time: header.publish_time,
+            data: data.to_vec(),
+        }
+    }
+}
+
 /// Damage found in a file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Damage {
@@ -605,16 +618,7 @@ impl McapFile {
                             .is_none_or(|m| m.log_time <= header.log_time)
                         && let Some(channel) = self.channels.get(&header.channel_id)
                     {
-                        best.insert(
-                            header.channel_id,
-                            Message {
-                                channel: channel.clone(),
-                                sequence: header.sequence,
-                                log_time: header.log_time,
-                                publish_time: header.publish_time,
-                                data: data.to_vec(),
-                            },
-                        );
+                        best.insert(header.channel_id, Message::of(channel, &header, data));
                     }
                     Ok(())
                 })
@@ -1297,13 +1301,7 @@ impl Messages {
                                 && ix.wants(header.channel_id)
                                 && let Some(channel) = channels.get(header.channel_id)
                             {
-                                rest.push(Message {
-                                    channel: channel.clone(),
-                                    sequence: header.sequence,
-                                    log_time: header.log_time,
-                                    publish_time: header.publish_time,
-                                    data: data.to_vec(),
-                                });
+                                rest.push(Message::of(channel, &header, data));
                             }
                             Ok(())
                         });
@@ -1381,13 +1379,7 @@ impl Messages {
                                 if let Some(channel) = channels.get(header.channel_id)
                                     && opts.wants(&channel.topic, header.log_time)
                                 {
-                                    queue.push_back(Message {
-                                        channel: channel.clone(),
-                                        sequence: header.sequence,
-                                        log_time: header.log_time,
-                                        publish_time: header.publish_time,
-                                        data: data.to_vec(),
-                                    });
+                                    queue.push_back(Message::of(channel, &header, data));
                                 }
                             };
                             match opcode {

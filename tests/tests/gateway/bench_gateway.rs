@@ -292,14 +292,13 @@ fn children_named(pid: u32, name: &str) -> Vec<i32> {
         .collect()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() {
+/// `bench run --gateway` into `out`, once the plant is stepping (CAN traffic seen on the
+/// gateway's Zenoh), with the session that saw it.
+async fn under_way(out: &Path) -> (tokio::process::Child, zenoh::Session) {
     tokio::task::spawn_blocking(bin_dir).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("killed");
     let port = free_port();
     let mut run = bench_run(
-        &out,
+        out,
         &[
             "--gateway".into(),
             "--zenoh-listen".into(),
@@ -307,9 +306,16 @@ async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() 
         ],
     );
     let session = connect_while(port, &mut run).await;
-    // CAN traffic on Zenoh: the plant is stepping, the run has begun.
     let (syncs, _sub) = collect(&session, "can/can0/Sync");
     support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
+    (run, session)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gateway_killed_during_the_run_is_reported_and_the_run_still_judged() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed");
+    let (run, _session) = under_way(&out).await;
     let bench = run.id().unwrap();
     let gateways = children_named(bench, "gateway");
     assert_eq!(gateways.len(), 1, "{gateways:?}");
@@ -353,21 +359,9 @@ fn ended(pid: i32) -> bool {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bench_killed_during_the_run_takes_its_plant_board_and_gateway_with_it() {
-    tokio::task::spawn_blocking(bin_dir).await.unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("killed");
-    let port = free_port();
-    let mut run = bench_run(
-        &out,
-        &[
-            "--gateway".into(),
-            "--zenoh-listen".into(),
-            format!("tcp/127.0.0.1:{port}"),
-        ],
-    );
-    let session = connect_while(port, &mut run).await;
-    let (syncs, _sub) = collect(&session, "can/can0/Sync");
-    support::wait_until(60, "a Sync frame on Zenoh", || syncs.len() > 0).await;
+    let (run, session) = under_way(&out).await;
     let bench = run.id().unwrap();
     let children: Vec<i32> = ["plant-sim", "bench", "gateway"]
         .iter()
