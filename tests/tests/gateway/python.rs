@@ -37,6 +37,9 @@ async fn pymavlink_into_the_pty_reaches_a_python_zenoh_subscriber_in_order_and_t
     let logs = dir.path().join("logs");
     // The gateway reads pty A's far end. pymavlink writes pty B's far end; the test copies
     // what comes out of B's master into A's master (a null-modem cable between two ports).
+    // Telemetry with congestion control `block`: every frame is held to reach the subscriber.
+    // Under the default `drop` a subscriber slowed by a loaded machine loses samples by design
+    // (seen: 378 of 400 at the subscriber while the gateway's MCAP held all 400).
     let pty_a = transport::Pty::open_linked(&link).unwrap();
     let gw_cfg = format!(
         r#"
@@ -48,6 +51,8 @@ baud = 115200
 [output.mcap]
 dir = "{}"
 flush_ms = 200
+[output.zenoh]
+telemetry = "block"
 [zenoh]
 mode = "peer"
 listen.endpoints = ["tcp/127.0.0.1:{port}"]
