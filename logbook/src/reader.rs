@@ -316,7 +316,6 @@ impl Index {
             path: path.to_owned(),
             len,
             layout,
-            messages: self.message_count(),
             stats: self.stats,
             channels: self.channels,
             chunks: Arc::new(self.chunks),
@@ -339,7 +338,6 @@ pub struct McapFile {
     attachments: Vec<records::AttachmentIndex>,
     metadata: Vec<records::MetadataIndex>,
     damage: Vec<Damage>,
-    messages: u64,
     /// For `Linear` files: where reading stops (the first damage), so later reads do not
     /// report it again as an error.
     linear_end: Option<u64>,
@@ -350,7 +348,7 @@ impl std::fmt::Debug for McapFile {
         f.debug_struct("McapFile")
             .field("path", &self.path)
             .field("layout", &self.layout)
-            .field("messages", &self.messages)
+            .field("messages", &self.message_count())
             .field("damage", &self.damage)
             .finish_non_exhaustive()
     }
@@ -409,7 +407,7 @@ impl McapFile {
 
     /// Whether the file has no messages.
     pub fn is_empty(&self) -> bool {
-        self.messages == 0
+        self.message_count() == 0
     }
 
     /// How its messages are found.
@@ -424,13 +422,13 @@ impl McapFile {
 
     /// Messages that can be read.
     pub fn message_count(&self) -> u64 {
-        self.messages
+        self.stats.as_ref().map_or(0, |s| s.message_count)
     }
 
     /// Log time of the first and the last message, ns (`None` without messages).
     pub fn time_range(&self) -> Option<(u64, u64)> {
         match &self.stats {
-            Some(s) if self.messages > 0 => Some((s.message_start_time, s.message_end_time)),
+            Some(s) if s.message_count > 0 => Some((s.message_start_time, s.message_end_time)),
             _ => None,
         }
     }
@@ -499,7 +497,7 @@ impl McapFile {
     pub fn messages(&self, opts: &ReadOptions) -> Result<Messages, LogError> {
         let file = File::open(&self.path).map_err(io_err(&self.path))?;
         let mode = match self.layout {
-            Layout::Indexed | Layout::Scanned => Mode::Indexed(Box::new(Indexed {
+            Layout::Indexed | Layout::Scanned => Mode::Indexed(Indexed::new(Indexed {
                 file,
                 chunks: self.chunks.clone(),
                 next: 0,
@@ -1132,7 +1130,8 @@ fn scan(path: &Path, mut file: File, len: u64) -> Result<McapFile, LogError> {
 struct Indexed {
     file: File,
     chunks: Arc<Chunks>,
-    /// The next chunk of `chunks.entries` not yet read or passed over.
+    /// The next chunk of `chunks.entries` to read: one that can hold a wanted message, those
+    /// before it that cannot passed over once (or the end).
     next: usize,
     /// By channel id, whether its messages are wanted (all are when `None`).
     wanted: Option<Vec<bool>>,
@@ -1145,6 +1144,13 @@ struct Indexed {
 }
 
 impl Indexed {
+    /// `ix` with `next` on the first chunk to read.
+    fn new(ix: Indexed) -> Box<Indexed> {
+        let mut ix = Box::new(ix);
+        ix.pass_from(0);
+        ix
+    }
+
     fn wants(&self, channel: u16) -> bool {
         self.wanted
             .as_ref()
@@ -1155,20 +1161,20 @@ impl Indexed {
         t >= self.start && self.end.is_none_or(|e| t < e)
     }
 
-    /// The next chunk that can hold a wanted message, passing over those that cannot.
-    fn next_chunk(&mut self) -> Option<ChunkEntry> {
-        while let Some(c) = self.chunks.entries.get(self.next).copied() {
+    /// Sets `next` to the first chunk from `from` on that can hold a wanted message.
+    fn pass_from(&mut self, from: usize) {
+        self.next = from;
+        while let Some(c) = self.chunks.entries.get(self.next) {
             if self.end.is_some_and(|e| c.start_time >= e) {
                 // Chunks are in order of their first message: none after can be in range.
                 self.next = self.chunks.entries.len();
-                return None;
+                return;
             }
-            if c.end_time >= self.start && self.chunks.may_hold(&c, |id| self.wants(id)) {
-                return Some(c);
+            if c.end_time >= self.start && self.chunks.may_hold(c, |id| self.wants(id)) {
+                return;
             }
             self.next += 1;
         }
-        None
     }
 }
 
@@ -1281,12 +1287,12 @@ impl Messages {
             match &mut self.mode {
                 Mode::Done => return Ok(None),
                 Mode::Indexed(ix) => {
-                    let next = ix.next_chunk();
+                    let next = ix.chunks.entries.get(ix.next).copied();
                     let head = ix.loaded.peek().map(|l| l.head().0);
                     // A chunk is read once the stream reaches its first message, so that one
                     // that overlaps the chunks before it merges with them in log-time order.
                     if let Some(chunk) = next.filter(|c| head.is_none_or(|t| c.start_time <= t)) {
-                        ix.next += 1;
+                        ix.pass_from(ix.next + 1);
                         self.last_chunk = chunk.offset;
                         let body = read_chunk(&mut ix.file, &chunk, &mut self.buf, &self.path)?;
                         self.bytes_read += chunk.length;
