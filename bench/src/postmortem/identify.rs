@@ -33,8 +33,15 @@ use super::resim::{self, Anchor, Resim, Segmented};
 pub const OBSERVABLE: f64 = 0.25;
 /// A release time less certain than this is not observable, s.
 pub const RELEASE_OBSERVABLE: f64 = 1.0;
-/// The relative step of the differences (of each parameter's prior value).
-pub const DIFF_STEP: f64 = 1e-3;
+/// The relative step of the differences (of each parameter's prior value). Small: the free
+/// ascent after the release is unstable, so the residuals bend within a few hundred sigmas of
+/// the displacement. A step of 1e-3 (6e-3 m3 of displacement, 100 to 300 sigmas) gave a secant,
+/// not the slope: the minimiser stopped where the secants' gradient vanished, up to 6 sigmas
+/// from the minimum, and the covariance from them understated the spread of the estimates
+/// (measured on one trajectory with fresh noise: 2.2 to 4 times). At 1e-5 and 1e-6 the
+/// estimates agree to every printed digit; the re-simulation is deterministic, so the rounding
+/// of a difference this small is far below the noise.
+pub const DIFF_STEP: f64 = 1e-5;
 /// The two sides' differences agreeing within this fraction are averaged (a central
 /// difference); else the smaller is taken.
 pub const ONE_SIDED: f64 = 0.2;
@@ -558,10 +565,14 @@ fn moved(anchors: &[Anchor], c: usize, by: f64) -> Vec<Anchor> {
 /// a few millimetres a second off, carried by the unstable depth for 4 s, is indistinguishable
 /// from a change of buoyancy over that segment. Left out (taking every sample for an
 /// independent one, `(JᵀJ)⁻¹`), the estimate claims far more certainty than the log holds.
-/// A motion that is not a quadratic over an anchor's window (just after the breakout) biases
-/// the anchor's state beyond that noise; each anchor's bias, as its fits' cubic difference
-/// measures it ([`LocalFit::bias`]), is one more error of that size in `G Gᵀ`. Without it the
-/// drag came out 5 sigmas off the truth on a HIL log.
+/// A motion that is not a quadratic over an anchor's window (just after the breakout, or the
+/// controller's answer to a sensor back from a fault) biases the anchor's state beyond that
+/// noise; each anchor's bias, as its fits' cubic difference measures it ([`LocalFit::bias`]),
+/// is one more error of that size in `G Gᵀ`. On the HIL log of the gateway's test, re-simulated
+/// from the true motion's own readings (no noise at all) with the true parameters, the segments
+/// after its stuck depth sensor still miss the depth by up to 15 mm, three times the noise;
+/// without this term its drag came out 3.4 sigmas off the truth. On `bench sim` logs, whose
+/// motion is gentler, it makes the sigmas a little larger than the spread (below one in RMS).
 /// Where the residuals are larger than the noise (a sea the model does not know), the
 /// covariance is scaled up by their mean square over the noise's.
 fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {

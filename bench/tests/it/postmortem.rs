@@ -436,8 +436,8 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
         assert!(f.observable && f.sigma.is_finite(), "{f:?}");
         f.value
     };
-    // The stated uncertainties hold the truth (three sigmas: over 20 seeds of this case the drag
-    // coefficient's error had an RMS of 1.8 sigmas, the displacement's 2.5).
+    // The stated uncertainties hold the truth (three sigmas; how well they cover it over seeds
+    // is the next test's).
     for (p, truth) in [(Param::DragCoefficient, 1.5), (Param::Displacement, 6.10)] {
         let f = id.params.iter().find(|f| f.param == p).unwrap();
         assert!((f.value - truth).abs() < 3.0 * f.sigma, "{f:?}");
@@ -476,6 +476,46 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     assert!((again - released).abs() < 0.5, "{again} vs {released}");
     let html = std::fs::read_to_string(out.join("postmortem.html")).unwrap();
     assert!(html.contains("Identification") && html.contains("vessel.drag_coefficient"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The stated uncertainties are the spread of the estimates: over ten seeds of the case above
+/// (ten noises, ten closed-loop trajectories), each parameter's error over its sigma has an RMS
+/// near one, none beyond three and a half. Before the Jacobian's differences were taken on a
+/// step small enough to give the slope, the same seeds gave 1.71 for the drag coefficient and
+/// 1.42 for the displacement (sigmas too small by nearly half); a bound from below keeps them
+/// from being inflated instead.
+#[test]
+fn the_stated_uncertainties_cover_the_spread_over_seeds() {
+    let dir = temp("coverage");
+    let truth = [
+        (Param::DragCoefficient, 1.5),
+        (Param::Displacement, 6.10),
+        (Param::PitchDamping, -3000.0),
+        (Param::SuctionFactor, 0.3),
+    ];
+    let mut z: Vec<Vec<f64>> = vec![Vec::new(); truth.len()];
+    for seed in 1..=10 {
+        let prior = format!(
+            "[scenario]\nname = \"field-30\"\nseabed_depth = 30.0\ninitial_flow = 0.15\ntarget_depth = 5.0\nduration = 400.0\nseed = {seed}\n"
+        );
+        let vessel = format!("{prior}[vessel]\ndrag_coefficient = 1.5\ndisplacement = 6.10\n");
+        let (log, _) = record(&dir, &vessel);
+        let prior = bench::scenario::parse(&prior, Path::new("prior.toml")).unwrap();
+        let mut pm = postmortem::analyse(&[log], Some(&prior)).unwrap();
+        pm.identify();
+        let id = pm.identification.as_ref().unwrap();
+        for ((p, value), z) in truth.iter().zip(&mut z) {
+            let f = id.params.iter().find(|f| f.param == *p).unwrap();
+            assert!(f.observable && f.sigma > 0.0, "seed {seed}: {f:?}");
+            z.push((f.value - value) / f.sigma);
+        }
+    }
+    for ((p, _), z) in truth.iter().zip(&z) {
+        let rms = (z.iter().map(|x| x * x).sum::<f64>() / z.len() as f64).sqrt();
+        assert!((0.25..1.3).contains(&rms), "{p:?}: RMS z {rms:.2}: {z:.2?}");
+        assert!(z.iter().all(|x| x.abs() < 3.5), "{p:?}: {z:.2?}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
