@@ -420,16 +420,24 @@ fn bad_input_exits_2_and_a_truncated_log_is_read_up_to_the_damage() {
 }
 
 /// A 30 m lift whose vessel is not the defaults' (drag coefficient 1.5, displacement 6.10 m3),
-/// breakout by force: identification from the defaults finds it.
+/// breakout by force, recorded with `seed`, and its post-mortem identified from the defaults.
+fn identified_field_case(dir: &Path, seed: u64) -> (postmortem::PostMortem, Summary) {
+    let prior = format!(
+        "[scenario]\nname = \"field-30\"\nseabed_depth = 30.0\ninitial_flow = 0.15\ntarget_depth = 5.0\nduration = 400.0\nseed = {seed}\n"
+    );
+    let truth = format!("{prior}[vessel]\ndrag_coefficient = 1.5\ndisplacement = 6.10\n");
+    let (log, summary) = record(dir, &truth);
+    let prior = bench::scenario::parse(&prior, Path::new("prior.toml")).unwrap();
+    let mut pm = postmortem::analyse(&[log], Some(&prior)).unwrap();
+    pm.identify();
+    (pm, summary)
+}
+
+/// The field case above: identification from the defaults finds its vessel.
 #[test]
 fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     let dir = temp("ident");
-    let prior = "[scenario]\nname = \"field-30\"\nseabed_depth = 30.0\ninitial_flow = 0.15\ntarget_depth = 5.0\nduration = 400.0\nseed = 7\n";
-    let truth = format!("{prior}[vessel]\ndrag_coefficient = 1.5\ndisplacement = 6.10\n");
-    let (log, summary) = record(&dir, &truth);
-    let prior = bench::scenario::parse(prior, Path::new("prior.toml")).unwrap();
-    let mut pm = postmortem::analyse(&[log], Some(&prior)).unwrap();
-    pm.identify();
+    let (pm, summary) = identified_field_case(&dir, 7);
     let id = pm.identification.as_ref().unwrap();
     let got = |p: Param| {
         let f = id.params.iter().find(|f| f.param == p).unwrap();
@@ -479,7 +487,7 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The stated uncertainties are the spread of the estimates: over ten seeds of the case above
+/// The stated uncertainties are the spread of the estimates: over ten seeds of the field case
 /// (ten noises, ten closed-loop trajectories), each parameter's error over its sigma has an RMS
 /// near one, none beyond three and a half. Before the Jacobian's differences were taken on a
 /// step small enough to give the slope, the same seeds gave 1.71 for the drag coefficient and
@@ -496,14 +504,7 @@ fn the_stated_uncertainties_cover_the_spread_over_seeds() {
     ];
     let mut z: Vec<Vec<f64>> = vec![Vec::new(); truth.len()];
     for seed in 1..=10 {
-        let prior = format!(
-            "[scenario]\nname = \"field-30\"\nseabed_depth = 30.0\ninitial_flow = 0.15\ntarget_depth = 5.0\nduration = 400.0\nseed = {seed}\n"
-        );
-        let vessel = format!("{prior}[vessel]\ndrag_coefficient = 1.5\ndisplacement = 6.10\n");
-        let (log, _) = record(&dir, &vessel);
-        let prior = bench::scenario::parse(&prior, Path::new("prior.toml")).unwrap();
-        let mut pm = postmortem::analyse(&[log], Some(&prior)).unwrap();
-        pm.identify();
+        let (pm, _) = identified_field_case(&dir, seed);
         let id = pm.identification.as_ref().unwrap();
         for ((p, value), z) in truth.iter().zip(&mut z) {
             let f = id.params.iter().find(|f| f.param == *p).unwrap();
