@@ -54,8 +54,14 @@ pub const FIRST_SEGMENT: f64 = 20.0;
 /// longer segment would amplify the error of the measured starting motion past what the
 /// parameters change.
 pub const SEGMENT: f64 = 4.0;
-/// Half-width of the local quadratic fit that gives the measured motion at an anchor, s.
+/// Half-width of the local quadratic fit that gives the measured motion at an anchor, s: the
+/// widest it takes (and what keeps an anchor clear of a stuck sensor's readings).
 pub const ANCHOR_HALF_WINDOW: f64 = 1.5;
+/// The half-widths an anchor's local fit chooses from ([`LocalFit::chosen`]), s.
+pub const ANCHOR_HALF_WINDOWS: [f64; 4] = [0.5, 0.75, 1.0, ANCHOR_HALF_WINDOW];
+/// A local fit's cubic difference beyond this many of its noise's standard deviations says
+/// the motion is not a quadratic over the fit's window.
+pub const SIGNIFICANT: f64 = 3.0;
 /// Iterations of the minimiser at most.
 pub const MAX_ITERATIONS: usize = 30;
 /// The fit has converged when the cost falls by less than this fraction in a step.
@@ -565,14 +571,10 @@ fn moved(anchors: &[Anchor], c: usize, by: f64) -> Vec<Anchor> {
 /// a few millimetres a second off, carried by the unstable depth for 4 s, is indistinguishable
 /// from a change of buoyancy over that segment. Left out (taking every sample for an
 /// independent one, `(JᵀJ)⁻¹`), the estimate claims far more certainty than the log holds.
-/// A motion that is not a quadratic over an anchor's window (just after the breakout, or the
-/// controller's answer to a sensor back from a fault) biases the anchor's state beyond that
-/// noise; each anchor's bias, as its fits' cubic difference measures it ([`LocalFit::bias`]),
-/// is one more error of that size in `G Gᵀ`. On the HIL log of the gateway's test, re-simulated
-/// from the true motion's own readings (no noise at all) with the true parameters, the segments
-/// after its stuck depth sensor still miss the depth by up to 15 mm, three times the noise;
-/// without this term its drag came out 3.4 sigmas off the truth. On `bench sim` logs, whose
-/// motion is gentler, it makes the sigmas a little larger than the spread (below one in RMS).
+/// A motion that is not a quadratic over an anchor's window biases the anchor's state beyond
+/// that noise. The window is narrowed until it is one ([`LocalFit::chosen`]); where even the
+/// narrowest is not, its bias, as its fits' cubic difference measures it ([`LocalFit::bias`]),
+/// is one more error of that size in `G Gᵀ`.
 /// Where the residuals are larger than the noise (a sea the model does not know), the
 /// covariance is scaled up by their mean square over the noise's.
 fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
@@ -705,9 +707,9 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
         }
     }
     let mut meat = &g_depth * g_depth.transpose() + &g_pitch * g_pitch.transpose();
-    // A motion that is not a quadratic over an anchor's window biases its measured state
-    // beyond the readings' noise (just after the breakout, up to five times): each anchor's
-    // bias, as its fits' cubic difference shows it, is one more error of that size.
+    // A motion that is not a quadratic even over the narrowest window biases the anchor's
+    // measured state beyond the readings' noise: that bias, as its fits' cubic difference
+    // shows it, is one more error of that size.
     for (fit, owes) in p.anchor_fits.iter().zip(&jd) {
         let by_signal = [
             Some((&fit.depth, &p.obs.depth, 1.0)),
@@ -783,12 +785,13 @@ fn anchors(
         *t = origin + ((*t - origin) / step).round() * step;
     }
     times.retain(|t| clean(*t));
+    let noise = (noise_of(&obs.depth.y), noise_of(&obs.pitch_deg.y));
     times.sort_by(f64::total_cmp);
     times
         .into_iter()
         .filter_map(|t| {
-            let depth = LocalFit::new(&obs.depth, t, h)?;
-            let pitch = LocalFit::new(&obs.pitch_deg, t, h);
+            let depth = LocalFit::chosen(&obs.depth, t, noise.0)?;
+            let pitch = LocalFit::chosen(&obs.pitch_deg, t, noise.1);
             let (z, dz) = depth.apply(&obs.depth);
             let (p, dp) = pitch
                 .as_ref()
@@ -881,6 +884,27 @@ impl LocalFit {
         })
     }
 
+    /// The fit at `t` on the widest of [`ANCHOR_HALF_WINDOWS`] over which the motion is a
+    /// quadratic: whose slope the cubic's does not part from by more than [`SIGNIFICANT`]
+    /// times what the readings' noise (`noise`) makes that difference; the narrowest when none
+    /// is (the controller's answer to a sensor back from a fault, say), whose remaining bias
+    /// the uncertainty carries ([`LocalFit::bias`]). A test and not the least expected square
+    /// error: chosen by that, the noise alone took narrower fits where none was needed, and
+    /// the estimates on `bench sim` logs spread a third wider.
+    fn chosen(s: &Signal, t: f64, noise: f64) -> Option<LocalFit> {
+        let mut narrowest = None;
+        for &h in ANCHOR_HALF_WINDOWS.iter().rev() {
+            let Some(f) = LocalFit::new(s, t, h) else {
+                continue;
+            };
+            match f.differences(s, noise) {
+                Some((_, (d, sd))) if d.abs() > SIGNIFICANT * sd => narrowest = Some(f),
+                _ => return Some(f),
+            }
+        }
+        narrowest
+    }
+
     /// The same with every weight times `k`.
     fn scaled(&self, k: f64) -> LocalFit {
         let times = |w: &[f64]| w.iter().map(|x| x * k).collect();
@@ -894,28 +918,39 @@ impl LocalFit {
     }
 
     /// The bias of its value and slope on the readings of `s` that the cubic's difference
-    /// shows, beyond what the readings' noise (`noise`) alone makes that difference (whose
-    /// variance is the cubic's less the quadratic's, the two being nested fits): the difference
-    /// shrunk by that share, `(0, 0)` when there is no cubic.
+    /// shows where it is [`SIGNIFICANT`] against what the readings' noise (`noise`) alone
+    /// makes it ([`LocalFit::differences`]): the difference shrunk by the noise's share; none
+    /// where it is not significant (a difference the noise could make is not counted twice),
+    /// or there is no cubic.
     fn bias(&self, s: &Signal, noise: f64) -> (f64, f64) {
-        if self.cubic_value.is_empty() {
-            return (0.0, 0.0);
-        }
-        let y = &s.y[self.from..self.from + self.value.len()];
-        let shrunk = |q: &[f64], c: &[f64]| {
-            let d: f64 = q.iter().zip(c).zip(y).map(|((q, c), y)| (q - c) * y).sum();
-            let var: f64 =
-                q.iter().zip(c).map(|(q, c)| (q - c) * (q - c)).sum::<f64>() * noise * noise;
-            if d * d > var {
-                d * (1.0 - var / (d * d)).sqrt()
+        let shrunk = |(d, sd): (f64, f64)| {
+            if d.abs() > SIGNIFICANT * sd {
+                d * (1.0 - sd * sd / (d * d)).sqrt()
             } else {
                 0.0
             }
         };
-        (
-            shrunk(&self.value, &self.cubic_value),
-            shrunk(&self.slope, &self.cubic_slope),
-        )
+        self.differences(s, noise)
+            .map_or((0.0, 0.0), |(v, d)| (shrunk(v), shrunk(d)))
+    }
+
+    /// The quadratic's value and slope less the cubic's on the readings of `s`, each with the
+    /// standard deviation the readings' noise (`noise`) alone gives it (the fits are nested,
+    /// so its variance is the cubic's less the quadratic's); `None` when there is no cubic.
+    fn differences(&self, s: &Signal, noise: f64) -> Option<((f64, f64), (f64, f64))> {
+        if self.cubic_value.is_empty() {
+            return None;
+        }
+        let y = &s.y[self.from..self.from + self.value.len()];
+        let difference = |q: &[f64], c: &[f64]| {
+            let d: f64 = q.iter().zip(c).zip(y).map(|((q, c), y)| (q - c) * y).sum();
+            let var: f64 = q.iter().zip(c).map(|(q, c)| (q - c) * (q - c)).sum();
+            (d, var.sqrt() * noise)
+        };
+        Some((
+            difference(&self.value, &self.cubic_value),
+            difference(&self.slope, &self.cubic_slope),
+        ))
     }
 
     /// Its value and slope on the readings of `s`.
@@ -1268,22 +1303,52 @@ mod tests {
             noisy.push("q", 10.0 + i as f64 * 0.05, 2.0 + 0.02 * u);
         }
         let f = fit(&noisy);
-        let spread = |q: &[f64], c: &[f64]| {
-            sd * q
-                .iter()
-                .zip(c)
-                .map(|(q, c)| (q - c) * (q - c))
-                .sum::<f64>()
-                .sqrt()
-        };
         let (bv, bs) = f.bias(&noisy, sd);
-        let (sv, ss) = (
-            spread(&f.value, &f.cubic_value),
-            spread(&f.slope, &f.cubic_slope),
-        );
+        let ((_, sv), (_, ss)) = f.differences(&noisy, sd).unwrap();
         assert!(
             bv.abs() < 3.0 * sv && bs.abs() < 3.0 * ss,
             "{bv} {sv} {bs} {ss}"
+        );
+    }
+
+    #[test]
+    fn an_anchor_fit_narrows_only_where_the_motion_is_not_a_quadratic() {
+        // 20 Hz for 3 s around 11.5 s, with noise of 5 mm (fixed seed).
+        let mut rng = 99u64;
+        let sd = 0.005;
+        let samples = |f: &dyn Fn(f64) -> f64, rng: &mut u64| {
+            let mut s = Signal::default();
+            for i in 0..=60 {
+                let t = 10.0 + i as f64 * 0.05;
+                // The sum of 12 uniforms less 6: about normal, of unit spread.
+                let n: f64 = (0..12)
+                    .map(|_| {
+                        *rng = rng
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        (*rng >> 11) as f64 / (1u64 << 53) as f64
+                    })
+                    .sum::<f64>()
+                    - 6.0;
+                s.push("q", t, f(t - 11.5) + sd * n);
+            }
+            s
+        };
+        let widest = 61;
+        let quadratic = samples(&|d| 20.0 + 0.05 * d - 0.02 * d * d, &mut rng);
+        let f = LocalFit::chosen(&quadratic, 11.5, sd).unwrap();
+        assert_eq!(f.value.len(), widest);
+        // A motion that turns hard within the window (a cubic of 0.05 m/s3): a narrower fit,
+        // whose slope is nearer the truth (0.05) than the widest's.
+        let turning = samples(&|d| 20.0 + 0.05 * d + 0.05 * d * d * d, &mut rng);
+        let f = LocalFit::chosen(&turning, 11.5, sd).unwrap();
+        assert!(f.value.len() < widest, "{}", f.value.len());
+        let wide = LocalFit::new(&turning, 11.5, ANCHOR_HALF_WINDOW).unwrap();
+        let (_, narrow_slope) = f.apply(&turning);
+        let (_, wide_slope) = wide.apply(&turning);
+        assert!(
+            (narrow_slope - 0.05).abs() < (wide_slope - 0.05).abs(),
+            "{narrow_slope} {wide_slope}"
         );
     }
 

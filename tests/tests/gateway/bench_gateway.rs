@@ -479,8 +479,9 @@ fn post_mortem_finds_the_truth(logs: &[std::path::PathBuf], truth: &Truth) {
             ((f.value - truth) / truth).abs() < 0.05,
             "{form}: {f:?} against {truth}"
         );
-        // The uncertainty covers the truth: within three sigmas. (Without the anchors' bias
-        // counted, the drag came out 1.4898 ± 0.0030 on this log, 3.4 sigmas low.)
+        // The uncertainty covers the truth: within three sigmas. (With every anchor's motion
+        // fitted over 3 s, the drag came out 1.4898 ± 0.0030 on this log, 3.4 sigmas low: the
+        // motion after the stuck sensor is far from a quadratic over that long.)
         assert!(f.sigma.is_finite() && f.sigma > 0.0, "{form}: {f:?}");
         assert!(
             (f.value - truth).abs() <= 3.0 * f.sigma,
