@@ -286,6 +286,15 @@ impl Measured {
             Measured::Pitch => &obs.pitch_deg,
         }
     }
+
+    /// Its readings' noise: the one the compared samples are weighted by, else the whole
+    /// signal's.
+    fn noise(self, signals: &[Compared], obs: &Observations) -> f64 {
+        signals
+            .iter()
+            .find(|s| s.source == self)
+            .map_or_else(|| noise_of(&self.of(obs).y), |s| s.noise)
+    }
 }
 
 fn compared(
@@ -627,15 +636,9 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
     let mut g_pitch = DMatrix::<f64>::zeros(k, p.obs.pitch_deg.len());
     // The anchors' readings enter in units of their signal's noise (pitch: degrees, its
     // anchor states in radians).
-    let noise_of_signal = |which: Measured| {
-        p.signals
-            .iter()
-            .find(|s| s.source == which)
-            .map_or_else(|| noise_of(&which.of(p.obs).y), |s| s.noise)
-    };
     let scales = [
-        noise_of_signal(Measured::Depth),
-        noise_of_signal(Measured::Pitch).to_radians(),
+        Measured::Depth.noise(&p.signals, p.obs),
+        Measured::Pitch.noise(&p.signals, p.obs).to_radians(),
     ];
     // Each anchor's fits per measured signal, weighing standardised errors.
     let fits: Vec<[Option<LocalFit>; 2]> = p
@@ -756,9 +759,11 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
 /// The motion every [`SEGMENT`] from [`FIRST_SEGMENT`] after `from` (the breakout) to the
 /// end, where the log has it, each with the local fits it came from. None is fitted to readings
 /// in `bad` (a stuck or disagreeing depth sensor); one is placed just after each such interval
-/// instead, on the readings after it.
+/// instead, on the readings after it. Each fit's window is the widest the motion allows
+/// ([`LocalFit::chosen`]), judged against the noise the compared `signals` are weighted by.
 fn anchors(
     obs: &Observations,
+    signals: &[Compared],
     from: f64,
     end: f64,
     bad: &[(f64, f64)],
@@ -785,7 +790,10 @@ fn anchors(
         *t = origin + ((*t - origin) / step).round() * step;
     }
     times.retain(|t| clean(*t));
-    let noise = (noise_of(&obs.depth.y), noise_of(&obs.pitch_deg.y));
+    let noise = (
+        Measured::Depth.noise(signals, obs),
+        Measured::Pitch.noise(signals, obs),
+    );
     times.sort_by(f64::total_cmp);
     times
         .into_iter()
@@ -890,7 +898,7 @@ impl LocalFit {
     /// is (the controller's answer to a sensor back from a fault, say), whose remaining bias
     /// the uncertainty carries ([`LocalFit::bias`]). A test and not the least expected square
     /// error: chosen by that, the noise alone took narrower fits where none was needed, and
-    /// the estimates on `bench sim` logs spread a third wider.
+    /// the estimates on `bench sim` logs spread a third to a half wider.
     fn chosen(s: &Signal, t: f64, noise: f64) -> Option<LocalFit> {
         let mut narrowest = None;
         for &h in ANCHOR_HALF_WINDOWS.iter().rev() {
@@ -1063,7 +1071,14 @@ pub fn identify(
     }
     let whole = (f64::NEG_INFINITY, lift.1);
     let grid = resim::grid(obs, &base)?;
-    let (anchors, anchor_fits) = anchors(obs, released.unwrap_or(span.0), lift.1, &bad_depth, grid);
+    let (anchors, anchor_fits) = anchors(
+        obs,
+        &signals,
+        released.unwrap_or(span.0),
+        lift.1,
+        &bad_depth,
+        grid,
+    );
     let mut problem = Problem {
         obs,
         base: base.clone(),
