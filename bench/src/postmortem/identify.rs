@@ -227,6 +227,9 @@ pub struct Identification {
     pub evaluations: usize,
     /// The anchors whose measured motion's error the uncertainty carries.
     pub anchors: usize,
+    /// How many of them were fitted over less than the widest window, the motion being no
+    /// quadratic over it ([`ANCHOR_HALF_WINDOWS`]).
+    pub narrowed: usize,
     /// The part of the log compared (the lift: to [`AFTER_ARRIVAL`] after the depth reached
     /// the target), s.
     pub compared: (f64, f64),
@@ -824,10 +827,23 @@ struct AnchorFit {
     pitch: Option<LocalFit>,
 }
 
+impl AnchorFit {
+    /// Whether either fit is narrower than the widest window.
+    fn narrowed(&self) -> bool {
+        self.depth.half < ANCHOR_HALF_WINDOW
+            || self
+                .pitch
+                .as_ref()
+                .is_some_and(|f| f.half < ANCHOR_HALF_WINDOW)
+    }
+}
+
 /// A quadratic fitted by least squares to the samples of a signal near an instant, as the
 /// weights its value and slope there give each sample: both are linear in the readings, which
 /// is what lets the uncertainty follow a reading's error through an anchor.
 struct LocalFit {
+    /// Its half-width, s.
+    half: f64,
     /// The samples it is fitted to (indices into the signal).
     from: usize,
     /// Each sample's weight in the value, then in the slope.
@@ -884,6 +900,7 @@ impl LocalFit {
             }
         }
         Some(LocalFit {
+            half,
             from: lo,
             value,
             slope,
@@ -917,6 +934,7 @@ impl LocalFit {
     fn scaled(&self, k: f64) -> LocalFit {
         let times = |w: &[f64]| w.iter().map(|x| x * k).collect();
         LocalFit {
+            half: self.half,
             from: self.from,
             value: times(&self.value),
             slope: times(&self.slope),
@@ -1187,6 +1205,7 @@ pub fn identify(
         iterations,
         evaluations,
         anchors: last_spread.anchors,
+        narrowed: problem.anchor_fits.iter().filter(|a| a.narrowed()).count(),
         compared: lift,
         resim: last.resim,
     })

@@ -482,7 +482,7 @@ fn identification_table(id: &Identification) -> Table {
         ]);
     }
     let mut notes = vec![format!(
-        "Least squares on the re-simulation of the lift ({:.1} s to {:.1} s: the log to {} s after the depth reached the target) in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the readings' noise carried through the fit and through the measured motion of the {} anchors.",
+        "Least squares on the re-simulation of the lift ({:.1} s to {:.1} s: the log to {} s after the depth reached the target) in {} segments (restarted from the measured motion every {} s after the first {} s past the breakout), {} iterations, {} re-simulations. Uncertainties are standard (1 sigma), from the readings' noise carried through the fit and through the measured motion of the {} anchors ({} of them fitted over less than {} s, the motion being no quadratic over that long).",
         id.compared.0,
         id.compared.1,
         super::identify::AFTER_ARRIVAL,
@@ -491,7 +491,9 @@ fn identification_table(id: &Identification) -> Table {
         super::identify::FIRST_SEGMENT,
         id.iterations,
         id.evaluations,
-        id.anchors
+        id.anchors,
+        id.narrowed,
+        2.0 * super::identify::ANCHOR_HALF_WINDOW
     )];
     for (a, b, c) in &id.correlated {
         notes.push(format!(

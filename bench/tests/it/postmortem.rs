@@ -460,6 +460,9 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     let release = got(Param::ReleaseTime);
     let released = summary.breakout_time.unwrap();
     assert!((release - released).abs() < 0.01, "{release} vs {released}");
+    // A gentle lift: every anchor's motion is a quadratic over the widest window, and the
+    // noise alone narrows none.
+    assert_eq!(id.narrowed, 0, "of {} anchors", id.anchors);
     let depth = &id.signals[0];
     assert!(
         depth.rms_after < 1.5 * depth.noise && depth.rms_after < depth.rms_before / 10.0,

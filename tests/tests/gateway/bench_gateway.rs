@@ -489,6 +489,14 @@ fn post_mortem_finds_the_truth(logs: &[std::path::PathBuf], truth: &Truth) {
             (f.value - truth) / f.sigma
         );
     };
+    // The controller's answer to the sensor back from its fault is no quadratic over 3 s: the
+    // anchors there are fitted over less (on this log, 2 of 66).
+    assert!(
+        (1..=id.anchors / 10).contains(&id.narrowed),
+        "{form}: {} of {}",
+        id.narrowed,
+        id.anchors
+    );
     fitted(Param::DragCoefficient, 1.5);
     fitted(Param::Displacement, 6.10);
     let r = id
