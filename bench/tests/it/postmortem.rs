@@ -460,9 +460,15 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
     let release = got(Param::ReleaseTime);
     let released = summary.breakout_time.unwrap();
     assert!((release - released).abs() < 0.01, "{release} vs {released}");
-    // A gentle lift: every anchor's motion is a quadratic over the widest window, and the
-    // noise alone narrows none.
-    assert_eq!(id.narrowed, 0, "of {} anchors", id.anchors);
+    // A gentle lift: every anchor's motion is a quadratic over the widest window. A test at
+    // three sigmas on each anchor's two fits lets the noise alone narrow about one in 200
+    // (on 20 seeds of this case, 4 of some 1 400), so a few at most.
+    assert!(
+        id.narrowed <= 2,
+        "{} of {} anchors",
+        id.narrowed,
+        id.anchors
+    );
     let depth = &id.signals[0];
     assert!(
         depth.rms_after < 1.5 * depth.noise && depth.rms_after < depth.rms_before / 10.0,
