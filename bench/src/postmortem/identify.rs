@@ -584,9 +584,10 @@ fn moved(anchors: &[Anchor], c: usize, by: f64) -> Vec<Anchor> {
 /// from a change of buoyancy over that segment. Left out (taking every sample for an
 /// independent one, `(JᵀJ)⁻¹`), the estimate claims far more certainty than the log holds.
 /// A motion that is not a quadratic over an anchor's window biases the anchor's state beyond
-/// that noise. The window is narrowed until it is one ([`LocalFit::chosen`]); where even the
-/// narrowest is not, its bias, as its fits' cubic difference measures it ([`LocalFit::bias`]),
-/// is one more error of that size in `G Gᵀ`.
+/// that noise. The window is narrowed until it is one ([`LocalFit::chosen`], judged on the
+/// slope); where a fit's value or slope still parts significantly from the cubic's (even the
+/// narrowest window's, or a window cut short by the log's end), that bias, as the cubic
+/// difference measures it ([`LocalFit::bias`]), is one more error of that size in `G Gᵀ`.
 /// Where the residuals are larger than the noise (a sea the model does not know), the
 /// covariance is scaled up by their mean square over the noise's.
 fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
@@ -713,9 +714,9 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
         }
     }
     let mut meat = &g_depth * g_depth.transpose() + &g_pitch * g_pitch.transpose();
-    // A motion that is not a quadratic even over the narrowest window biases the anchor's
-    // measured state beyond the readings' noise: that bias, as its fits' cubic difference
-    // shows it, is one more error of that size.
+    // A fit that still parts significantly from the cubic's (a motion no quadratic even over
+    // the narrowest window) biases the anchor's measured state beyond the readings' noise:
+    // that bias, as the cubic difference shows it, is one more error of that size.
     for (fit, owes) in p.anchor_fits.iter().zip(&jd) {
         let by_signal = [
             Some((&fit.depth, &p.obs.depth, 1.0)),
@@ -913,21 +914,25 @@ impl LocalFit {
     /// quadratic: whose slope the cubic's does not part from by more than [`SIGNIFICANT`]
     /// times what the readings' noise (`noise`) makes that difference; the narrowest when none
     /// is (the controller's answer to a sensor back from a fault, say), whose remaining bias
-    /// the uncertainty carries ([`LocalFit::bias`]). A test and not the least expected square
+    /// the uncertainty carries ([`LocalFit::bias`]); where a window has too few readings for
+    /// a cubic, the last one that failed, else that window untested. A test and not the least expected square
     /// error: chosen by that, the noise alone took narrower fits where none was needed, and
     /// the estimates on `bench sim` logs spread a third to a half wider.
     fn chosen(s: &Signal, t: f64, noise: f64) -> Option<LocalFit> {
-        let mut narrowest = None;
+        let mut failed = None;
         for &h in ANCHOR_HALF_WINDOWS.iter().rev() {
             let Some(f) = LocalFit::new(s, t, h) else {
                 continue;
             };
             match f.differences(s, noise) {
-                Some((_, (d, sd))) if d.abs() > SIGNIFICANT * sd => narrowest = Some(f),
-                _ => return Some(f),
+                Some((_, (d, sd))) if d.abs() > SIGNIFICANT * sd => failed = Some(f),
+                Some(_) => return Some(f),
+                // Too few readings for a cubic: no narrower window can be judged either, and
+                // a window that failed keeps the bias it measured.
+                None => return failed.or(Some(f)),
             }
         }
-        narrowest
+        failed
     }
 
     /// The same with every weight times `k`.
@@ -1324,8 +1329,8 @@ mod tests {
         let quadratic = samples(&|d| 2.0 + 0.5 * d - 0.3 * d * d);
         let (bv, bs) = fit(&quadratic).bias(&quadratic, 1e-6);
         assert!(bv.abs() < 1e-12 && bs.abs() < 1e-12, "{bv} {bs}");
-        // Uniform noise (fixed seed) of the size the fit is told of: the difference is
-        // the noise's, shrunk to nothing or to a small part of its spread.
+        // Uniform noise (fixed seed) of the size the fit is told of: the difference is the
+        // noise's, within three of its standard deviations, so no bias is counted.
         let sd = 0.02 / 12f64.sqrt();
         let mut rng = 12345u64;
         let mut noisy = Signal::default();
@@ -1337,12 +1342,18 @@ mod tests {
             noisy.push("q", 10.0 + i as f64 * 0.05, 2.0 + 0.02 * u);
         }
         let f = fit(&noisy);
-        let (bv, bs) = f.bias(&noisy, sd);
-        let ((_, sv), (_, ss)) = f.differences(&noisy, sd).unwrap();
+        let ((dv, sv), (ds, ss)) = f.differences(&noisy, sd).unwrap();
         assert!(
-            bv.abs() < 3.0 * sv && bs.abs() < 3.0 * ss,
-            "{bv} {sv} {bs} {ss}"
+            dv.abs() < 3.0 * sv && ds.abs() < 3.0 * ss,
+            "{dv} {sv} {ds} {ss}"
         );
+        assert_eq!(f.bias(&noisy, sd), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_anchor_windows_widen_to_the_widest() {
+        assert!(ANCHOR_HALF_WINDOWS.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(ANCHOR_HALF_WINDOWS.last(), Some(&ANCHOR_HALF_WINDOW));
     }
 
     #[test]

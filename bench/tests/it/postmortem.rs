@@ -501,7 +501,8 @@ fn identification_recovers_drag_displacement_and_suction_from_the_log() {
 /// near one, none beyond three and a half. Before the Jacobian's differences were taken on a
 /// step small enough to give the slope, the same seeds gave 1.71 for the drag coefficient and
 /// 1.42 for the displacement (sigmas too small by nearly half); a bound from below keeps them
-/// from being inflated instead.
+/// from being inflated instead (counting every anchor's bias, before the windows narrowed
+/// where the motion needs it, gave 0.45 and 0.44 for the displacement and suction factor).
 #[test]
 fn the_stated_uncertainties_cover_the_spread_over_seeds() {
     let dir = temp("coverage");
@@ -523,7 +524,7 @@ fn the_stated_uncertainties_cover_the_spread_over_seeds() {
     }
     for ((p, _), z) in truth.iter().zip(&z) {
         let rms = (z.iter().map(|x| x * x).sum::<f64>() / z.len() as f64).sqrt();
-        assert!((0.25..1.3).contains(&rms), "{p:?}: RMS z {rms:.2}: {z:.2?}");
+        assert!((0.5..1.3).contains(&rms), "{p:?}: RMS z {rms:.2}: {z:.2?}");
         assert!(z.iter().all(|x| x.abs() < 3.5), "{p:?}: {z:.2?}");
     }
     std::fs::remove_dir_all(&dir).ok();
