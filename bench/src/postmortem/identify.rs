@@ -1351,6 +1351,21 @@ mod tests {
     }
 
     #[test]
+    fn a_sparse_signal_keeps_the_window_whose_bias_was_measured() {
+        // 2 Hz: seven readings over 3 s, five over 2 s (too few for a cubic). A turning motion
+        // fails the widest window's test; the narrower one cannot be judged, so the widest is
+        // kept with the bias it measured rather than an untested fit counted as unbiased.
+        let mut s = Signal::default();
+        for i in 0..=6 {
+            let d = i as f64 * 0.5 - 1.5;
+            s.push("q", 11.5 + d, 20.0 + 0.05 * d + 0.05 * d * d * d);
+        }
+        let f = LocalFit::chosen(&s, 11.5, 1e-4).unwrap();
+        assert_eq!(f.half, ANCHOR_HALF_WINDOW);
+        assert!(f.bias(&s, 1e-4).1 > 0.01, "{:?}", f.bias(&s, 1e-4));
+    }
+
+    #[test]
     fn the_anchor_windows_widen_to_the_widest() {
         assert!(ANCHOR_HALF_WINDOWS.windows(2).all(|w| w[0] < w[1]));
         assert_eq!(ANCHOR_HALF_WINDOWS.last(), Some(&ANCHOR_HALF_WINDOW));
