@@ -640,10 +640,11 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
     let mut g_pitch = DMatrix::<f64>::zeros(k, p.obs.pitch_deg.len());
     // The anchors' readings enter in units of their signal's noise (pitch: degrees, its
     // anchor states in radians).
-    let scales = [
+    let noise = [
         Measured::Depth.noise(&p.signals, p.obs),
-        Measured::Pitch.noise(&p.signals, p.obs).to_radians(),
+        Measured::Pitch.noise(&p.signals, p.obs),
     ];
+    let scales = [noise[0], noise[1].to_radians()];
     // Each anchor's fits per measured signal, weighing standardised errors.
     let fits: Vec<[Option<LocalFit>; 2]> = p
         .anchor_fits
@@ -728,7 +729,7 @@ fn spread(p: &Problem, min: &Minimum) -> Option<Spread> {
             let Some((f, signal, unit)) = of else {
                 continue;
             };
-            let (bv, bs) = f.bias(signal, scales[w] / unit);
+            let (bv, bs) = f.bias(signal, noise[w]);
             let column = &owes[2 * w] * (bv * unit) + &owes[2 * w + 1] * (bs * unit);
             meat += &column * column.transpose();
         }
@@ -857,6 +858,36 @@ struct LocalFit {
     cubic_slope: Vec<f64>,
 }
 
+/// The weights a polynomial of `N` terms (degree `N - 1`), fitted by least squares to samples
+/// at the times `ts`, gives each sample in its value and in its slope at `t`; `None` when the
+/// fit is singular.
+fn weights<const N: usize>(ts: &[f64], t: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+    let basis = |ti: f64| {
+        let d = ti - t;
+        let mut b = nalgebra::SVector::<f64, N>::zeros();
+        let mut power = 1.0;
+        for k in 0..N {
+            b[k] = power;
+            power *= d;
+        }
+        b
+    };
+    let mut a = nalgebra::SMatrix::<f64, N, N>::zeros();
+    for &ti in ts {
+        let v = basis(ti);
+        a += v * v.transpose();
+    }
+    let inv = a.cholesky()?.inverse();
+    Some(
+        ts.iter()
+            .map(|&ti| {
+                let w = inv * basis(ti);
+                (w[0], w[1])
+            })
+            .unzip(),
+    )
+}
+
 impl LocalFit {
     /// The fit to the samples of `s` within `half` of `t` (`None` with fewer than 5 there, or
     /// samples on one side only).
@@ -866,40 +897,13 @@ impl LocalFit {
         if hi < lo + 5 || s.t[lo] > t || s.t[hi - 1] < t {
             return None;
         }
-        let basis = |ti: f64| {
-            let d = ti - t;
-            nalgebra::Vector3::new(1.0, d, d * d)
+        let ts = &s.t[lo..hi];
+        let (value, slope) = weights::<3>(ts, t)?;
+        let (cubic_value, cubic_slope) = if ts.len() >= 6 {
+            weights::<4>(ts, t).unwrap_or_default()
+        } else {
+            Default::default()
         };
-        let mut a = nalgebra::Matrix3::<f64>::zeros();
-        for &ti in &s.t[lo..hi] {
-            let v = basis(ti);
-            a += v * v.transpose();
-        }
-        let inv = a.cholesky()?.inverse();
-        let (mut value, mut slope) = (Vec::new(), Vec::new());
-        for &ti in &s.t[lo..hi] {
-            let w = inv * basis(ti);
-            value.push(w[0]);
-            slope.push(w[1]);
-        }
-        let cubic = |ti: f64| {
-            let d = ti - t;
-            nalgebra::Vector4::new(1.0, d, d * d, d * d * d)
-        };
-        let mut a4 = nalgebra::Matrix4::<f64>::zeros();
-        for &ti in &s.t[lo..hi] {
-            let v = cubic(ti);
-            a4 += v * v.transpose();
-        }
-        let (mut cubic_value, mut cubic_slope) = (Vec::new(), Vec::new());
-        if let Some(c) = a4.cholesky().filter(|_| hi >= lo + 6) {
-            let inv4 = c.inverse();
-            for &ti in &s.t[lo..hi] {
-                let w = inv4 * cubic(ti);
-                cubic_value.push(w[0]);
-                cubic_slope.push(w[1]);
-            }
-        }
         Some(LocalFit {
             half,
             from: lo,
