@@ -914,12 +914,14 @@ impl Scan {
         let mut channels = Vec::new();
         let mut messages: Vec<(u16, u64)> = Vec::new();
         let header = self.decoder.records(body, |opcode, data| {
+            if opcode == op::MESSAGE {
+                let (header, _) = message(data)?;
+                messages.push((header.channel_id, header.log_time));
+                return Ok(());
+            }
             match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
                 Record::Schema { header, data } => schemas.push((header, data.into_owned())),
                 Record::Channel(c) => channels.push(c),
-                Record::Message { header, .. } => {
-                    messages.push((header.channel_id, header.log_time))
-                }
                 _ => {}
             }
             Ok(())
@@ -1389,13 +1391,12 @@ impl Messages {
                                 }
                             };
                             match opcode {
-                                op::MESSAGE => match mcap::parse_record(opcode, data) {
-                                    Ok(Record::Message { header, data }) => {
-                                        take(header, &data);
+                                op::MESSAGE => match message(data) {
+                                    Ok((header, data)) => {
+                                        take(header, data);
                                         None
                                     }
-                                    Ok(_) => None,
-                                    Err(e) => Some((at, e.to_string())),
+                                    Err(reason) => Some((at, reason)),
                                 },
                                 op::CHUNK if !skipped.contains(&at) => decoder
                                     .records(data, |opcode, data| {
