@@ -41,7 +41,7 @@ pub use hub::{LocalMember, VirtualBus, VirtualBusConfig};
 pub use interface::CanInterface;
 pub use protocols::can::{CanFrame, CanId};
 pub use reconnect::{Backoff, Reconnecting, Retry};
-pub use serial::Pty;
+pub use serial::{FarEndHold, Pty};
 pub use slcan::{SlcanAdapter, SlcanBus};
 pub use socketcan::SocketCanBus;
 pub use socketcand::SocketcandBus;

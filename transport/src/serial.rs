@@ -39,12 +39,25 @@ pub fn open_serial(address: &SerialAddress) -> Result<SerialStream, TransportErr
 /// The pty keeps its own descriptor of the slave end open, so the far end may close and reopen
 /// the port without hanging up the master. Dropping the `Pty` closes both ends — the far end
 /// then sees end of file or `EIO`, as when a USB adapter is unplugged — and removes the link.
+///
+/// That descriptor can be taken out ([`Pty::take_far_end_hold`]) and dropped once the program
+/// on the far end has exited: the master then reads whatever that program wrote and, after
+/// the last byte, ends (`EIO`). That end is the only sign that every byte has been read: a
+/// writer's bytes cross the kernel's buffers after its `write` has returned, even after it has
+/// exited.
 #[derive(Debug)]
 pub struct Pty {
     master: AsyncFd<OwnedFd>,
-    _slave: OwnedFd,
+    hold: Option<FarEndHold>,
     slave_path: PathBuf,
     link: Option<PathBuf>,
+}
+
+/// The pty's own descriptor of its far end (see [`Pty`]): while it is open the master never
+/// ends; drop it to let the master end once nobody else has the far end open.
+#[derive(Debug)]
+pub struct FarEndHold {
+    _fd: OwnedFd,
 }
 
 fn pty_err(what: &str, e: impl Into<io::Error>) -> TransportError {
@@ -81,7 +94,7 @@ impl Pty {
             .map_err(|e| pty_err("registering the master", e.into_parts().1))?;
         Ok(Pty {
             master,
-            _slave: slave,
+            hold: Some(FarEndHold { _fd: slave }),
             slave_path,
             link: None,
         })
@@ -110,6 +123,12 @@ impl Pty {
     /// The path another program should open: the link if there is one, else the device.
     pub fn path(&self) -> &Path {
         self.link.as_deref().unwrap_or(&self.slave_path)
+    }
+
+    /// Takes the pty's own descriptor of its far end out of it (`None` if taken already). Drop
+    /// it when the far end's program has exited: the master reads what is left, then ends.
+    pub fn take_far_end_hold(&mut self) -> Option<FarEndHold> {
+        self.hold.take()
     }
 
     /// The far end as a [`SerialAddress`] at `baud` (a pty ignores the baud rate).
@@ -216,5 +235,52 @@ mod tests {
 
         drop(pty);
         assert!(std::fs::symlink_metadata(&link).is_err(), "link removed");
+    }
+
+    /// Reads the master to its end (`EIO` or end of file) within 2 s: the bytes read.
+    async fn read_to_end(pty: &mut Pty) -> Result<Vec<u8>, tokio::time::error::Elapsed> {
+        tokio::time::timeout(std::time::Duration::from_secs(2), async {
+            let mut got = Vec::new();
+            let mut buf = [0u8; 4096];
+            loop {
+                match pty.read(&mut buf).await {
+                    Ok(0) | Err(_) => return got,
+                    Ok(n) => got.extend_from_slice(&buf[..n]),
+                }
+            }
+        })
+        .await
+    }
+
+    #[tokio::test]
+    async fn with_its_hold_dropped_the_master_reads_a_gone_writer_to_its_last_byte_then_ends() {
+        let mut pty = Pty::open().unwrap();
+        let hold = pty
+            .take_far_end_hold()
+            .expect("a new pty holds its far end");
+        assert!(pty.take_far_end_hold().is_none());
+        // A writer that wrote and closed before the master read a byte (as a board that has
+        // exited): nothing it wrote is lost, and the master ends only after its last byte.
+        let sent: Vec<u8> = (0..20_000u32).map(|i| (i % 251) as u8).collect();
+        let mut port = open_serial(&pty.serial_address(57_600)).unwrap();
+        let writer = tokio::spawn(async move {
+            port.write_all(&sent).await.unwrap();
+            sent
+        });
+        // The master is read while the writer writes (20 kB is more than a pty buffers).
+        let reader = tokio::spawn(async move {
+            let got = read_to_end(&mut pty).await;
+            (pty, got)
+        });
+        let sent = writer.await.unwrap();
+        // Held: the far end stays open after the writer has gone, so the master never ends.
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        assert!(
+            !reader.is_finished(),
+            "the master ended while its far end was held"
+        );
+        drop(hold);
+        let (_pty, got) = reader.await.unwrap();
+        assert_eq!(got.expect("the master ends once its hold is dropped"), sent);
     }
 }
