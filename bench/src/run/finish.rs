@@ -52,6 +52,9 @@ pub(super) async fn end(
     if let Some(c) = procs.board.take() {
         stop_board(c).await?;
     }
+    // The board has exited: its telemetry line ends once the relay or the reader has read it
+    // (the gateway's drain below and the line's count wait for that end).
+    links.taps.board_exited();
     // A bus the bench hosts ends now that the plant and the board are done: in order, so the
     // gateway has read every frame before it is stopped.
     if let Some(h) = links.hub.take() {
@@ -84,7 +87,7 @@ pub(super) async fn end(
     }
     follow.monitor = None;
     let nmea = links.taps.end_nmea(device.nmea_bytes).await;
-    let mavlink_bytes = links.taps.end_mavlink();
+    let mavlink_bytes = links.taps.end_mavlink().await;
     Ok(Ended {
         device,
         timing,

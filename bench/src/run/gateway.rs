@@ -332,23 +332,37 @@ pub struct RadioCounts {
     pub heartbeats_sent: u64,
 }
 
-/// Shared between the relay, the collector and the run.
-pub type Shared = Arc<Mutex<RadioCounts>>;
+/// What the relay, the collector and the run share: the counts, and whether the relay has read
+/// the board's line to its end (the board has exited and the bench's hold on the line's far end
+/// is dropped: `board_frames` is final).
+#[derive(Debug, Default)]
+pub struct Radio {
+    counts: RadioCounts,
+    board_line_ended: bool,
+}
 
-fn bump(counts: &Shared, f: impl FnOnce(&mut RadioCounts)) {
-    if let Ok(mut c) = counts.lock() {
-        f(&mut c);
+/// Shared between the relay, the collector and the run.
+pub type Shared = Arc<Mutex<Radio>>;
+
+fn bump(shared: &Shared, f: impl FnOnce(&mut RadioCounts)) {
+    if let Ok(mut r) = shared.lock() {
+        f(&mut r.counts);
     }
 }
 
 /// The counts now.
-pub fn snapshot(counts: &Shared) -> RadioCounts {
-    counts.lock().map(|c| *c).unwrap_or_default()
+pub fn snapshot(shared: &Shared) -> RadioCounts {
+    shared.lock().map(|r| r.counts).unwrap_or_default()
 }
 
 /// Joins the board's end of the radio line to the gateway's, both ways, counting frames.
 /// Reading the board never waits for the gateway: what the gateway's end cannot take (it died
 /// and the pty's buffer is full) is dropped and counted, so the board is never held up.
+///
+/// Runs until it is aborted, after the gateway has stopped: dropping the gateway's end of the
+/// line earlier would hang up the gateway's port, and a hangup discards what it has not read.
+/// The board's line ending (read to its last byte once the hold on the board's end is dropped,
+/// see [`transport::FarEndHold`]) is marked in `counts` for [`drain`].
 pub async fn relay(
     board: Pty,
     gateway: Pty,
@@ -364,7 +378,12 @@ pub async fn relay(
         let mut scan = Scanner::new();
         loop {
             match board_rd.read(&mut buf).await {
-                Ok(0) | Err(_) => return,
+                Ok(0) | Err(_) => {
+                    if let Ok(mut r) = up_counts.lock() {
+                        r.board_line_ended = true;
+                    }
+                    return;
+                }
                 Ok(n) => {
                     scan.push(&buf[..n]);
                     let mut frames = 0;
@@ -515,13 +534,21 @@ pub async fn wait_up(
     }
 }
 
-/// After the board has stopped: waits until every frame it sent has come back through the
-/// gateway, or `limit`. Returns whether they all did.
-pub async fn drain(counts: &Shared, limit: Duration) -> bool {
+/// After the board has exited and the hold on its line is dropped: waits until the relay has
+/// read the line to its end and every frame on it has come back through the gateway, or
+/// `limit`. Returns whether they all did.
+///
+/// The line's end comes first: the board's last bytes may still be in the pty's buffers when
+/// the board has exited, so counts equal before the relay has read them would stop the gateway
+/// with the board's last frames still to forward.
+pub async fn drain(shared: &Shared, limit: Duration) -> bool {
     let deadline = tokio::time::Instant::now() + limit;
     loop {
-        let c = snapshot(counts);
-        if c.forwarded_frames >= c.board_frames {
+        let (ended, c) = shared
+            .lock()
+            .map(|r| (r.board_line_ended, r.counts))
+            .unwrap_or_default();
+        if ended && c.forwarded_frames >= c.board_frames {
             return true;
         }
         if tokio::time::Instant::now() > deadline {
@@ -534,6 +561,69 @@ pub async fn drain(counts: &Shared, limit: Duration) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
+
+    /// A board that wrote `frames` heartbeats on its line and exited, before the relay had
+    /// read any of them: the far end opened, written and closed by this thread.
+    fn board_wrote_and_exited(board: &Pty, frames: u8) -> u64 {
+        let mut port = std::fs::OpenOptions::new()
+            .write(true)
+            .open(board.path())
+            .unwrap();
+        let mut bytes = 0;
+        for seq in 0..frames {
+            let f = gcs_heartbeat(seq).unwrap();
+            port.write_all(f.as_bytes()).unwrap();
+            bytes += f.as_bytes().len() as u64;
+        }
+        bytes
+    }
+
+    /// The gateway, as far as the relay and the drain see it: reads its end of the line and
+    /// counts the frames as forwarded.
+    async fn forwarding_gateway(gateway: transport::SerialAddress, shared: Shared) {
+        let mut port = transport::serial::open_serial(&gateway).unwrap();
+        let mut buf = [0u8; 4096];
+        let mut scan = Scanner::new();
+        while let Ok(n) = port.read(&mut buf).await {
+            scan.push(&buf[..n]);
+            while let Some(f) = scan.next_frame() {
+                let len = f.as_bytes().len() as u64;
+                bump(&shared, |c| {
+                    c.forwarded_frames += 1;
+                    c.forwarded_bytes += len;
+                });
+            }
+        }
+    }
+
+    // One thread: the board has written and exited before the relay task first runs, so a
+    // drain that trusted the counts alone (0 forwarded of 0 read) would end at once.
+    #[tokio::test(flavor = "current_thread")]
+    async fn the_drain_waits_for_the_board_line_to_end_before_it_trusts_the_counts() {
+        let mut board = Pty::open().unwrap();
+        let gateway = Pty::open().unwrap();
+        let hold = board.take_far_end_hold().unwrap();
+        let shared = Shared::default();
+        let bytes = board_wrote_and_exited(&board, 12);
+        let gw = tokio::spawn(forwarding_gateway(
+            gateway.serial_address(57_600),
+            shared.clone(),
+        ));
+        let relay = tokio::spawn(relay(board, gateway, shared.clone(), Default::default()));
+        // The board has exited: the run lets its line end.
+        drop(hold);
+        assert!(drain(&shared, Duration::from_secs(10)).await);
+        let c = snapshot(&shared);
+        assert_eq!((c.board_frames, c.board_bytes), (12, bytes), "{c:?}");
+        assert_eq!(
+            (c.forwarded_frames, c.forwarded_bytes),
+            (12, bytes),
+            "{c:?}"
+        );
+        relay.abort();
+        gw.abort();
+    }
 
     #[test]
     fn zenoh_tcp_endpoints_give_their_address() {

@@ -9,7 +9,7 @@ use std::time::Duration;
 use bench::board::telemetry::StatusTexts;
 use tokio::io::AsyncReadExt;
 use tokio::task::JoinHandle;
-use transport::Pty;
+use transport::{FarEndHold, Pty};
 
 use super::gateway;
 use super::records::NmeaCounts;
@@ -17,6 +17,10 @@ use super::records::NmeaCounts;
 /// At the end of a run, how long the NMEA relay may take to pass the last bytes the plant wrote
 /// before the bench counts without them (a guard against a stuck pty, not an expected delay).
 const NMEA_DRAIN: Duration = Duration::from_secs(10);
+
+/// At the end of a run, how long the reader of a virtual board's telemetry line may take to
+/// read the line to its end once the board has exited (a guard, as [`NMEA_DRAIN`]).
+const MAVLINK_DRAIN: Duration = Duration::from_secs(10);
 
 /// What the bench hears on the board's lines and on the ground station's socket: the tasks
 /// that listen, and what they count.
@@ -36,6 +40,14 @@ pub(super) struct Taps {
     pub(super) nmea_task: Option<JoinHandle<()>>,
     /// The ground station behind the gateway's forward endpoint.
     pub(super) collect_task: Option<JoinHandle<()>>,
+    /// The bench's hold on the virtual board's end of its telemetry line, dropped once the
+    /// board has exited ([`Taps::board_exited`]): the line's task then reads what the board
+    /// wrote to its last byte, and sees the line end.
+    board_line_hold: Option<FarEndHold>,
+    /// `mavlink_task` is the virtual board's own reader (no gateway): it ends at the line's end.
+    reader_ends: bool,
+    /// The board has exited and its line was let end.
+    board_line_released: bool,
 }
 
 impl Taps {
@@ -63,9 +75,35 @@ impl Taps {
         self.nmea.lock().map(|c| *c).unwrap_or_default()
     }
 
-    /// Ends the board's telemetry line's task and counts the bytes it read.
-    pub(super) fn end_mavlink(&mut self) -> u64 {
-        if let Some(t) = self.mavlink_task.take() {
+    /// Takes the hold on the virtual board's telemetry line (`line`, the bench's end), to be let
+    /// go when the board has exited. `own_reader`: the line's task will be [`drain_reader`]
+    /// (no gateway), which ends at the line's end; the relay to a gateway does not.
+    pub(super) fn hold_board_line(&mut self, line: &mut Pty, own_reader: bool) {
+        self.board_line_hold = line.take_far_end_hold();
+        self.reader_ends = own_reader;
+    }
+
+    /// The virtual board has exited (its descriptors are closed): its telemetry line ends once
+    /// the bench has read it.
+    pub(super) fn board_exited(&mut self) {
+        self.board_line_released = self.board_line_hold.take().is_some();
+    }
+
+    /// Ends the board's telemetry line's task and counts the bytes it read. The virtual board's
+    /// own reader is let read the line to its end first (the board's last `STATUSTEXT`s may
+    /// still be in the pty when it has exited); the relay to the gateway is ended here, after
+    /// the gateway has stopped (the gateway's end of the line stays open until then).
+    pub(super) async fn end_mavlink(&mut self) -> u64 {
+        if let Some(mut t) = self.mavlink_task.take() {
+            if self.reader_ends
+                && self.board_line_released
+                && tokio::time::timeout(MAVLINK_DRAIN, &mut t).await.is_err()
+            {
+                eprintln!(
+                    "warning: the board's telemetry line was not read to its end within {} s",
+                    MAVLINK_DRAIN.as_secs()
+                );
+            }
             t.abort();
         }
         self.mavlink_bytes.load(Ordering::Relaxed)
@@ -145,5 +183,34 @@ pub(super) async fn drain_reader(
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    // One thread: the board has written and exited before the reader task first runs, so
+    // ending the task at once would count nothing.
+    #[tokio::test(flavor = "current_thread")]
+    async fn the_line_of_a_board_that_has_exited_is_read_to_its_end() {
+        let mut line = Pty::open().unwrap();
+        let mut taps = Taps::default();
+        taps.hold_board_line(&mut line, true);
+        let sent = vec![0x55u8; 3000];
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(line.path())
+            .unwrap()
+            .write_all(&sent)
+            .unwrap();
+        taps.mavlink_task = Some(tokio::spawn(drain_reader(
+            line,
+            taps.mavlink_bytes.clone(),
+            taps.board_texts.clone(),
+        )));
+        taps.board_exited();
+        assert_eq!(taps.end_mavlink().await, sent.len() as u64);
     }
 }

@@ -175,7 +175,7 @@ pub(super) fn start_gateway(setup: &Setup, links: &Links) -> anyhow::Result<Opti
 /// get their tasks: the telemetry line's reader (or the relay to the gateway) and the NMEA
 /// relay.
 pub(super) fn start_board(setup: &Setup, links: &mut Links) -> anyhow::Result<Option<Child>> {
-    let Some(lines) = links.virtual_lines.take() else {
+    let Some(mut lines) = links.virtual_lines.take() else {
         return Ok(None);
     };
     let mut args = vec![
@@ -192,6 +192,7 @@ pub(super) fn start_board(setup: &Setup, links: &mut Links) -> anyhow::Result<Op
     args.push(setup.mode.flag().into());
     let child = spawn(&setup.bench_exe, &args, "the virtual controller board")?;
     let taps = &mut links.taps;
+    taps.hold_board_line(&mut lines.board_mav, lines.gateway_mav.is_none());
     taps.mavlink_task = Some(match lines.gateway_mav {
         Some(gw_end) => tokio::spawn(gateway::relay(
             lines.board_mav,
