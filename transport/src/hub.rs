@@ -694,12 +694,11 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
     };
     tokio::pin!(writer, reader);
     tokio::select! {
-        closed = &mut writer => {
-            if closed {
-                // The member reads to the end we wrote, then closes: wait for that.
-                (&mut reader).await;
-            }
-        }
+        // Closed by the hub (the member reads to the end written, then closes) or failed
+        // (the member has gone: a member that exits without reading what it was sent resets
+        // the connection). Either way what it sent before is still to be read: its last
+        // frames may be in this socket's buffer, and a reset ends the reads after them.
+        _ = &mut writer => (&mut reader).await,
         () = &mut reader => {}
     }
     drop(membership);

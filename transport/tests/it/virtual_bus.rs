@@ -316,6 +316,47 @@ async fn a_hosts_batch_reaches_tcp_members_in_order_and_flush_waits_for_the_writ
 /// The end of a bus in order: a member that reads to the end and then closes has every frame
 /// queued to it before `close` returns, and `close` says so; a member that never reads its
 /// connection to the end is reported as unclosed when the timeout passes.
+// One thread: each round's client writes its frames and goes before the hub's session runs,
+// so the session finds the frames, the reset and a frame to write all at once.
+#[tokio::test]
+async fn a_member_that_goes_without_reading_still_has_its_last_frames_taken() {
+    let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+    let local = hub.join("can0", false).unwrap();
+    const N: u16 = 20;
+    // Which of the session's reads and writes goes first varies: a session that stopped at
+    // its failed write lost the frames in half of the rounds.
+    for round in 0..16u32 {
+        let mut s = TcpStream::connect(hub.addr()).await.unwrap();
+        assert_eq!(read_token(&mut s).await, "< hi >");
+        s.write_all(b"< open can0 >< rawmode >").await.unwrap();
+        assert_eq!(read_token(&mut s).await, "< ok >");
+        assert_eq!(read_token(&mut s).await, "< ok >");
+        // Something the member never reads: closing with it unread resets the connection.
+        local.send(&frame(0x7FF, &[])).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let mut out = String::new();
+        for i in 0..N {
+            let [hi, lo] = i.to_be_bytes();
+            out.push_str(&format!(
+                "< send {:03X} 2 {hi:02X} {lo:02X} >",
+                0x100 + round
+            ));
+        }
+        s.write_all(out.as_bytes()).await.unwrap();
+        drop(s);
+        // A frame for the session to write to the gone member.
+        local.send(&frame(0x7FF, &[])).await.unwrap();
+        for i in 0..N {
+            let f = timeout(T, local.recv())
+                .await
+                .unwrap_or_else(|_| panic!("round {round}: frame {i} of {N} never came"))
+                .unwrap();
+            assert_eq!(f.id(), CanId::standard(0x100 + round).unwrap());
+            assert_eq!(u16::from_be_bytes([f.data()[0], f.data()[1]]), i);
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn close_returns_once_every_member_has_read_to_the_end() {
     timeout(Duration::from_secs(20), async {
