@@ -69,6 +69,20 @@ fn is_board(f: &CanFrame) -> bool {
     BOARD_IDS.contains(&id(f))
 }
 
+/// Whether `f` is a `Stopping` heartbeat: the board's (`board`), else the plant's.
+fn is_stopping(f: &CanFrame, board: bool) -> bool {
+    use protocols::catalog::Decoded;
+    match protocols::catalog::from_frame(f) {
+        Ok(Decoded::Other(Message::ControllerHeartbeat(hb))) if board => {
+            hb.state == messages::State::Stopping
+        }
+        Ok(Decoded::Other(Message::PlantHeartbeat(hb))) if !board => {
+            hb.state == messages::State::Stopping
+        }
+        _ => false,
+    }
+}
+
 /// The phase of a `ControllerStatus` frame.
 fn phase(f: &CanFrame) -> Option<messages::Phase> {
     match protocols::catalog::from_frame(f) {
@@ -179,19 +193,26 @@ async fn the_plants_frames_replayed_into_a_fresh_board_give_the_recorded_boards_
     support::wait_until(30, "the board on the bus", joined(1)).await;
 
     // Everything on the bus, stamped on arrival, until the board's last heartbeat (Stopping:
-    // the replayed plant's last heartbeat said it stops).
+    // the replayed plant's last heartbeat said it stops), or the bus silent for `QUIET` after
+    // the replay has ended (then what was seen says why the board did not stop).
     let t0 = Instant::now();
+    let replay_done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let done = replay_done.clone();
     let collector = tokio::spawn(async move {
+        const QUIET: Duration = Duration::from_secs(20);
         let mut seen = Vec::new();
         loop {
-            let frame = listener.recv().await.unwrap();
+            let frame = match tokio::time::timeout(QUIET, listener.recv()).await {
+                Ok(f) => f.unwrap(),
+                Err(_) if done.load(std::sync::atomic::Ordering::Relaxed) => {
+                    return (seen, listener.dropped(), false);
+                }
+                Err(_) => continue,
+            };
             let at = t0.elapsed().as_nanos() as u64;
             seen.push(Seen { at, frame });
-            if let Ok(protocols::catalog::Decoded::Other(Message::ControllerHeartbeat(hb))) =
-                protocols::catalog::from_frame(&frame)
-                && hb.state == messages::State::Stopping
-            {
-                return (seen, listener.dropped());
+            if is_stopping(&frame, true) {
+                return (seen, listener.dropped(), true);
             }
         }
     });
@@ -208,11 +229,34 @@ async fn the_plants_frames_replayed_into_a_fresh_board_give_the_recorded_boards_
         .await
         .expect("the replay ends in time")
         .unwrap();
+    replay_done.store(true, std::sync::atomic::Ordering::Relaxed);
     assert!(replay.status.success(), "{}", text(&replay));
-    let (seen, dropped) = tokio::time::timeout(Duration::from_secs(30), collector)
-        .await
-        .expect("the board stops after the plant's last heartbeat")
-        .unwrap();
+    let (seen, dropped, stopped) = collector.await.unwrap();
+    if !stopped {
+        board.start_kill().ok();
+        let out = board.wait_with_output().await.unwrap();
+        let plant_seen = seen.iter().filter(|s| !is_board(&s.frame)).count();
+        panic!(
+            "the board did not stop after the replay: {} frames seen ({plant_seen} of the \
+             plant's, of {} recorded; the plant's Stopping heartbeat {} on the bus, {} in the \
+             recording), {dropped} lost by this test, hub members {:?}\nreplay: {}\nboard: {}",
+            seen.len(),
+            recorded_plant.len(),
+            if seen.iter().any(|s| is_stopping(&s.frame, false)) {
+                "seen"
+            } else {
+                "not seen"
+            },
+            if recorded_plant.iter().any(|f| is_stopping(f, false)) {
+                "present"
+            } else {
+                "absent"
+            },
+            hub.member_stats(),
+            text(&replay),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     let board_out = tokio::time::timeout(Duration::from_secs(30), board.wait())
         .await
         .expect("the board exits")
