@@ -66,6 +66,17 @@ impl CanBus {
     }
 }
 
+impl CanBus {
+    /// Leaves the bus in order, at most `timeout` (see [`SocketcandBus::close`]); the other
+    /// backends have nothing to wait for. `true` when it ended in time.
+    pub async fn close(&self, timeout: std::time::Duration) -> bool {
+        match self {
+            CanBus::Socketcand(b) => b.close(timeout).await,
+            CanBus::SocketCan(_) | CanBus::Slcan(_) => true,
+        }
+    }
+}
+
 impl CanInterface for CanBus {
     async fn send(&self, frame: &CanFrame) -> Result<(), TransportError> {
         match self {

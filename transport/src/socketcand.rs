@@ -194,6 +194,25 @@ impl SocketcandBus {
         *self.reader.lock().await.1.stats()
     }
 
+    /// Leaves the bus in order, at most `timeout`: shuts this end for writing, so the server
+    /// reads every frame sent to that end and closes, then reads (and drops) what the server
+    /// still sends until it has. `true` when the server closed in time. A member that only
+    /// sends needs this: one that exits with frames it never read resets the connection, and a
+    /// reset discards what it sent that has not yet crossed to the server.
+    pub async fn close(&self, timeout: Duration) -> bool {
+        let ended = async {
+            if self.writer.lock().await.0.shutdown().await.is_err() {
+                return;
+            }
+            let mut guard = self.reader.lock().await;
+            let (r, _, buf) = &mut *guard;
+            while let Ok(n) = r.read(buf).await
+                && n > 0
+            {}
+        };
+        tokio::time::timeout(timeout, ended).await.is_ok()
+    }
+
     /// Sends several frames in one write (fewer system calls than one [`send`](CanInterface::send)
     /// each).
     pub async fn send_batch(&self, frames: &[CanFrame]) -> Result<(), TransportError> {

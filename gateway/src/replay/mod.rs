@@ -61,10 +61,10 @@ pub struct Outputs {
 }
 
 impl Outputs {
-    /// Flushes the wires and closes the Zenoh session (what was put goes out first).
+    /// Ends the wires and closes the Zenoh session (what was put goes out first).
     pub async fn close(&mut self) {
         for w in &mut self.wires {
-            w.flush().await;
+            w.finish().await;
         }
         if let Some(z) = &self.zenoh {
             z.close().await;

@@ -121,6 +121,9 @@ impl WireTarget {
     }
 }
 
+/// How long leaving a CAN bus may take at the end (a guard: the bus answers at once).
+const CAN_CLOSE: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// An open wire output.
 pub struct Wire {
     target: WireTarget,
@@ -226,10 +229,17 @@ impl Wire {
         Ok(())
     }
 
-    /// Flushes what a stream holds.
-    pub async fn flush(&mut self) {
-        if let Link::Stream(w) = &mut self.link {
-            let _ = w.flush().await;
+    /// Ends the output: flushes what a stream holds, leaves a CAN bus in order (so the bus
+    /// has taken the last frames written, see [`transport::SocketcandBus::close`]).
+    pub async fn finish(&mut self) {
+        match &mut self.link {
+            Link::Stream(w) => {
+                let _ = w.flush().await;
+            }
+            Link::Can(bus) => {
+                let _ = bus.close(CAN_CLOSE).await;
+            }
+            Link::Udp(_) => {}
         }
     }
 }

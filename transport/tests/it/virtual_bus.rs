@@ -358,6 +358,54 @@ async fn a_member_that_goes_without_reading_still_has_its_last_frames_taken() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_member_that_closes_leaves_in_order_and_close_gives_up_on_a_server_that_stays() {
+    let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
+    let local = hub.join("vcan0", false).unwrap();
+    let member = SocketcandBus::connect(&hub.addr().to_string(), "vcan0")
+        .await
+        .unwrap();
+    const N: u16 = 500;
+    // Frames the member never reads, then its own.
+    for i in 0..100 {
+        local.send(&numbered(0, i)).await.unwrap();
+    }
+    for i in 0..N {
+        member.send(&numbered(1, i)).await.unwrap();
+    }
+    assert!(member.close(T).await, "the hub closed its end");
+    for i in 0..N {
+        let f = timeout(T, local.recv()).await.unwrap().unwrap();
+        assert_eq!(f, numbered(1, i));
+    }
+    // The hub had ended the member's session before it closed: only `local` is left.
+    let left: Vec<_> = hub.member_stats().into_iter().map(|m| m.peer).collect();
+    assert_eq!(left, ["local"]);
+
+    // A server that answers the handshake and then never closes.
+    let server = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = server.local_addr().unwrap().to_string();
+    let stays = tokio::spawn(async move {
+        let (mut s, _) = server.accept().await.unwrap();
+        s.write_all(b"< hi >").await.unwrap();
+        let mut buf = [0u8; 256];
+        let mut got = Vec::new();
+        for answer in 0..2 {
+            while got.iter().filter(|&&b| b == b'>').count() <= answer {
+                let n = s.read(&mut buf).await.unwrap();
+                got.extend_from_slice(&buf[..n]);
+            }
+            s.write_all(b"< ok >").await.unwrap();
+        }
+        // Held open until the test ends.
+        tokio::time::sleep(Duration::from_secs(60)).await;
+        drop(s);
+    });
+    let client = SocketcandBus::connect(&addr, "vcan0").await.unwrap();
+    assert!(!client.close(Duration::from_millis(200)).await);
+    stays.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn close_returns_once_every_member_has_read_to_the_end() {
     timeout(Duration::from_secs(20), async {
         let hub = VirtualBus::start("127.0.0.1:0").await.unwrap();
