@@ -64,9 +64,7 @@ impl CanBus {
             }
         }
     }
-}
 
-impl CanBus {
     /// Leaves the bus in order, at most `timeout` (see [`SocketcandBus::close`]); the other
     /// backends have nothing to wait for. `true` when it ended in time.
     pub async fn close(&self, timeout: std::time::Duration) -> bool {

@@ -641,8 +641,8 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
         id,
     };
 
-    // Ends `true` when the hub closed the queue (everything in it written, the connection
-    // closed for writing), `false` when the member's socket failed.
+    // Ends when the hub closed the queue (everything in it written, the connection closed for
+    // writing) or when the member's socket failed.
     let writer = async {
         let mut out = Vec::with_capacity(WRITE_BATCH_BYTES + 64);
         while let Some(first) = rx.recv().await {
@@ -667,11 +667,11 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
                 };
             }
             if w.write_all(&out).await.is_err() {
-                return false;
+                return;
             }
             counters.unwritten.fetch_sub(frames, Ordering::Relaxed);
         }
-        w.shutdown().await.is_ok()
+        let _ = w.shutdown().await;
     };
     let reader = async {
         while let Some(msg) = next_message(&mut r, &mut d, &mut buf, shared).await {
@@ -698,7 +698,7 @@ async fn session(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
         // (the member has gone: a member that exits without reading what it was sent resets
         // the connection). Either way what it sent before is still to be read: its last
         // frames may be in this socket's buffer, and a reset ends the reads after them.
-        _ = &mut writer => (&mut reader).await,
+        () = &mut writer => (&mut reader).await,
         () = &mut reader => {}
     }
     drop(membership);

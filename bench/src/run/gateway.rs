@@ -362,7 +362,7 @@ pub fn snapshot(shared: &Shared) -> RadioCounts {
 /// Runs until it is aborted, after the gateway has stopped: dropping the gateway's end of the
 /// line earlier would hang up the gateway's port, and a hangup discards what it has not read.
 /// The board's line ending (read to its last byte once the hold on the board's end is dropped,
-/// see [`transport::FarEndHold`]) is marked in `counts` for [`drain`].
+/// see [`transport::FarEndHold`]) is marked in the shared state for [`drain`].
 pub async fn relay(
     board: Pty,
     gateway: Pty,
